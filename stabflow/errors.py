@@ -1,0 +1,29 @@
+"""Errors that reach the user as one line: each names the file, stage, plugin or YAML key at fault."""
+
+
+class StabflowError(Exception):
+    """Base class: ``str(error)`` is the whole one-line message the CLI prints."""
+
+    exit_code = 1
+
+
+class ConfigError(StabflowError):
+    """A pipeline file or override is wrong; the message starts with its YAML path."""
+
+    def __init__(self, path: str, message: str, source: str | None = None):
+        self.path = path
+        self.source = source
+        where = f"{source}: " if source else ""
+        super().__init__(f"{where}{path}: {message}" if path else f"{where}{message}")
+
+
+class PluginError(StabflowError):
+    """A plugin failed to load, registered badly, or one of its hooks or stages raised."""
+
+
+class MediaError(StabflowError):
+    """The input cannot be read or the output cannot be written."""
+
+
+class StageError(StabflowError):
+    """A stage raised while processing; names the stage and the plugin providing it."""

@@ -1,0 +1,31 @@
+"""Every hook stabflow calls, in one place. Plugins implement them with ``@stabflow.hookimpl``."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import pluggy
+
+if TYPE_CHECKING:
+    from .registry import StageRegistry
+    from .runner import PipelineInfo, RunSummary
+
+hookspec = pluggy.HookspecMarker("stabflow")
+
+
+@hookspec
+def stabflow_register_stages(registry: "StageRegistry") -> None:
+    """Register stage classes with ``registry.register(StageClass)``.
+
+    Called once per plugin manager, for built-in and third-party plugins alike.
+    """
+
+
+@hookspec
+def stabflow_pipeline_start(info: "PipelineInfo") -> None:
+    """A run is about to decode its first frame; ``info`` names the stages, input and output."""
+
+
+@hookspec
+def stabflow_pipeline_finish(info: "PipelineInfo", summary: "RunSummary") -> None:
+    """A run has finished and its output is in place; ``summary`` holds its figures."""

@@ -1,0 +1,122 @@
+"""Plugin loading: entry points (group ``stabflow``), modules and ``.py`` files.
+
+A fresh :class:`PluginSet` (one pluggy manager and its registry) is built per pipeline, so tests
+and API users never share state through globals.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import os
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pluggy
+
+from . import hookspecs
+from .errors import PluginError, StabflowError
+from .registry import StageRegistry
+
+ENTRY_POINT_GROUP = "stabflow"
+DISABLE_AUTOLOAD = "STABFLOW_DISABLE_PLUGIN_AUTOLOAD"
+
+
+class PluginSet:
+    """A plugin manager with its plugins loaded and their stages registered."""
+
+    def __init__(self, extra: list[str] = (), base_dir: Path | None = None, autoload: bool | None = None):
+        self.manager = pluggy.PluginManager("stabflow")
+        self.manager.add_hookspecs(hookspecs)
+        if autoload is None:
+            autoload = os.environ.get(DISABLE_AUTOLOAD, "") in ("", "0")
+        if autoload:
+            self._load_entry_points()
+        for spec in extra:
+            self.add(spec, base_dir)
+        self.registry = StageRegistry()
+        self._register_stages()
+
+    def add(self, spec: str, base_dir: Path | None = None) -> None:
+        """Load a plugin given as a module name or a path to a ``.py`` file."""
+        module = _import_plugin(spec, base_dir)
+        name = spec
+        if self.manager.is_registered(module):
+            return
+        try:
+            self.manager.register(module, name=name)
+        except ValueError as error:
+            raise PluginError(f"plugin '{name}': {error}") from error
+        except pluggy.PluginValidationError as error:
+            raise PluginError(f"plugin '{name}': {error}") from error
+
+    def _load_entry_points(self) -> None:
+        from importlib.metadata import entry_points
+
+        for entry_point in entry_points(group=ENTRY_POINT_GROUP):
+            if self.manager.get_plugin(entry_point.name) is not None:
+                continue
+            try:
+                plugin = entry_point.load()
+            except Exception as error:
+                raise PluginError(
+                    f"plugin '{entry_point.name}' ({entry_point.value}) failed to import: "
+                    f"{type(error).__name__}: {error}"
+                ) from error
+            try:
+                self.manager.register(plugin, name=entry_point.name)
+            except (ValueError, pluggy.PluginValidationError) as error:
+                raise PluginError(f"plugin '{entry_point.name}': {error}") from error
+
+    def _register_stages(self) -> None:
+        # Call each plugin's hook on its own so registrations and errors are attributed to it.
+        for impl in self.manager.hook.stabflow_register_stages.get_hookimpls():
+            self.registry.current_plugin = impl.plugin_name
+            try:
+                impl.function(registry=self.registry)
+            except StabflowError:
+                raise
+            except Exception as error:
+                raise PluginError(
+                    f"plugin '{impl.plugin_name}': stabflow_register_stages raised "
+                    f"{type(error).__name__}: {error}"
+                ) from error
+        self.registry.current_plugin = "<unknown>"
+
+    def notify(self, hook_name: str, **kwargs) -> None:
+        """Call a notification hook, attributing any exception to the plugin that raised it."""
+        for impl in getattr(self.manager.hook, hook_name).get_hookimpls():
+            try:
+                impl.function(**{arg: kwargs[arg] for arg in impl.argnames})
+            except Exception as error:
+                raise PluginError(
+                    f"plugin '{impl.plugin_name}': {hook_name} raised "
+                    f"{type(error).__name__}: {error}"
+                ) from error
+
+
+def _import_plugin(spec: str, base_dir: Path | None) -> ModuleType:
+    looks_like_file = spec.endswith(".py") or os.sep in spec or "/" in spec
+    if looks_like_file:
+        path = Path(spec).expanduser()
+        if not path.is_absolute() and base_dir is not None:
+            path = base_dir / path
+        if not path.is_file():
+            raise PluginError(f"plugin '{spec}': no such file {path}")
+        module_name = f"stabflow_plugin_{path.stem}_{abs(hash(str(path.resolve())))}"
+        module_spec = importlib.util.spec_from_file_location(module_name, path)
+        module = importlib.util.module_from_spec(module_spec)
+        sys.modules[module_name] = module
+        try:
+            module_spec.loader.exec_module(module)
+        except Exception as error:
+            del sys.modules[module_name]
+            raise PluginError(
+                f"plugin '{spec}' failed to import: {type(error).__name__}: {error}"
+            ) from error
+        return module
+    try:
+        return importlib.import_module(spec)
+    except Exception as error:
+        raise PluginError(f"plugin '{spec}' failed to import: {type(error).__name__}: {error}") from error

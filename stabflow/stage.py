@@ -1,0 +1,288 @@
+"""Stages: the swappable elements of a pipeline, and the one place their contracts are written.
+
+Every stage class declares ``name``, ``kind``, ``description`` and ``properties`` once; that
+declaration validates YAML, parses ``--set`` overrides, and feeds ``stabflow inspect`` and the docs.
+Geometry follows :mod:`stabflow.geometry`: ``(x, y)`` points, full-resolution pixels, origin at
+the frame centre.
+
+Per frame t the runner does::
+
+    proxy    = grey analysis frame (width ``analysis.width``), see :class:`Proxy`
+    matches  = features.match(proxy)                    # Matches against frame t-1
+    estimate = motion.estimate(matches, clusterer)      # MotionEstimate: frame t-1 -> t
+    features.reward(matches.ids[estimate.used], clusterer.trust_increment)
+    path[t]  = estimate.transform @ path[t-1]           # accumulated camera motion, (x, y, θ)
+    desired  = smoother.push(path[t])                   # delayed by smoother.lookahead frames
+    frame    = compensator.compensate(picture, warp)    # warp = path[t] @ inverse(desired[t])
+
+Kinds and their contracts:
+
+``source``      ``open(path) -> SourceReader``: yields :class:`Frame` (decoded video) and
+                opaque passthrough items (packets of other streams) in demux order.
+``features``    ``match(proxy) -> Matches``: detects features on the grey proxy, matches them to
+                the previous frame's, tracks them with ids and trust. State: last frame's features
+                and the trust table. ``reward(ids, amount)`` raises trust; ``reset()`` forgets all
+                (scene cut). The first frame returns empty matches.
+``clusterer``   ``cluster(values (N, D), trust (N,)) -> Clustering``: picks the most trusted group.
+                Stateless apart from its seed; ``trust_increment`` says what a use is worth.
+``motion``      ``estimate(matches, clusterer) -> MotionEstimate``: the frame-to-frame transform
+                (previous -> current), the features it used, and whether it can be trusted.
+``smoother``    ``push(pose (3,), reliable) -> list of desired poses``, ``finish() -> rest``: poses
+                are accumulated ``(x, y, θ)``; desired poses come out in order, ``lookahead`` frames
+                late (0: causal; ``None``: needs the whole path, so the runner analyses the clip
+                first and renders it in a second pass).
+``compensator`` ``compensate(picture, warp) -> Picture``: resamples every plane so the output at
+                point p shows the input at ``warp(p)``.
+``sink``        ``open(path, reader) -> SinkWriter``: encodes :class:`Frame` s, remuxes
+                passthrough items, writes to ``path`` (a temporary name the runner renames).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .geometry import RigidTransform, Transform, wrap_angle
+from .properties import Property, validate_properties
+
+KINDS = ("source", "features", "clusterer", "motion", "smoother", "compensator", "sink")
+KIND_TITLES = {
+    "source": "Sources (decode)",
+    "features": "Feature backends",
+    "clusterer": "Clusterers",
+    "motion": "Motion models",
+    "smoother": "Smoothers",
+    "compensator": "Compensators",
+    "sink": "Sinks (encode)",
+}
+
+
+class Stage:
+    """Base of every stage. Subclasses set the class attributes and implement their kind's API.
+
+    ``Stage(**props)`` validates the properties against the declaration; their values are in
+    ``self.props``. ``post`` puts stage-specific data or warnings on the pipeline's bus.
+    """
+
+    name: ClassVar[str]
+    kind: ClassVar[str]
+    description: ClassVar[str]
+    properties: ClassVar[tuple[Property, ...]] = ()
+    example: ClassVar[str | None] = None
+
+    def __init__(self, **props: Any):
+        self.props = validate_properties(self.properties, props, self.name, f"stage '{self.name}'")
+        self.bus = None
+
+    def post(self, message) -> None:
+        """Publish a message on the bus the runner attached (dropped when used standalone)."""
+        if self.bus is not None:
+            self.bus.post(message)
+
+    def __repr__(self) -> str:
+        return f"<{self.kind} {self.name} {self.props}>"
+
+
+@dataclass
+class Picture:
+    """A decoded frame's samples as planes, ready for warping without colour conversion.
+
+    ``planes[i]`` is ``(h, w)`` or ``(h, w, channels)``, uint8 or uint16; ``scales[i]`` is the
+    plane's ``(sx, sy)`` size relative to the frame (``(0.5, 0.5)`` for 4:2:0 chroma).
+    """
+
+    planes: list[np.ndarray]
+    scales: list[tuple[float, float]]
+    width: int
+    height: int
+
+
+@dataclass
+class Frame:
+    """One decoded video frame travelling through the pipeline."""
+
+    index: int
+    pts: int | None
+    time_base: Fraction | None
+    picture: Picture
+    native: Any = None  # the source's own frame object (colour tags etc. for the sink)
+
+
+@dataclass
+class Proxy:
+    """The grey, downscaled frame motion is measured on.
+
+    ``image`` is ``(h, w)`` uint8; ``scale`` is full-resolution pixels per proxy pixel.
+    """
+
+    image: np.ndarray
+    scale: float
+    frame_width: int
+    frame_height: int
+    index: int
+
+    def to_frame(self, points: np.ndarray) -> np.ndarray:
+        """Proxy pixel coordinates -> full-resolution, centre-origin coordinates."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        centre = np.array([(self.frame_width - 1) / 2.0, (self.frame_height - 1) / 2.0])
+        return (points + 0.5) * self.scale - 0.5 - centre
+
+
+@dataclass
+class Matches:
+    """Features of frame t matched to frame t-1 (N matches; coordinates as in geometry)."""
+
+    ids: np.ndarray  # (N,) int64, track id of each feature (stable while it is tracked)
+    prev_xy: np.ndarray  # (N, 2)
+    curr_xy: np.ndarray  # (N, 2)
+    prev_angle: np.ndarray  # (N,) radians, feature orientation; NaN when the backend has none
+    curr_angle: np.ndarray  # (N,)
+    trust: np.ndarray  # (N,) float
+    detected: int = 0  # features found in frame t, matched or not
+
+    @classmethod
+    def empty(cls, detected: int = 0) -> "Matches":
+        none = np.empty(0)
+        return cls(np.empty(0, np.int64), np.empty((0, 2)), np.empty((0, 2)), none, none, none,
+                   detected)
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    @property
+    def sift_me(self) -> np.ndarray:
+        """``(N, 3)`` SIFT-ME vectors ``<β, ρ, α>``: orientation change wrapped to (-π, π],
+        translation magnitude and direction."""
+        beta = wrap_angle(self.curr_angle - self.prev_angle)
+        delta = self.curr_xy - self.prev_xy
+        rho = np.hypot(delta[:, 0], delta[:, 1])
+        alpha = np.arctan2(delta[:, 1], delta[:, 0])
+        return np.column_stack([beta, rho, alpha]) if len(self) else np.empty((0, 3))
+
+
+@dataclass
+class Clustering:
+    """Result of a clusterer: the chosen cluster and its representative members."""
+
+    members: np.ndarray  # (N,) bool, representative members of the best cluster (eq. 6)
+    centroid: np.ndarray  # (D,) centroid of the best cluster
+    membership: np.ndarray  # (N, k) membership of each value to each cluster, in [0, 1]
+    best: int
+
+
+@dataclass
+class MotionEstimate:
+    """Frame-to-frame motion (previous -> current) and how far to trust it.
+
+    ``status`` is ``"ok"``, ``"weak"`` (too little evidence: ``transform`` is the safe fallback) or
+    ``"cut"`` (a scene change: trust is reset, the path does not jump).
+    """
+
+    transform: Transform
+    used: np.ndarray  # (N,) bool over the matches: features that carried the estimate
+    status: str = "ok"
+    reason: str = ""
+
+    @property
+    def n_used(self) -> int:
+        return int(np.count_nonzero(self.used))
+
+    @property
+    def reliable(self) -> bool:
+        return self.status == "ok"
+
+    @classmethod
+    def fallback(cls, n: int, status: str, reason: str) -> "MotionEstimate":
+        return cls(RigidTransform(), np.zeros(n, bool), status, reason)
+
+
+# Kind base classes: they carry ``kind`` and document the API; stages subclass exactly one.
+
+
+class Source(Stage):
+    kind = "source"
+
+    def open(self, path):  # -> context manager yielding a reader with .info and iteration
+        raise NotImplementedError
+
+
+class Sink(Stage):
+    kind = "sink"
+
+    def open(self, path, reader):  # -> context manager with write(frame), passthrough(item)
+        raise NotImplementedError
+
+
+class FeatureBackend(Stage):
+    kind = "features"
+
+    def match(self, proxy: Proxy) -> Matches:
+        raise NotImplementedError
+
+    def reward(self, ids: np.ndarray, amount: float) -> None:
+        """Raise the trust of the features with these ids (they carried a global estimate)."""
+
+    def reset(self) -> None:
+        """Forget tracked features and trust (scene cut)."""
+
+
+class Clusterer(Stage):
+    kind = "clusterer"
+    trust_increment: float = 1.0
+
+    def cluster(self, values: np.ndarray, trust: np.ndarray) -> Clustering:
+        raise NotImplementedError
+
+
+class MotionModel(Stage):
+    kind = "motion"
+
+    def estimate(self, matches: Matches, clusterer: Clusterer) -> MotionEstimate:
+        raise NotImplementedError
+
+
+class Smoother(Stage):
+    kind = "smoother"
+    lookahead: int | None = 0
+
+    def push(self, pose: np.ndarray, reliable: bool = True) -> list[np.ndarray]:
+        raise NotImplementedError
+
+    def finish(self) -> list[np.ndarray]:
+        return []
+
+
+class Compensator(Stage):
+    kind = "compensator"
+
+    def compensate(self, picture: Picture, warp: Transform) -> Picture:
+        raise NotImplementedError
+
+
+@dataclass
+class StageInfo:
+    """A registered stage class and the plugin that provides it."""
+
+    cls: type[Stage]
+    plugin: str
+
+    @property
+    def name(self) -> str:
+        return self.cls.name
+
+    @property
+    def kind(self) -> str:
+        return self.cls.kind
+
+    def describe(self) -> dict:
+        return {
+            "name": self.cls.name,
+            "kind": self.cls.kind,
+            "plugin": self.plugin,
+            "description": self.cls.description,
+            "properties": [prop.describe() for prop in self.cls.properties],
+            "example": self.cls.example,
+        }
