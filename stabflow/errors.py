@@ -11,10 +11,14 @@ class ConfigError(StabflowError):
     """A pipeline file or override is wrong; the message starts with its YAML path."""
 
     def __init__(self, path: str, message: str, source: str | None = None):
+        super().__init__(message)
         self.path = path
-        self.source = source
-        where = f"{source}: " if source else ""
-        super().__init__(f"{where}{path}: {message}" if path else f"{where}{message}")
+        self.message = message
+        self.source = source  # the pipeline file, filled in by the loader when known
+
+    def __str__(self) -> str:
+        where = f"{self.source}: " if self.source else ""
+        return f"{where}{self.path}: {self.message}" if self.path else f"{where}{self.message}"
 
 
 class PluginError(StabflowError):

@@ -26,12 +26,10 @@ DISABLE_AUTOLOAD = "STABFLOW_DISABLE_PLUGIN_AUTOLOAD"
 class PluginSet:
     """A plugin manager with its plugins loaded and their stages registered."""
 
-    def __init__(self, extra: list[str] = (), base_dir: Path | None = None, autoload: bool | None = None):
+    def __init__(self, extra=(), base_dir: Path | None = None):
         self.manager = pluggy.PluginManager("stabflow")
         self.manager.add_hookspecs(hookspecs)
-        if autoload is None:
-            autoload = os.environ.get(DISABLE_AUTOLOAD, "") in ("", "0")
-        if autoload:
+        if os.environ.get(DISABLE_AUTOLOAD, "") in ("", "0"):
             self._load_entry_points()
         for spec in extra:
             self.add(spec, base_dir)

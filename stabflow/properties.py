@@ -6,6 +6,7 @@ optional range or set of choices and a line of documentation.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -98,27 +99,25 @@ class Property:
         }
 
 
+class YamlLoader(yaml.SafeLoader):
+    """SafeLoader with YAML 1.2 booleans: only true/false, so ``border: off`` stays a string."""
+
+
+YamlLoader.yaml_implicit_resolvers = {
+    first: [(tag, regexp) for tag, regexp in resolvers if tag != "tag:yaml.org,2002:bool"]
+    for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
+}
+YamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
+)
+
+
 def parse_cli_value(text: str) -> Any:
-    """Parse a ``--set key=value`` value the way YAML would (``1`` is an int, ``off`` a string)."""
+    """Parse a ``--set key=value`` value as YAML would (``1`` is an int, ``[a, b]`` a list)."""
     try:
-        return yaml.load(text, Loader=_CoreLoader)
+        return yaml.load(text, Loader=YamlLoader)
     except yaml.YAMLError:
         return text
-
-
-class _CoreLoader(yaml.SafeLoader):
-    """YAML 1.2-ish booleans: only true/false, so ``mode: off`` stays a string."""
-
-
-_CoreLoader.yaml_implicit_resolvers = {
-    key: [(tag, regexp) for tag, regexp in resolvers if tag != "tag:yaml.org,2002:bool"]
-    for key, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.copy().items()
-}
-_CoreLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:bool",
-    __import__("re").compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
-    list("tTfF"),
-)
 
 
 def _describe(value: Any) -> str:

@@ -91,13 +91,17 @@ class Picture:
     """A decoded frame's samples as planes, ready for warping without colour conversion.
 
     ``planes[i]`` is ``(h, w)`` or ``(h, w, channels)``, uint8 or uint16; ``scales[i]`` is the
-    plane's ``(sx, sy)`` size relative to the frame (``(0.5, 0.5)`` for 4:2:0 chroma).
+    plane's ``(sx, sy)`` size relative to the frame (``(0.5, 0.5)`` for 4:2:0 chroma);
+    ``black[i]`` is the sample value of black in that plane (16/128 for limited-range YUV).
+    ``planes[0]`` is always luma (or grey); ``depth`` is the bits per sample.
     """
 
     planes: list[np.ndarray]
     scales: list[tuple[float, float]]
     width: int
     height: int
+    black: list[float]
+    depth: int = 8
 
 
 @dataclass

@@ -1,0 +1,395 @@
+"""PyAV source and sink: decode anything FFmpeg reads, encode with the user's settings, and
+carry every other stream and all timing through untouched.
+
+Following PyAV's own examples: ``av.open`` as a context, ``thread_type = "AUTO"``, packets of
+non-video streams remuxed as they are, pts and time base handed to the encoder, encoder flushed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+
+from stabflow import Frame, Picture, Property, Sink, Source, hookimpl
+from stabflow.bus import Warning as BusWarning
+from stabflow.errors import MediaError
+
+# Planar formats warped as they are; anything else is converted to the entry it maps to.
+_PLANAR = {"yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "gray",
+           "yuv420p10le", "yuv422p10le", "yuv444p10le", "yuv420p12le", "yuv422p12le",
+           "yuv444p12le", "gray10le", "gray12le", "gray16le", "yuv444p16le"}
+
+
+def _working_format(fmt: av.VideoFormat) -> str:
+    if fmt.name in _PLANAR:
+        return fmt.name
+    depth = max(component.bits for component in fmt.components)
+    if len(fmt.components) <= 2:  # grey, grey + alpha
+        return "gray" if depth <= 8 else "gray16le"
+    return "yuv444p" if depth <= 8 else "yuv444p16le"
+
+
+def _depth(fmt_name: str) -> int:
+    return max(c.bits for c in av.VideoFormat(fmt_name).components)
+
+
+@dataclass
+class VideoInfo:
+    """What the runner and sink need to know about the input's video stream."""
+
+    path: Path
+    width: int
+    height: int
+    pix_fmt: str
+    frame_rate: Fraction | None
+    time_base: Fraction
+    frames: int | None  # from the container when it says, else estimated from the duration
+    duration: float | None
+    rotation: int  # display rotation (degrees counter-clockwise) to carry to the output
+
+
+class AvReader:
+    """An open input. Iterating yields :class:`Frame` s and, unless ``video_only``, the packets of
+    the other streams, in demux order. Stops with a bus warning at undecodable data."""
+
+    def __init__(self, path: Path, video_only: bool, threads: int, post):
+        self._post = post
+        self.path = path
+        try:
+            self.container = av.open(str(path))
+        except av.error.FFmpegError as error:
+            raise MediaError(f"{path}: not a media file FFmpeg can read ({_reason(error)})") from None
+        if not self.container.streams.video:
+            self.container.close()
+            kinds = sorted({s.type for s in self.container.streams}) or ["no streams"]
+            raise MediaError(f"{path}: has no video stream (found: {', '.join(kinds)})")
+        self.video = self.container.streams.video[0]
+        self.video.thread_type = "AUTO"
+        self.video.codec_context.thread_count = threads
+        self.others = [] if video_only else [
+            s for s in self.container.streams if s.index != self.video.index
+            and s.type in ("audio", "subtitle")]
+        self.info = self._describe()
+        self.frames_read = 0
+        # Decode up to the first picture now: it carries the display rotation the sink needs
+        # before writing its header, and a file with no decodable picture fails before any output.
+        self._items = self._demux()
+        self._primed = []
+        for item in self._items:
+            self._primed.append(item)
+            if isinstance(item, Frame):
+                self.info.rotation = int(item.native.rotation or 0)
+                break
+        else:
+            self.container.close()
+            raise MediaError(f"{path}: no video frame could be decoded")
+
+    def _describe(self) -> VideoInfo:
+        stream, ctx = self.video, self.video.codec_context
+        if not ctx.width or not ctx.height or ctx.format is None:
+            raise MediaError(f"{self.path}: video stream has no decodable picture")
+        rate = stream.average_rate or stream.guessed_rate
+        duration = None
+        if stream.duration is not None and stream.time_base:
+            duration = float(stream.duration * stream.time_base)
+        elif self.container.duration:
+            duration = self.container.duration / av.time_base
+        frames = stream.frames or (round(duration * rate) if duration and rate else None)
+        return VideoInfo(self.path, ctx.width, ctx.height, ctx.format.name,
+                         Fraction(rate) if rate else None, stream.time_base, frames or None,
+                         duration, rotation=0)
+
+    def __iter__(self):
+        yield from self._primed
+        self._primed = []
+        yield from self._items
+
+    def _demux(self):
+        streams = [self.video, *self.others]
+        try:
+            for packet in self.container.demux(*streams):
+                if packet.stream.index != self.video.index:
+                    if packet.size:
+                        yield packet
+                    continue
+                for native in packet.decode():
+                    yield self._frame(native)
+        except av.error.FFmpegError as error:
+            self._post(BusWarning("source", f"{self.path}: stopped reading after frame "
+                                  f"{self.frames_read}: {_reason(error)}", self.frames_read))
+
+    def _frame(self, native: av.VideoFrame) -> Frame:
+        working = _working_format(native.format)
+        if working != native.format.name:
+            native = native.reformat(format=working)
+        depth = _depth(working)
+        dtype = np.uint8 if depth <= 8 else np.dtype("<u2")
+        planes, scales = [], []
+        for plane in native.planes:
+            row = plane.line_size // np.dtype(dtype).itemsize
+            array = np.frombuffer(plane, dtype=dtype).reshape(plane.height, row)[:, : plane.width]
+            planes.append(array)
+            scales.append((plane.width / native.width, plane.height / native.height))
+        full_range = working.startswith("yuvj") or working.startswith("gray") or \
+            native.color_range == 2
+        luma_black = 0 if full_range else 16 << (depth - 8)
+        black = [luma_black] + [128 << (depth - 8)] * (len(planes) - 1)
+        frame = Frame(self.frames_read, native.pts, native.time_base,
+                      Picture(planes, scales, native.width, native.height, black, depth), native)
+        self.frames_read += 1
+        return frame
+
+    def close(self) -> None:
+        self.container.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class AvSource(Source):
+    name = "av"
+    description = "Decodes any file FFmpeg reads (mp4, mkv, avi, mov; h264, hevc, vp9, ...) with PyAV."
+    properties = (
+        Property("threads", int, 0, "decoder threads (0: as many as FFmpeg chooses)", minimum=0),
+    )
+    example = "stages:\n  source: {name: av, threads: 0}"
+
+    def open(self, path: Path, video_only: bool = False) -> AvReader:
+        return AvReader(Path(path), video_only, self.props["threads"], self.post)
+
+
+class AvWriter:
+    """An open output: one encoded video stream plus the input's other streams."""
+
+    def __init__(self, path: Path, reader: AvReader, props: dict, post):
+        self._post = post
+        self.props = props
+        self.reader = reader
+        info = reader.info
+        try:
+            self.container = av.open(str(path), "w", format=props["container"])
+        except (av.error.FFmpegError, ValueError) as error:
+            raise MediaError(f"{path}: cannot create output ({_reason(error)})") from None
+        try:
+            self.container.metadata.update(reader.container.metadata)
+            self.video = self._add_video(info)
+            self._streams = {s.index: self._add_other(s) for s in reader.others}
+        except Exception:
+            self.container.close()
+            raise
+
+    def _add_video(self, info: VideoInfo):
+        props = self.props
+        codec_name = props["codec"]
+        try:
+            codec = av.codec.Codec(codec_name, "w")
+        except av.error.FFmpegError:
+            raise MediaError(f"stages.sink.codec: no encoder '{codec_name}' in this FFmpeg") from None
+        if codec.type != "video":
+            raise MediaError(f"stages.sink.codec: '{codec_name}' is not a video encoder")
+        stream = self.container.add_stream(codec_name, rate=info.frame_rate or Fraction(25))
+        stream.width, stream.height = info.width, info.height
+        stream.pix_fmt = props["pix_fmt"] or _best_pix_fmt(info.pix_fmt, codec)
+        if props["pix_fmt"] and props["pix_fmt"] not in {f.name for f in codec.video_formats or ()}:
+            supported = ", ".join(f.name for f in codec.video_formats or ())
+            raise MediaError(f"stages.sink.pix_fmt: '{codec_name}' cannot encode "
+                             f"'{props['pix_fmt']}' (it can: {supported})")
+        stream.time_base = info.time_base
+        stream.codec_context.time_base = info.time_base
+        options = _encoder_options(stream.codec_context, props)
+        stream.options = options
+        if props["bitrate"]:
+            stream.bit_rate = _parse_bitrate(props["bitrate"])
+        if info.rotation:
+            stream.set_display_rotation(info.rotation)
+        return stream
+
+    def _add_other(self, source_stream):
+        name = source_stream.codec_context.name
+        if name in self.container.supported_codecs:
+            stream = self.container.add_stream_from_template(source_stream)
+            stream.metadata.update(source_stream.metadata)
+            return _Copy(stream)
+        if source_stream.type == "audio":
+            audio = self.props["audio_codec"]
+            self._post(BusWarning("sink", f"audio stream #{source_stream.index} ({name}) cannot "
+                                  f"be stored in {self.container.format.name}: transcoding to "
+                                  f"{audio}"))
+            return _AudioTranscode(self.container, source_stream, audio)
+        self._post(BusWarning("sink", f"{source_stream.type} stream #{source_stream.index} "
+                              f"({name}) cannot be stored in {self.container.format.name}: "
+                              "dropped"))
+        return None
+
+    def write(self, frame: Frame) -> None:
+        native = _to_native(frame)
+        if native.format.name != self.video.pix_fmt:
+            native = native.reformat(format=self.video.pix_fmt)
+        for packet in self.video.encode(native):
+            self.container.mux(packet)
+
+    def passthrough(self, packet) -> None:
+        handler = self._streams.get(packet.stream.index)
+        if handler is not None:
+            handler.write(packet)
+
+    def close(self, complete: bool) -> None:
+        try:
+            if complete:
+                for packet in self.video.encode(None):
+                    self.container.mux(packet)
+                for handler in self._streams.values():
+                    if handler is not None:
+                        handler.flush()
+        finally:
+            self.container.close()
+
+    @property
+    def info(self) -> dict:
+        return {"codec": self.video.codec_context.name, "pix_fmt": self.video.pix_fmt,
+                "format": self.container.format.name}
+
+
+class _Copy:
+    def __init__(self, stream):
+        self.stream = stream
+
+    def write(self, packet) -> None:
+        packet.stream = self.stream
+        self.stream.container.mux(packet)
+
+    def flush(self) -> None:
+        pass
+
+
+class _AudioTranscode:
+    def __init__(self, container, source_stream, codec):
+        ctx = source_stream.codec_context
+        self.container = container
+        self.stream = container.add_stream(codec, rate=ctx.sample_rate)
+        self.stream.layout = ctx.layout
+        formats = av.codec.Codec(codec, "w").audio_formats
+        self.resampler = av.AudioResampler(format=formats[0].name if formats else "fltp",
+                                           layout=ctx.layout, rate=ctx.sample_rate)
+
+    def write(self, packet) -> None:
+        for frame in packet.decode():
+            for resampled in self.resampler.resample(frame):
+                self._encode(resampled)
+
+    def flush(self) -> None:
+        for resampled in self.resampler.resample(None):
+            self._encode(resampled)
+        self._encode(None)
+
+    def _encode(self, frame) -> None:
+        for packet in self.stream.encode(frame):
+            self.container.mux(packet)
+
+
+class AvSink(Sink):
+    name = "av"
+    description = ("Encodes with PyAV (libx264 by default) and remuxes every other stream "
+                   "untouched; output pts equal input pts.")
+    properties = (
+        Property("container", str, None, "container format (mp4, matroska, mov, ...); "
+                 "null: from the output file's extension", nullable=True),
+        Property("codec", str, "libx264", "video encoder"),
+        Property("crf", int, None, "constant rate factor; null: 18 where the encoder has one",
+                 minimum=0, maximum=63, nullable=True),
+        Property("preset", str, None, "encoder preset (x264/x265: ultrafast ... veryslow); "
+                 "null: medium where the encoder has presets", nullable=True),
+        Property("bitrate", str, None, "target bitrate such as 4M or 800k (instead of crf)",
+                 nullable=True),
+        Property("pix_fmt", str, None, "output pixel format; null: the source's, or the "
+                 "nearest the encoder supports", nullable=True),
+        Property("options", dict, {}, "raw encoder options passed to FFmpeg, e.g. {tune: film}"),
+        Property("audio_codec", str, "aac", "encoder for audio the container cannot hold as is"),
+    )
+    example = ("stages:\n  sink: {name: av, codec: libx264, crf: 18, preset: medium,\n"
+               "         options: {tune: film}}")
+
+    def open(self, path: Path, reader: AvReader) -> AvWriter:
+        return AvWriter(Path(path), reader, self.props, self.post)
+
+
+def _to_native(frame: Frame) -> av.VideoFrame:
+    """A new av.VideoFrame holding the picture, with the input's timing and colour tags."""
+    picture, source = frame.picture, frame.native
+    fmt = source.format.name if source is not None else "yuv420p"
+    fmt = _working_format(av.VideoFormat(fmt))
+    native = av.VideoFrame(picture.width, picture.height, fmt)
+    for plane, array in zip(native.planes, picture.planes):
+        row = plane.line_size // array.dtype.itemsize
+        target = np.frombuffer(plane, dtype=array.dtype).reshape(plane.height, row)
+        target[:, : plane.width] = array
+    native.pts = frame.pts
+    native.time_base = frame.time_base
+    if source is not None:
+        for tag in ("color_range", "colorspace", "color_primaries", "color_trc"):
+            try:
+                setattr(native, tag, getattr(source, tag))
+            except (AttributeError, ValueError):
+                pass
+    return native
+
+
+def _best_pix_fmt(source: str, codec: av.Codec) -> str:
+    """The source's format if the encoder takes it, else one of equal depth and subsampling."""
+    supported = [f.name for f in codec.video_formats or ()]
+    if not supported or source in supported:
+        return source
+    fmt = av.VideoFormat(source)
+    depth = max(c.bits for c in fmt.components)
+    for candidate in supported:
+        cand = av.VideoFormat(candidate)
+        if max(c.bits for c in cand.components) == depth and not cand.is_rgb and \
+                len(cand.components) == len(fmt.components):
+            return candidate
+    return "yuv420p" if "yuv420p" in supported else supported[0]
+
+
+def _encoder_options(ctx, props: dict) -> dict:
+    names = {o.name for o in ctx.supported_options.private} | \
+        {o.name for o in ctx.supported_options.generic}
+    options = {}
+    for key, automatic in (("crf", "18"), ("preset", "medium")):
+        value = props[key]
+        if value is not None:
+            if key not in names:
+                raise MediaError(f"stages.sink.{key}: encoder '{ctx.name}' has no {key} option")
+            options[key] = str(value)
+        elif key in names and not (key == "crf" and props["bitrate"]):
+            options[key] = automatic
+    for key, value in props["options"].items():
+        if key not in names:
+            raise MediaError(f"stages.sink.options.{key}: encoder '{ctx.name}' has no such option")
+        options[key] = str(value)
+    return options
+
+
+def _parse_bitrate(text: str) -> int:
+    units = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}
+    try:
+        scale = units.get(text[-1].lower(), 1)
+        return int(float(text[:-1] if text[-1].lower() in units else text) * scale)
+    except (ValueError, IndexError):
+        raise MediaError(f"stages.sink.bitrate: expected a number such as 4M or 800k, "
+                         f"got '{text}'") from None
+
+
+def _reason(error: Exception) -> str:
+    return getattr(error, "strerror", None) or str(error)
+
+
+@hookimpl
+def stabflow_register_stages(registry):
+    registry.register(AvSource)
+    registry.register(AvSink)

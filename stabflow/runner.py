@@ -1,0 +1,414 @@
+"""The pipeline runner: decode -> analyse -> smooth -> compensate -> encode, streaming.
+
+Decode and encode run in their own threads behind bounded queues, so both cores work and memory
+is bounded by the queues and the smoother's lookahead, never by the video's length. A smoother
+with ``lookahead = None`` needs the whole camera path: the runner then analyses the clip in a
+first pass, keeping only the path (three floats a frame), and renders in a second pass.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import tempfile
+import threading
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from . import bus as messages
+from .config import PipelineConfig, build_config, load_pipeline
+from .errors import MediaError, StabflowError, StageError
+from .geometry import RigidTransform
+from .stage import Frame, Picture, Proxy, Stage
+
+_END = object()
+
+
+@dataclass
+class PipelineInfo:
+    """Handed to ``stabflow_pipeline_start``/``finish``: which stages run on what."""
+
+    input: Path
+    output: Path
+    stages: dict[str, str]  # kind -> stage name
+    two_pass: bool
+
+
+@dataclass
+class RunSummary:
+    input: str
+    output: str
+    frames: int
+    seconds: float
+    fps: float
+    analysis_fps: float
+    weak_frames: int
+    cuts: int
+    warnings: list[str] = field(default_factory=list)
+    path: np.ndarray | None = field(default=None, repr=False)  # (N, 3) accumulated (x, y, θ)
+    desired: np.ndarray | None = field(default=None, repr=False)  # (N, 3) smoothed path
+
+    def as_dict(self) -> dict:
+        data = asdict(self)
+        data.pop("path"), data.pop("desired")
+        return data
+
+    def line(self) -> str:
+        flagged = f", {self.weak_frames} weak" if self.weak_frames else ""
+        cuts = f", {self.cuts} cuts" if self.cuts else ""
+        return (f"{self.frames} frames in {self.seconds:.1f} s ({self.fps:.1f} fps{flagged}{cuts}"
+                f"{', %d warnings' % len(self.warnings) if self.warnings else ''}) -> {self.output}")
+
+
+class Pipeline:
+    """A validated pipeline, ready to run on any number of inputs."""
+
+    def __init__(self, config: PipelineConfig):
+        self.config = config
+
+    @classmethod
+    def from_yaml(cls, path=None, overrides=(), plugins=()) -> "Pipeline":
+        """Load a pipeline file (``None``: the default pipeline) with ``key=value`` overrides."""
+        return cls(load_pipeline(path, overrides, plugins))
+
+    @classmethod
+    def from_dict(cls, raw: dict, plugins=()) -> "Pipeline":
+        return cls(build_config(raw, source=None, extra_plugins=plugins))
+
+    def build(self, kind: str) -> Stage:
+        """A fresh instance of the pipeline's stage of ``kind``, usable on its own."""
+        return self.config.stages[kind].build()
+
+    def run(self, input=None, output=None, *, overwrite: bool = False,
+            bus: messages.Bus | None = None, **overrides) -> RunSummary:
+        """Stabilize ``input`` into ``output``. ``overrides`` are YAML paths, e.g.
+        ``run(a, b, **{"smoother.q_x": 0.1})``."""
+        config = self.config.with_overrides(overrides) if overrides else self.config
+        source = Path(input) if input is not None else config.input
+        target = Path(output) if output is not None else config.output
+        if source is None:
+            raise StabflowError("no input: give -i/--input or 'input:' in the pipeline")
+        if target is None:
+            raise StabflowError("no output: give -o/--output or 'output:' in the pipeline")
+        check_paths(source, target, overwrite)
+        return _Run(config, source, target, bus or messages.Bus()).execute()
+
+
+def check_paths(source: Path, target: Path, overwrite: bool) -> None:
+    """Refuse, before anything is opened, every input/output combination that would lose data."""
+    if not source.exists():
+        raise MediaError(f"{source}: no such file")
+    if source.is_dir():
+        raise MediaError(f"{source}: is a directory, not a video file")
+    if source.stat().st_size == 0:
+        raise MediaError(f"{source}: is empty")
+    if target.exists() and target.resolve() == source.resolve():
+        raise MediaError(f"{target}: output is the input; choose another output path")
+    if target.is_dir():
+        raise MediaError(f"{target}: output is a directory; give a file name")
+    if target.exists() and not overwrite:
+        raise MediaError(f"{target}: already exists (use --overwrite to replace it)")
+    if not target.parent.exists():
+        raise MediaError(f"{target.parent}: output directory does not exist")
+
+
+class _Run:
+    def __init__(self, config: PipelineConfig, source: Path, target: Path, bus: messages.Bus):
+        self.config = config
+        self.source_path, self.target = source, target
+        self.bus = bus
+        self.stages = {kind: stage.build() for kind, stage in config.stages.items()}
+        for stage in self.stages.values():
+            stage.bus = bus
+        self.plugin_of = {kind: stage.info.plugin for kind, stage in config.stages.items()}
+        self.warnings: list[str] = []
+        bus.subscribe(lambda m: self.warnings.append(m.text), messages.Warning)
+        self.weak = self.cuts = 0
+
+    # -- the two shapes of a run ------------------------------------------------------------
+
+    def execute(self) -> RunSummary:
+        smoother = self.stages["smoother"]
+        two_pass = smoother.lookahead is None
+        info = PipelineInfo(self.source_path, self.target,
+                            {k: s.name for k, s in self.stages.items()}, two_pass)
+        self.config.plugins.notify("stabflow_pipeline_start", info=info)
+        started = time.perf_counter()
+        temporary = _temporary_path(self.target)
+        try:
+            if two_pass:
+                path, desired, analysis_seconds = self._analyse_only()
+                frames = self._render(temporary, path, desired)
+            else:
+                path, desired, frames, analysis_seconds = self._single_pass(temporary)
+            os.replace(temporary, self.target)
+        except BaseException:
+            temporary.unlink(missing_ok=True)
+            raise
+        seconds = time.perf_counter() - started
+        self.bus.post(messages.EndOfStream("runner", frames))
+        summary = RunSummary(str(self.source_path), str(self.target), frames, seconds,
+                             frames / seconds if seconds else 0.0,
+                             len(path) / analysis_seconds if analysis_seconds else 0.0,
+                             self.weak, self.cuts, list(self.warnings), path, desired)
+        self.config.plugins.notify("stabflow_pipeline_finish", info=info, summary=summary)
+        return summary
+
+    def _single_pass(self, temporary: Path):
+        source, smoother = self.stages["source"], self.stages["smoother"]
+        analysis_seconds = 0.0
+        path, desired = [], []
+        pending: deque[tuple[Frame, np.ndarray]] = deque()
+        with source.open(self.source_path) as reader:
+            with _Encoder(self, reader, temporary) as encoder:
+                total = reader.info.frames
+                progress = _Progress(self.bus, total, "render")
+                for item in _Decoder(reader, self.config.analysis["queue"]):
+                    if not isinstance(item, Frame):
+                        encoder.put(item)
+                        continue
+                    tick = time.perf_counter()
+                    pose = self._analyse(item)
+                    path.append(pose.vector)
+                    released = self._call("smoother", smoother.push, item.index, pose.vector,
+                                          self._reliable)
+                    analysis_seconds += time.perf_counter() - tick
+                    pending.append((item, pose))
+                    for wanted in released:
+                        frame, pose_then = pending.popleft()
+                        desired.append(wanted)
+                        encoder.put(self._compensate(frame, pose_then, wanted))
+                        progress.step()
+                for wanted in self._call("smoother", smoother.finish, len(path)):
+                    frame, pose_then = pending.popleft()
+                    desired.append(wanted)
+                    encoder.put(self._compensate(frame, pose_then, wanted))
+                    progress.step()
+                if pending:
+                    raise StageError(self._who("smoother") + f": released {len(desired)} poses "
+                                     f"for {len(path)} frames")
+        return np.array(path), np.array(desired), len(desired), analysis_seconds
+
+    def _analyse_only(self):
+        source, smoother = self.stages["source"], self.stages["smoother"]
+        started = time.perf_counter()
+        path = []
+        with source.open(self.source_path, video_only=True) as reader:
+            progress = _Progress(self.bus, reader.info.frames, "analyse")
+            for item in _Decoder(reader, self.config.analysis["queue"]):
+                pose = self._analyse(item)
+                path.append(pose.vector)
+                self._call("smoother", smoother.push, item.index, pose.vector, self._reliable)
+                progress.step()
+        desired = self._call("smoother", smoother.finish, len(path))
+        if len(desired) != len(path):
+            raise StageError(self._who("smoother") + f": returned {len(desired)} poses for "
+                             f"{len(path)} frames")
+        return np.array(path), np.array(desired), time.perf_counter() - started
+
+    def _render(self, temporary: Path, path: np.ndarray, desired: np.ndarray) -> int:
+        source = self.stages["source"]
+        written = 0
+        with source.open(self.source_path) as reader:
+            with _Encoder(self, reader, temporary) as encoder:
+                progress = _Progress(self.bus, len(path), "render")
+                for item in _Decoder(reader, self.config.analysis["queue"]):
+                    if not isinstance(item, Frame):
+                        encoder.put(item)
+                        continue
+                    if item.index >= len(path):
+                        break
+                    pose = RigidTransform.from_vector(path[item.index])
+                    encoder.put(self._compensate(item, pose, desired[item.index]))
+                    written += 1
+                    progress.step()
+        return written
+
+    # -- per-frame work ----------------------------------------------------------------------
+
+    def _analyse(self, frame: Frame) -> RigidTransform:
+        """Measure frame-to-frame motion and return the accumulated camera pose of ``frame``."""
+        features, motion, clusterer = (self.stages[k] for k in ("features", "motion", "clusterer"))
+        proxy = make_proxy(frame.picture, self.config.analysis["width"], frame.index)
+        matches = self._call("features", features.match, frame.index, proxy)
+        if frame.index == 0:
+            self._pose = RigidTransform()
+            self._reliable = True
+            return self._pose
+        estimate = self._call("motion", motion.estimate, frame.index, matches, clusterer)
+        self._reliable = estimate.reliable
+        if estimate.status == "cut":
+            self.cuts += 1
+            self._call("features", features.reset, frame.index)
+        elif not estimate.reliable:
+            self.weak += 1
+        if estimate.status != "ok":
+            self.bus.post(messages.Warning("motion", f"frame {frame.index}: {estimate.status} "
+                                           f"estimate ({estimate.reason})", frame.index))
+        if estimate.n_used:
+            self._call("features", features.reward, frame.index, matches.ids[estimate.used],
+                       clusterer.trust_increment)
+        self._pose = RigidTransform.from_params(estimate.transform.params @ self._pose.params)
+        self.bus.post(messages.StageData("motion", frame.index, {
+            "status": estimate.status, "matches": len(matches), "used": estimate.n_used,
+            "pose": self._pose.vector.tolist()}))
+        return self._pose
+
+    def _compensate(self, frame: Frame, pose: RigidTransform, wanted: np.ndarray) -> Frame:
+        warp = pose @ RigidTransform.from_vector(wanted).inverse
+        picture = self._call("compensator", self.stages["compensator"].compensate, frame.index,
+                             frame.picture, warp)
+        return Frame(frame.index, frame.pts, frame.time_base, picture, frame.native)
+
+    def _call(self, kind: str, method, index: int, *args):
+        try:
+            return method(*args)
+        except StabflowError:
+            raise
+        except Exception as error:
+            raise StageError(f"{self._who(kind)} failed at frame {index}: "
+                             f"{type(error).__name__}: {error}") from error
+
+    def _who(self, kind: str) -> str:
+        return f"{kind} stage '{self.stages[kind].name}' (plugin '{self.plugin_of[kind]}')"
+
+
+def make_proxy(picture: Picture, width: int, index: int) -> Proxy:
+    """The grey 8-bit analysis frame: the luma plane, downscaled (never up) to ``width``."""
+    luma = picture.planes[0]
+    if luma.ndim == 3:
+        luma = luma[:, :, 0]
+    if picture.depth > 8:
+        luma = (luma >> (picture.depth - 8)).astype(np.uint8)
+    proxy_width = min(width, picture.width)
+    if proxy_width != picture.width:
+        height = max(1, round(picture.height * proxy_width / picture.width))
+        luma = cv2.resize(luma, (proxy_width, height), interpolation=cv2.INTER_AREA)
+    else:
+        luma = np.ascontiguousarray(luma)
+    return Proxy(luma, picture.width / proxy_width, picture.width, picture.height, index)
+
+
+def _temporary_path(target: Path) -> Path:
+    """A hidden file beside the target, ending like it so the muxer is chosen the same way."""
+    handle, name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".partial{target.suffix}",
+                                    dir=target.parent)
+    os.close(handle)
+    return Path(name)
+
+
+class _Progress:
+    def __init__(self, bus: messages.Bus, total: int | None, phase: str):
+        self.bus, self.total, self.phase = bus, total, phase
+        self.count = 0
+        self.started = time.perf_counter()
+
+    def step(self) -> None:
+        self.count += 1
+        elapsed = time.perf_counter() - self.started
+        self.bus.post(messages.Progress("runner", self.count, self.total,
+                                        self.count / elapsed if elapsed else 0.0, self.phase))
+
+
+class _Decoder:
+    """Iterates a reader on a thread of its own, a bounded queue ahead of the consumer."""
+
+    def __init__(self, reader, size: int):
+        self.queue: queue.Queue = queue.Queue(maxsize=size)
+        self.stop = threading.Event()
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._work, args=(reader,), daemon=True,
+                                       name="stabflow-decode")
+        self.thread.start()
+
+    def _work(self, reader) -> None:
+        try:
+            for item in reader:
+                while not self.stop.is_set():
+                    try:
+                        self.queue.put(item, timeout=0.1)
+                        break
+                    except queue.Full:
+                        continue
+                if self.stop.is_set():
+                    return
+        except BaseException as error:  # handed to the consumer thread
+            self.error = error
+        finally:
+            self.queue.put(_END) if not self.stop.is_set() else None
+
+    def __iter__(self):
+        try:
+            while True:
+                item = self.queue.get()
+                if item is _END:
+                    break
+                yield item
+            if self.error is not None:
+                raise self.error
+        finally:
+            self.stop.set()
+            self.thread.join()
+
+
+class _Encoder:
+    """Feeds the sink on a thread of its own behind a bounded queue."""
+
+    def __init__(self, run: _Run, reader, temporary: Path):
+        self.writer = run.stages["sink"].open(temporary, reader)
+        self.run = run
+        self.queue: queue.Queue = queue.Queue(maxsize=run.config.analysis["queue"])
+        self.error: BaseException | None = None
+        self.thread = threading.Thread(target=self._work, daemon=True, name="stabflow-encode")
+        self.thread.start()
+
+    def put(self, item) -> None:
+        while True:
+            if self.error is not None:
+                raise self.error
+            try:
+                self.queue.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def _work(self) -> None:
+        try:
+            while (item := self.queue.get()) is not _END:
+                if self.error is None:
+                    if isinstance(item, Frame):
+                        self.writer.write(item)
+                    else:
+                        self.writer.passthrough(item)
+        except BaseException as error:
+            self.error = _as_sink_error(self.run, error)
+            while self.queue.get() is not _END:
+                pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, value, traceback):
+        self.queue.put(_END)
+        self.thread.join()
+        complete = kind is None and self.error is None
+        try:
+            self.writer.close(complete)
+        except Exception as error:
+            if complete:
+                raise _as_sink_error(self.run, error) from error
+        if kind is None and self.error is not None:
+            raise self.error
+        return False
+
+
+def _as_sink_error(run: _Run, error: BaseException) -> BaseException:
+    if isinstance(error, (StabflowError, KeyboardInterrupt)):
+        return error
+    return MediaError(f"{run._who('sink')} failed writing {run.target}: "
+                      f"{type(error).__name__}: {error}")

@@ -1,0 +1,180 @@
+"""Synthetic shaky clips with ground truth, for tests, ``make demo`` and the benchmark.
+
+A static textured background is filmed by a camera whose accumulated pose follows an optional
+linear pan plus random shake in translation and roll; optional textured objects move across the
+frame on their own. Poses use the runner's meaning exactly: ``poses[t]`` is the transform mapping
+a point of frame 0 to where it is seen in frame t (``path[t] = motion_t @ path[t-1]``,
+``path[0]`` = identity), in the centre-origin convention of :mod:`stabflow.geometry`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterator
+
+import cv2
+import numpy as np
+
+from .geometry import RigidTransform, Transform, wrap_angle
+from .stage import Proxy
+
+
+@dataclass
+class MovingObject:
+    """A textured rectangle or disc sliding across the frame in frame coordinates."""
+
+    texture: np.ndarray  # (h, w, 3) uint8
+    mask: np.ndarray  # (h, w) uint8, 255 inside the object
+    start: np.ndarray  # (2,) centre-origin position of the object's centre in frame 0
+    velocity: np.ndarray  # (2,) px per frame
+
+
+@dataclass
+class SyntheticClip:
+    """A generated clip: ``poses`` (N, 3) true accumulated ``(x, y, θ)``, ``motions`` the true
+    frame-to-frame transforms (``motions[0]`` is the identity)."""
+
+    width: int
+    height: int
+    fps: float
+    poses: np.ndarray
+    motions: list[RigidTransform]
+    background: np.ndarray = field(repr=False)
+    objects: list[MovingObject] = field(default_factory=list, repr=False)
+    intended: np.ndarray = field(default=None, repr=False)  # (N, 3) the pan without the shake
+
+    def __len__(self) -> int:
+        return len(self.poses)
+
+    def frame(self, index: int) -> np.ndarray:
+        """Frame ``index`` as (H, W, 3) BGR uint8."""
+        pose = RigidTransform.from_vector(self.poses[index])
+        # Output pixel p shows the background at pose⁻¹(p); the background's centre is frame 0's.
+        to_frame0 = pose.inverse.to_pixels(self.width, self.height)
+        bh, bw = self.background.shape[:2]
+        to_frame0[:, 2] += [(bw - self.width) / 2.0, (bh - self.height) / 2.0]
+        image = cv2.warpAffine(self.background, to_frame0, (self.width, self.height),
+                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                               borderMode=cv2.BORDER_REFLECT)
+        for obj in self.objects:
+            self._paste(image, obj, obj.start + obj.velocity * index)
+        return image
+
+    def frames(self) -> Iterator[np.ndarray]:
+        for index in range(len(self)):
+            yield self.frame(index)
+
+    def object_mask(self, index: int) -> np.ndarray:
+        """(H, W) bool, True where a moving object covers frame ``index``."""
+        covered = np.zeros((self.height, self.width, 3), np.uint8)
+        for obj in self.objects:
+            solid = MovingObject(np.full_like(obj.texture, 255), obj.mask, obj.start, obj.velocity)
+            self._paste(covered, solid, obj.start + obj.velocity * index)
+        return covered[:, :, 0] > 127
+
+    def _paste(self, image: np.ndarray, obj: MovingObject, centre: np.ndarray) -> None:
+        h, w = obj.mask.shape
+        shift = np.array([[1.0, 0, centre[0] + (self.width - 1) / 2.0 - (w - 1) / 2.0],
+                          [0, 1.0, centre[1] + (self.height - 1) / 2.0 - (h - 1) / 2.0]])
+        size = (self.width, self.height)
+        texture = cv2.warpAffine(obj.texture, shift, size, flags=cv2.INTER_LINEAR)
+        alpha = cv2.warpAffine(obj.mask, shift, size, flags=cv2.INTER_LINEAR)[:, :, None] / 255.0
+        image[:] = (image * (1 - alpha) + texture * alpha + 0.5).astype(np.uint8)
+
+
+def make_clip(width: int = 160, height: int = 120, n_frames: int = 60, shake_px: float = 4.0,
+              shake_deg: float = 1.0, pan_px_per_frame: tuple[float, float] = (0.0, 0.0),
+              objects: int = 0, object_area: float = 0.2, seed: int = 0,
+              fps: float = 30) -> SyntheticClip:
+    """A shaky clip: shake is i.i.d. Gaussian around the pan (std ``shake_px`` per axis and
+    ``shake_deg``), relative to frame 0; ``objects`` discs/rectangles together cover
+    ``object_area`` of the frame and cross it during the clip."""
+    rng = np.random.default_rng(seed)
+    steps = np.arange(n_frames)[:, None]
+    intended = np.zeros((n_frames, 3))
+    intended[:, :2] = steps * np.asarray(pan_px_per_frame, dtype=np.float64)
+    shake = rng.normal(size=(n_frames, 3)) * [shake_px, shake_px, np.radians(shake_deg)]
+    shake -= shake[0]
+    poses = intended + shake
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    transforms = [RigidTransform.from_vector(p) for p in poses]
+    motions = [RigidTransform()] + [transforms[t] @ transforms[t - 1].inverse
+                                    for t in range(1, n_frames)]
+
+    # The background must cover every frame corner seen through pose⁻¹.
+    corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * [width / 2.0, height / 2.0]
+    seen = np.concatenate([t.inverse(corners) for t in transforms])
+    half = np.abs(seen).max(axis=0) + 8
+    background = textured_image(int(2 * half[0]) + 1, int(2 * half[1]) + 1, rng)
+    movers = _moving_objects(width, height, n_frames, objects, object_area, rng)
+    return SyntheticClip(width, height, fps, poses, motions, background, movers, intended)
+
+
+def textured_image(width: int, height: int, rng: np.random.Generator) -> np.ndarray:
+    """Multi-scale colour noise plus random shapes: many SIFT features at every scale."""
+    image = np.zeros((height, width, 3), np.float32)
+    for cell in (48, 16, 6, 3):
+        small = rng.random((height // cell + 2, width // cell + 2, 3)).astype(np.float32)
+        layer = cv2.resize(small, None, fx=cell, fy=cell, interpolation=cv2.INTER_CUBIC)
+        image += layer[:height, :width] * (cell ** 0.5)
+    image = cv2.normalize(image, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    for _ in range(width * height // 900):
+        colour = tuple(int(c) for c in rng.integers(0, 256, 3))
+        x, y = int(rng.integers(0, width)), int(rng.integers(0, height))
+        size = int(rng.integers(3, 14))
+        if rng.random() < 0.5:
+            cv2.circle(image, (x, y), size, colour, -1, cv2.LINE_AA)
+        else:
+            cv2.rectangle(image, (x, y), (x + size, y + int(rng.integers(3, 14))), colour, -1)
+    return cv2.GaussianBlur(image, (0, 0), 0.8)
+
+
+def _moving_objects(width, height, n_frames, count, area, rng) -> list[MovingObject]:
+    movers = []
+    for index in range(count):
+        side = int(np.sqrt(area * width * height / count))
+        is_disc = index % 2 == 1
+        h = w = side if is_disc else None
+        if not is_disc:
+            aspect = rng.uniform(0.7, 1.4)
+            w, h = int(side * np.sqrt(aspect)), int(side / np.sqrt(aspect))
+        texture = textured_image(w, h, rng)
+        mask = np.zeros((h, w), np.uint8)
+        if is_disc:
+            cv2.circle(mask, (w // 2, h // 2), w // 2, 255, -1, cv2.LINE_AA)
+        else:
+            mask[:] = 255
+        # Cross the frame horizontally during the clip, on a random row, starting inside it.
+        travel = width - w
+        direction = 1 if index % 2 == 0 else -1
+        start = np.array([-direction * travel / 2.0, rng.uniform(-0.3, 0.3) * (height - h)])
+        velocity = np.array([direction * travel / max(n_frames - 1, 1), rng.uniform(-0.3, 0.3)])
+        movers.append(MovingObject(texture, mask, start, velocity))
+    return movers
+
+
+def make_proxy(frame: np.ndarray, width: int, index: int = 0) -> Proxy:
+    """The grey analysis proxy of a BGR frame, ``width`` pixels wide (as the runner builds it)."""
+    height, frame_width = frame.shape[:2]
+    grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
+    if width < frame_width:
+        scale = frame_width / width
+        size = (width, max(1, int(round(height / scale))))
+        grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+    return Proxy(grey, frame_width / grey.shape[1], frame_width, height, index)
+
+
+def trajectory_error(estimated_poses, true_poses) -> tuple[float, float]:
+    """RMS translation error (px, over both axes) and RMS rotation error (degrees)."""
+    estimated = np.asarray(estimated_poses, dtype=np.float64).reshape(-1, 3)
+    true = np.asarray(true_poses, dtype=np.float64).reshape(-1, 3)
+    translation = np.sqrt(np.mean(np.sum((estimated[:, :2] - true[:, :2]) ** 2, axis=1)))
+    rotation = np.degrees(np.sqrt(np.mean(wrap_angle(estimated[:, 2] - true[:, 2]) ** 2)))
+    return float(translation), float(rotation)
+
+
+def motion_error(estimated: Transform, true: Transform) -> tuple[float, float]:
+    """Error of a frame-to-frame estimate: (|Δ translation| px, |Δθ| degrees)."""
+    e, t = RigidTransform.from_params(estimated.params), RigidTransform.from_params(true.params)
+    return (float(np.hypot(*(e.translation - t.translation))),
+            float(abs(np.degrees(wrap_angle(e.theta - t.theta)))))
