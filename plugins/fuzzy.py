@@ -44,7 +44,8 @@ clusterer:
 
     def cluster(self, values: np.ndarray, trust: np.ndarray) -> Clustering:
         values = np.asarray(values, dtype=np.float64)
-        values = values.reshape(len(values), -1)
+        if values.ndim == 1:
+            values = values[:, None]
         trust = np.asarray(trust, dtype=np.float64).reshape(-1)
         n, dims = values.shape
         if n == 0:

@@ -1,11 +1,12 @@
 """Smoother ``kalman``: the desired camera path from the accumulated one (paper III-C, filterpy).
 
-Tuning notes (``/tmp``-free: reproduce with ``python -m stabflow_plugins.kalman``): the score
-is the RMS of desired − intended path over synthetic paths with i.i.d. shake (4 px, 1°) on top
-of a still camera, a linear pan, a pan that starts and stops, and a slow sinusoidal sway,
-300 frames each. Lower q smooths more but lags when the intended motion changes; the defaults
-sit near the minimum of the mean score for both modes. RTS has no lag, so it beats causal
-at every q; it is the default.
+Tuning (``bench/tune_kalman.py``): only q/r matters, so r is the shake variance (4 px, 1°) and q
+was swept; the score is the RMS of desired − intended path over a still camera, a linear pan, a
+pan that starts and stops, and a slow sway, with i.i.d. shake, 300 frames, 3 seeds. Lower q
+smooths more but lags when the intended motion changes. q_x = q_y = 0.01 and q_theta = 1e-6
+are at the minimum of the mean score for both modes: rts 1.19 px / 0.22° (causal 2.57 px /
+0.30°), against 5.7 px / 1.0° for the raw shake. RTS has no lag and wins at every q, so it is
+the default mode.
 """
 
 from __future__ import annotations
@@ -22,14 +23,12 @@ MODELS = ("zero", "constant-position", "constant-velocity")
 AXES = ("x", "y", "theta")
 
 
-def _axis_model(model: str, q: float):
-    """(F, Q, H) of one axis; ``zero`` has no process noise, so its estimate stays exactly 0."""
-    if model == "zero":
-        return np.zeros((1, 1)), np.zeros((1, 1)), np.ones((1, 1))
+def _axis_model(model: str, q: float, r: float):
+    """(F, Q, H, P₀) of one axis; position and velocity start as uncertain as a measurement."""
     if model == "constant-position":
-        return np.ones((1, 1)), np.full((1, 1), q), np.ones((1, 1))
+        return np.ones((1, 1)), np.full((1, 1), q), np.ones((1, 1)), np.full((1, 1), r)
     return (np.array([[1.0, 1.0], [0.0, 1.0]]), Q_discrete_white_noise(2, dt=1.0, var=q),
-            np.array([[1.0, 0.0]]))
+            np.array([[1.0, 0.0]]), np.eye(2) * r)
 
 
 class KalmanSmoother(Smoother):
@@ -74,16 +73,16 @@ smoother:
     def __init__(self, **props):
         super().__init__(**props)
         self.lookahead = 0 if self.props["mode"] == "causal" else None
-        blocks = [_axis_model(self.props[f"model_{axis}"], self.props[f"q_{axis}"])
-                  for axis in AXES]
-        self._filter = KalmanFilter(dim_x=sum(f.shape[0] for f, _, _ in blocks), dim_z=3)
-        self._filter.F = block_diag(*(f for f, _, _ in blocks))
-        self._filter.Q = block_diag(*(q for _, q, _ in blocks))
-        self._filter.H = block_diag(*(h for _, _, h in blocks))
-        self._R = np.diag([self.props[f"r_{axis}"] for axis in AXES])
-        self._zero_state = block_diag(*(np.zeros_like(f) if model == "zero" else np.eye(len(f))
-                                        for (f, _, _), model in
-                                        zip(blocks, (self.props[f"model_{a}"] for a in AXES))))
+        # ``zero`` axes are not filtered at all: their desired value is exactly 0.
+        self._axes = [i for i, axis in enumerate(AXES) if self.props[f"model_{axis}"] != "zero"]
+        self._filter = None
+        if self._axes:
+            blocks = [_axis_model(self.props[f"model_{AXES[i]}"], self.props[f"q_{AXES[i]}"],
+                                  self.props[f"r_{AXES[i]}"]) for i in self._axes]
+            F, Q, H, P0 = (block_diag(*parts) for parts in zip(*blocks))
+            self._filter = KalmanFilter(dim_x=len(F), dim_z=len(self._axes))
+            self._filter.F, self._filter.Q, self._filter.H, self._filter.P = F, Q, H, P0
+            self._R = np.diag([self.props[f"r_{AXES[i]}"] for i in self._axes])
         self._started = False
         self._previous_theta = 0.0
         self._means: list[np.ndarray] = []
@@ -94,32 +93,37 @@ smoother:
         pose[2] = self._previous_theta + wrap_angle(pose[2] - self._previous_theta)
         self._previous_theta = pose[2]
         kf = self._filter
-        R = self._R if reliable else self._R * self.props["unreliable_scale"]
-        if not self._started:
-            # Start on the first pose, velocities unknown (as uncertain as a measurement).
-            kf.x = self._zero_state @ (kf.H.T @ pose)
-            kf.P = self._zero_state @ np.diag(np.repeat(np.diag(self._R), [
-                len(_axis_model(self.props[f"model_{a}"], 0)[0]) for a in AXES])) @ self._zero_state
-            self._started = True
+        if kf is None:
+            state = None
         else:
-            kf.predict()
-        kf.update(pose, R=R)
+            measured = pose[self._axes]
+            if not self._started:
+                kf.x = kf.H.T @ measured[:, None]  # positions from the first pose, velocities 0
+                self._started = True
+            else:
+                kf.predict()
+            kf.update(measured, R=self._R if reliable else self._R * self.props["unreliable_scale"])
+            state = kf.x.copy()
         if self.lookahead == 0:
-            return [self._desired(kf.x)]
-        self._means.append(kf.x.copy())
-        self._covariances.append(kf.P.copy())
+            return [self._desired(state)]
+        self._means.append(state)
+        self._covariances.append(None if kf is None else kf.P.copy())
         return []
 
     def finish(self) -> list[np.ndarray]:
         if self.lookahead == 0 or not self._means:
             return []
-        means, _, _, _ = self._filter.rts_smoother(np.array(self._means),
-                                                   np.array(self._covariances))
+        means = self._means
+        if self._filter is not None:
+            means, _, _, _ = self._filter.rts_smoother(np.array(means),
+                                                       np.array(self._covariances))
         self._means, self._covariances = [], []
         return [self._desired(mean) for mean in means]
 
-    def _desired(self, state: np.ndarray) -> np.ndarray:
-        desired = (self._filter.H @ state).reshape(3)
+    def _desired(self, state) -> np.ndarray:
+        desired = np.zeros(3)
+        if state is not None:
+            desired[self._axes] = (self._filter.H @ state).reshape(-1)
         desired[2] = wrap_angle(desired[2])
         return desired
 

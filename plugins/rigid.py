@@ -23,8 +23,10 @@ class RigidMotion(MotionModel):
        steps alone) to 0.04 px / 0.03°, and lets every consistent background feature gain trust.
 
     Hard frames: fewer than ``min_matches`` matches or carrying features → ``weak`` (identity);
-    matched/detected below ``cut_fraction`` with enough features detected → ``cut`` (identity).
-    A frame without any match is ``weak``: that is also what the first frame of a clip looks like.
+    matched/detected below ``cut_fraction`` with enough features detected → ``cut`` (identity),
+    but only when the previous call had features to match and was not itself a cut: the first
+    frame, the frame after a black one and the frame after a reset have nothing to match, so
+    they are ``weak``. That memory is this stage's only state.
     """
 
     name = "rigid"
@@ -48,12 +50,19 @@ motion:
   cut_fraction: 0.08
 """
 
+    def __init__(self, **props):
+        super().__init__(**props)
+        self._tracks_expected = False  # the last frame had features, and no reset followed it
+
     def estimate(self, matches: Matches, clusterer: Clusterer) -> MotionEstimate:
-        n = len(matches)
+        n, detected = len(matches), matches.detected
         min_matches = self.props["min_matches"]
-        if n and matches.detected >= min_matches and n < self.props["cut_fraction"] * matches.detected:
+        tracks_expected = self._tracks_expected
+        self._tracks_expected = detected >= min_matches
+        if tracks_expected and detected >= min_matches and n < self.props["cut_fraction"] * detected:
+            self._tracks_expected = False  # the features backend is reset at a cut
             return MotionEstimate.fallback(
-                n, "cut", f"only {n} of {matches.detected} features matched the previous frame")
+                n, "cut", f"only {n} of {detected} features matched the previous frame")
         if n < min_matches:
             return MotionEstimate.fallback(n, "weak", f"{n} matches, fewer than {min_matches}")
 

@@ -169,8 +169,8 @@ def _build(raw, base_dir, extra_plugins) -> PipelineConfig:
         raise ConfigError("stages", "must be a mapping of stage kind to stage")
     for kind in declared:
         if kind not in KINDS:
-            raise ConfigError(f"stages.{kind}", "unknown stage kind" + did_you_mean(kind, KINDS)
-                              + f" (kinds: {', '.join(KINDS)})")
+            hint = did_you_mean(kind, KINDS) or f" (kinds: {', '.join(KINDS)})"
+            raise ConfigError(f"stages.{kind}", "unknown stage kind" + hint)
     stages = {kind: _stage(plugins, kind, declared.get(kind)) for kind in KINDS}
 
     paths = {}
@@ -189,6 +189,7 @@ def _stage(plugins: PluginSet, kind: str, spec) -> StageConfig:
     path = f"stages.{kind}"
     if spec is None:
         spec = DEFAULT_STAGES[kind]
+    name_path = path if isinstance(spec, str) else f"{path}.name"
     if isinstance(spec, str):
         spec = {"name": spec}
     if not isinstance(spec, dict):
@@ -196,8 +197,8 @@ def _stage(plugins: PluginSet, kind: str, spec) -> StageConfig:
     props = dict(spec)
     name = props.pop("name", DEFAULT_STAGES[kind])
     if not isinstance(name, str):
-        raise ConfigError(f"{path}.name", f"must be a stage name, got {name!r}")
-    info = plugins.registry.get(kind, name, f"{path}.name" if "name" in spec else path)
+        raise ConfigError(name_path, f"must be a stage name, got {name!r}")
+    info = plugins.registry.get(kind, name, name_path)
     values = validate_properties(info.cls.properties, props, path, f"{kind} stage '{name}'")
     return StageConfig(info, values)
 

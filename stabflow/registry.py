@@ -40,9 +40,8 @@ class StageRegistry:
 
         known = self._stages[kind]
         if name not in known:
-            hint = did_you_mean(name, known)
-            choices = ", ".join(sorted(known)) or "none registered"
-            raise ConfigError(path, f"unknown {kind} stage '{name}'{hint} (available: {choices})")
+            hint = did_you_mean(name, known) or f" (available: {', '.join(sorted(known)) or 'none'})"
+            raise ConfigError(path, f"unknown {kind} stage '{name}'{hint}")
         return known[name]
 
     def find(self, name: str) -> list[StageInfo]:

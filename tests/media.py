@@ -1,12 +1,26 @@
-"""Small synthetic media files for the tests: textured moving video, a sine tone, odd timestamps."""
+"""Small synthetic media files for the tests: textured moving video, a sine tone, subtitles and
+odd timestamps, written and read back with PyAV (what a user would check with ffprobe)."""
 
 from __future__ import annotations
 
+import struct
 from fractions import Fraction
 from pathlib import Path
 
 import av
 import numpy as np
+
+SUBTITLES = ("first line", "second line")
+
+
+def has_encoder(name: str) -> bool:
+    """Whether this PyAV build can encode with ``name``."""
+    try:
+        return av.Codec(name, "w").is_encoder
+    except av.error.FFmpegError:
+        return False
+    except ValueError:
+        return False
 
 
 def textured_frames(n: int, width: int = 160, height: int = 120, shift=(1.0, 0.5), seed: int = 0):
@@ -17,39 +31,50 @@ def textured_frames(n: int, width: int = 160, height: int = 120, shift=(1.0, 0.5
     big = cv2.resize(rng.integers(0, 256, (height // 4 + 20, width // 4 + 20, 3), dtype=np.uint8),
                      (width + 80, height + 80), interpolation=cv2.INTER_CUBIC)
     for i in range(n):
-        m = np.float32([[1, 0, -40 - shift[0] * i], [0, 1, -40 - shift[1] * i]])
+        m = np.float32([[1, 0, -40 + shift[0] * i], [0, 1, -40 + shift[1] * i]])
         yield cv2.warpAffine(big, m, (width, height), borderMode=cv2.BORDER_REFLECT)
 
 
 def write_clip(path: Path, n_frames: int = 24, width: int = 160, height: int = 120,
                codec: str = "libx264", pix_fmt: str = "yuv420p", rate: int = 24,
-               vfr: bool = True, audio: str | None = "aac", subtitles: bool = False,
-               rotation: int = 0, metadata: dict | None = None, frames=None) -> dict:
-    """Write a clip; return what was written (pts in seconds, audio sample count)."""
+               vfr: bool = True, audio: str | None = "aac", audio_rate: int = 8000,
+               subtitles: bool = False, rotation: int = 0, metadata: dict | None = None,
+               frames=None) -> dict:
+    """Write a clip; return what was written (pts in seconds, audio sample count).
+
+    With ``vfr`` the frames step alternately 50 ms and 33 ms (variable frame rate); ``subtitles``
+    adds a text subtitle stream (mov_text in mp4/mov, subrip elsewhere) holding ``SUBTITLES``.
+    """
+    path = Path(path)
     time_base = Fraction(1, 1000)
     pts_ms = []
     t = 0
     for i in range(n_frames):
         pts_ms.append(t)
-        # odd timestamps: alternate 33 ms and 50 ms steps (variable frame rate) when vfr
         t += (33 if i % 2 else 50) if vfr else round(1000 / rate)
+    end_ms = pts_ms[-1] + 50
     frames = frames if frames is not None else textured_frames(n_frames, width, height)
     samples = 0
-    with av.open(str(path), "w", options={"movflags": "faststart"} if str(path).endswith("mp4") else {}) as out:
+    options = {"movflags": "faststart"} if path.suffix in (".mp4", ".mov") else {}
+    with av.open(str(path), "w", options=options) as out:
         if metadata:
             out.metadata.update(metadata)
         video = out.add_stream(codec, rate=rate)
         video.width, video.height, video.pix_fmt = width, height, pix_fmt
         video.time_base = time_base
         video.codec_context.time_base = time_base
+        if codec == "libx265":
+            video.options = {"x265-params": "log-level=error"}
         if rotation:
             video.set_display_rotation(rotation)
         tone = None
         if audio:
-            tone = out.add_stream(audio, rate=8000)
+            tone = out.add_stream(audio, rate=audio_rate)
             tone.layout = "mono"
+        text = None
         if subtitles:
-            sub = out.add_stream("mov_text" if str(path).endswith("mp4") else "subrip")
+            text_codec = "mov_text" if path.suffix in (".mp4", ".mov") else "subrip"
+            text = out.add_mux_stream(text_codec, time_base=time_base)
         for pts, image in zip(pts_ms, frames):
             frame = av.VideoFrame.from_ndarray(image, format="bgr24").reformat(format=pix_fmt)
             frame.pts, frame.time_base = pts, time_base
@@ -57,19 +82,27 @@ def write_clip(path: Path, n_frames: int = 24, width: int = 160, height: int = 1
                 out.mux(packet)
         for packet in video.encode(None):
             out.mux(packet)
+        if text is not None:
+            step = end_ms // len(SUBTITLES)
+            for i, line in enumerate(SUBTITLES):
+                data = line.encode()
+                if text_codec == "mov_text":
+                    data = struct.pack(">H", len(data)) + data
+                packet = av.Packet(data)
+                packet.stream, packet.time_base = text, time_base
+                packet.pts = packet.dts = i * step
+                packet.duration = step - 10
+                out.mux(packet)
         if tone is not None:
-            duration = (pts_ms[-1] + 50) / 1000
-            total = int(8000 * duration)
-            fmt = tone.codec_context.codec.audio_formats[0].name
+            total = audio_rate * end_ms // 1000
             block = 1024
             for start in range(0, total, block):
                 count = min(block, total - start)
-                wave = 0.3 * np.sin(2 * np.pi * 440 * (np.arange(start, start + count) / 8000))
-                dtype = np.int16 if fmt.startswith("s16") else np.float32
-                data = (wave * 32767).astype(np.int16) if dtype is np.int16 else wave.astype(np.float32)
-                frame = av.AudioFrame.from_ndarray(data.reshape(1, -1), format=fmt, layout="mono")
-                frame.sample_rate, frame.pts = 8000, start
-                frame.time_base = Fraction(1, 8000)
+                wave = 0.3 * np.sin(2 * np.pi * 440 * np.arange(start, start + count) / audio_rate)
+                frame = av.AudioFrame.from_ndarray(wave.astype(np.float32).reshape(1, -1),
+                                                   format="fltp", layout="mono")
+                frame.sample_rate, frame.pts = audio_rate, start
+                frame.time_base = Fraction(1, audio_rate)
                 for packet in tone.encode(frame):
                     out.mux(packet)
                 samples += count
@@ -79,13 +112,13 @@ def write_clip(path: Path, n_frames: int = 24, width: int = 160, height: int = 1
 
 
 def probe(path: Path) -> dict:
-    """What a user would check with ffprobe: frames, pts, audio, streams, metadata."""
+    """What a user would check with ffprobe: frames, pts, audio, streams, metadata, packets."""
     with av.open(str(path)) as container:
-        info = {"metadata": dict(container.metadata),
+        info = {"metadata": dict(container.metadata), "format": container.format.name,
                 "streams": [(s.type, s.codec_context.name) for s in container.streams]}
         video = container.streams.video[0]
         info.update(width=video.codec_context.width, height=video.codec_context.height,
-                    pix_fmt=video.codec_context.format.name)
+                    pix_fmt=video.codec_context.format.name, video_codec=video.codec_context.name)
         pts, rotation, frames = [], None, []
         for frame in container.decode(video=0):
             pts.append(float(frame.pts * frame.time_base))
@@ -93,9 +126,20 @@ def probe(path: Path) -> dict:
             frames.append(frame.to_ndarray(format="gray"))
         info.update(pts=pts, rotation=rotation, frames=frames)
     with av.open(str(path)) as container:
-        audio_samples = 0
+        others = [s for s in container.streams if s.type in ("audio", "subtitle")]
+        packets = {s.type: [] for s in others}
+        for packet in container.demux(*others):
+            if packet.size:
+                packets[packet.stream.type].append(bytes(packet))
+        info["audio_packets"] = packets.get("audio", [])
+        info["subtitle_packets"] = packets.get("subtitle", [])
+    with av.open(str(path)) as container:
+        audio_samples, audio_start = 0, None
         if container.streams.audio:
             for frame in container.decode(audio=0):
+                if audio_start is None:
+                    audio_start = float(frame.pts * frame.time_base)
                 audio_samples += frame.samples
-        info["audio_samples"] = audio_samples
+            info["audio_rate"] = container.streams.audio[0].codec_context.sample_rate
+        info.update(audio_samples=audio_samples, audio_start=audio_start)
     return info

@@ -1,0 +1,18 @@
+# Handheld footage that may pan: every axis follows intended motion (constant velocity) while
+# the Rauch-Tung-Striebel pass removes shake without lag. `stabflow run` without a pipeline
+# uses this chain.
+analysis:
+  width: 640
+stages:
+  source: av
+  features: sift
+  clusterer: fuzzy
+  motion: rigid
+  smoother:
+    name: kalman
+    mode: rts
+    model_x: constant-velocity
+    model_y: constant-velocity
+    model_theta: constant-velocity
+  compensator: warp
+  sink: {name: av, codec: libx264}

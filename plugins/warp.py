@@ -1,0 +1,58 @@
+"""Compensator ``warp``: equation (9) at full resolution, one ``cv2.warpAffine`` per plane."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from stabflow import Compensator, Picture, Property, Transform, hookimpl
+
+INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
+                  "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
+BORDERS = {"black": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE,
+           "reflect": cv2.BORDER_REFLECT}
+
+
+class WarpCompensator(Compensator):
+    """Resamples each plane in its own format (no colour conversion): the output at p shows the
+    input at ``warp(p / zoom)``, so a zoom above 1 magnifies about the centre and hides borders.
+    ``black`` borders use each plane's black level (``Picture.black``, e.g. 16/128 for
+    limited-range YUV), 0 when the picture does not say."""
+
+    name = "warp"
+    description = "Rigid warp of every plane (eq. 9) with a choice of interpolation and border."
+    properties = (
+        Property("interpolation", str, "linear", "resampling filter", choices=tuple(INTERPOLATIONS)),
+        Property("border", str, "black", "what fills uncovered areas", choices=tuple(BORDERS)),
+        Property("zoom", float, 1.0, "fixed zoom about the centre", minimum=1.0),
+    )
+    example = """\
+compensator:
+  use: warp
+  interpolation: linear
+  border: black
+  zoom: 1.05
+"""
+
+    def compensate(self, picture: Picture, warp: Transform) -> Picture:
+        zoom = self.props["zoom"]
+        if zoom != 1.0:
+            warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
+        flags = INTERPOLATIONS[self.props["interpolation"]] | cv2.WARP_INVERSE_MAP
+        border = BORDERS[self.props["border"]]
+        black = getattr(picture, "black", None) or [0.0] * len(picture.planes)
+        planes = []
+        for plane, (sx, sy), level in zip(picture.planes, picture.scales, black):
+            matrix = warp.to_pixels(picture.width, picture.height, sx, sy)
+            size = (plane.shape[1], plane.shape[0])
+            fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
+            planes.append(cv2.warpAffine(plane, matrix, size, flags=flags, borderMode=border,
+                                         borderValue=fill))
+        return dataclasses.replace(picture, planes=planes)
+
+
+@hookimpl
+def stabflow_register_stages(registry):
+    registry.register(WarpCompensator)

@@ -1,0 +1,86 @@
+import numpy as np
+import pytest
+
+from stabflow_plugins.kalman import KalmanSmoother
+
+
+def run(smoother, poses, reliable=None):
+    reliable = np.ones(len(poses), bool) if reliable is None else reliable
+    desired = []
+    for pose, ok in zip(poses, reliable):
+        out = smoother.push(pose, bool(ok))
+        if smoother.lookahead == 0:
+            assert len(out) == 1
+        else:
+            assert out == []
+        desired += out
+    desired += smoother.finish()
+    assert len(desired) == len(poses) and all(d.shape == (3,) for d in desired)
+    return np.array(desired)
+
+
+def shaken_pan(n=200, pan=(2.0, -1.0), seed=0):
+    rng = np.random.default_rng(seed)
+    intended = np.zeros((n, 3))
+    intended[:, :2] = np.arange(n)[:, None] * pan
+    return intended, intended + rng.normal(size=(n, 3)) * [4.0, 4.0, np.radians(1.0)]
+
+
+def rms(a, b):
+    return float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+
+
+@pytest.mark.parametrize("mode", ["causal", "rts"])
+def test_zero_model_desires_exactly_nothing(mode):
+    _, shaken = shaken_pan()
+    smoother = KalmanSmoother(mode=mode, model_x="zero", model_y="zero", model_theta="zero")
+    assert not run(smoother, shaken).any()
+
+
+@pytest.mark.parametrize("mode, tolerance", [("causal", 3.0), ("rts", 1.5)])
+def test_constant_velocity_keeps_the_pan_and_removes_the_shake(mode, tolerance):
+    intended, shaken = shaken_pan()
+    desired = run(KalmanSmoother(mode=mode), shaken)
+    skip = 20  # the filter's start-up
+    shake = rms(shaken[skip:, :2], intended[skip:, :2])
+    error = rms(desired[skip:, :2], intended[skip:, :2])
+    assert error < tolerance and error < 0.5 * shake
+    assert np.degrees(np.abs(desired[skip:, 2]).max()) < 0.6
+
+
+def test_rts_beats_causal_and_has_no_lag():
+    intended, shaken = shaken_pan(seed=1)
+    causal = run(KalmanSmoother(mode="causal"), shaken)
+    rts = run(KalmanSmoother(mode="rts"), shaken)
+    assert rms(rts[:, :2], intended[:, :2]) < rms(causal[:, :2], intended[:, :2])
+    lag = np.mean((rts - intended)[:, 0])
+    assert abs(lag) < 0.5
+    assert KalmanSmoother(mode="causal").lookahead == 0
+    assert KalmanSmoother(mode="rts").lookahead is None
+
+
+def test_constant_position_follows_a_still_camera_offset():
+    poses = np.tile([10.0, -5.0, 0.02], (150, 1))
+    desired = run(KalmanSmoother(mode="causal", model_x="constant-position",
+                                 model_y="constant-position"), poses)
+    np.testing.assert_allclose(desired[-1], poses[-1], atol=1e-6)
+
+
+def test_unreliable_poses_are_mostly_ignored():
+    intended, shaken = shaken_pan(n=120, seed=2)
+    reliable = np.ones(len(shaken), bool)
+    reliable[60:70] = False
+    stuck = shaken.copy()
+    stuck[60:70] = shaken[59]  # the runner holds the path still through weak frames
+    desired = run(KalmanSmoother(mode="causal"), stuck, reliable)
+    trusting = run(KalmanSmoother(mode="causal"), stuck)
+    assert rms(desired[60:70, :2], intended[60:70, :2]) < rms(trusting[60:70, :2],
+                                                              intended[60:70, :2])
+
+
+def test_roll_through_pi_does_not_jump():
+    theta = np.linspace(3.0, 3.3, 50)
+    poses = np.column_stack([np.zeros(50), np.zeros(50), np.angle(np.exp(1j * theta))])
+    desired = run(KalmanSmoother(mode="rts", q_theta=1e-3), poses)
+    steps = np.angle(np.exp(1j * np.diff(desired[:, 2])))
+    assert np.abs(steps).max() < 0.05 and np.all(np.abs(desired[:, 2]) <= np.pi)

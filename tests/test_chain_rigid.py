@@ -1,0 +1,113 @@
+import numpy as np
+import pytest
+
+from chain_support import analyse, on_objects
+from stabflow import Matches
+from stabflow.synthetic import make_clip, make_proxy, motion_error, trajectory_error
+from stabflow_plugins.fuzzy import FuzzyClusterer
+from stabflow_plugins.rigid import RigidMotion
+from stabflow_plugins.sift import SiftFeatures
+
+# Tolerances: every frame within 0.15 px and 0.05° of the truth (measured: ~0.04 px, ~0.03°).
+MAX_PX, MAX_DEG = 0.15, 0.05
+
+
+@pytest.mark.parametrize("size, proxy_width", [((160, 120), 160), ((320, 240), 320),
+                                               ((320, 240), 160)])
+def test_per_frame_motion_matches_ground_truth(size, proxy_width):
+    clip = make_clip(*size, n_frames=15, shake_px=4.0, shake_deg=1.0,
+                     pan_px_per_frame=(1.0, 0.5), seed=10)
+    results, path = analyse(clip, proxy_width)
+    scale = size[0] / proxy_width
+    for index, (_, estimate) in enumerate(results, start=1):
+        assert estimate.status == "ok"
+        px, deg = motion_error(estimate.transform, clip.motions[index])
+        assert px < MAX_PX * scale and deg < MAX_DEG * scale, (index, px, deg)
+    drift_px, drift_deg = trajectory_error(path, clip.poses)
+    assert drift_px < 0.3 * scale and drift_deg < 0.1
+
+
+def test_background_wins_over_moving_objects_and_keeps_the_trust():
+    clip = make_clip(160, 120, n_frames=30, objects=2, object_area=0.2, seed=1)
+    results, _ = analyse(clip)
+    background_trust, object_trust, object_used = [], [], 0
+    for index, (matches, estimate) in enumerate(results, start=1):
+        px, deg = motion_error(estimate.transform, clip.motions[index])
+        assert px < MAX_PX and deg < MAX_DEG, (index, px, deg)
+        on = on_objects(clip, index, matches.curr_xy)
+        assert on.any()
+        object_used += np.count_nonzero(estimate.used & on)
+        background_trust.append(matches.trust[~on].mean())
+        object_trust.append(matches.trust[on].mean())
+    assert object_used <= 0.02 * sum(e.n_used for _, e in results)
+    assert np.mean(background_trust[-10:]) > 3.0 * np.mean(object_trust[-10:])
+    assert background_trust[-1] > background_trust[0] + 2.0
+
+
+def test_same_input_and_seed_give_the_same_output():
+    clip = make_clip(160, 120, n_frames=8, objects=1, seed=4)
+    first, path_a = analyse(clip, seed=3)
+    second, path_b = analyse(clip, seed=3)
+    np.testing.assert_array_equal(path_a, path_b)
+    for (ma, ea), (mb, eb) in zip(first, second):
+        np.testing.assert_array_equal(ea.used, eb.used)
+        np.testing.assert_array_equal(ma.trust, mb.trust)
+
+
+def hard_frame_estimates(frames):
+    features, clusterer, motion = SiftFeatures(), FuzzyClusterer(), RigidMotion()
+    estimates = []
+    for index, frame in enumerate(frames):
+        matches = features.match(make_proxy(frame, 160, index))
+        if index:
+            estimates.append(motion.estimate(matches, clusterer))
+            features.reward(matches.ids[estimates[-1].used], clusterer.trust_increment)
+            if estimates[-1].status == "cut":
+                features.reset()
+    return estimates
+
+
+def test_black_and_flat_frames_are_weak_with_identity():
+    clip = make_clip(160, 120, n_frames=6, seed=2)
+    frames = list(clip.frames())
+    frames[2] = np.zeros_like(frames[2])
+    frames[4] = np.full_like(frames[4], 128)
+    statuses = [e.status for e in hard_frame_estimates(frames)]
+    # Frame 2 and 4 have nothing; frames 3 and 5 have nothing to match against.
+    assert statuses == ["ok", "weak", "weak", "weak", "weak"]
+    for estimate in hard_frame_estimates(frames)[1:]:
+        np.testing.assert_allclose(estimate.transform.params, np.eye(3))
+
+
+def test_a_cut_to_another_scene_is_flagged():
+    before = list(make_clip(160, 120, n_frames=4, seed=1).frames())
+    after = list(make_clip(160, 120, n_frames=4, seed=99).frames())
+    estimates = hard_frame_estimates(before + after)
+    statuses = [e.status for e in estimates]
+    # Frame 4 is the cut; the reset leaves frame 5 nothing to match; then tracking resumes.
+    assert statuses == ["ok", "ok", "ok", "cut", "weak", "ok", "ok"]
+    np.testing.assert_allclose(estimates[3].transform.params, np.eye(3))
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 3])
+def test_few_matches_never_raise(n):
+    rng = np.random.default_rng(n)
+    prev = rng.uniform(-50, 50, (n, 2))
+    matches = Matches(np.arange(n), prev, prev + 1.0, np.zeros(n), np.zeros(n), np.ones(n), n)
+    estimate = RigidMotion().estimate(matches, FuzzyClusterer())
+    assert estimate.status == "weak" and estimate.used.shape == (n,)
+    assert RigidMotion(min_matches=2).estimate(matches, FuzzyClusterer()).status in ("ok", "weak")
+
+
+def test_features_without_orientation_still_give_motion():
+    rng = np.random.default_rng(0)
+    prev = rng.uniform(-80, 80, (40, 2))
+    theta, shift = np.radians(2.0), np.array([3.0, -1.0])
+    c, s = np.cos(theta), np.sin(theta)
+    curr = prev @ np.array([[c, s], [-s, c]]) + shift
+    nan = np.full(40, np.nan)
+    matches = Matches(np.arange(40), prev, curr, nan, nan, np.ones(40), 40)
+    estimate = RigidMotion().estimate(matches, FuzzyClusterer())
+    assert estimate.status == "ok"
+    assert abs(estimate.transform.theta - theta) < 1e-9
+    np.testing.assert_allclose(estimate.transform.translation, shift, atol=1e-9)

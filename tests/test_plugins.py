@@ -1,0 +1,143 @@
+"""Plugins: built-ins arrive through entry points like any third-party plugin, and every plugin
+failure names the plugin."""
+
+import importlib.metadata
+
+import numpy as np
+import pytest
+
+from conftest import EXAMPLES, TEST_STAGES
+from media import probe
+from stabflow import Pipeline
+from stabflow.errors import PluginError, StabflowError
+from stabflow.plugins import PluginSet
+
+BUILTINS = {("source", "av"): "av", ("sink", "av"): "av", ("features", "sift"): "sift",
+            ("clusterer", "fuzzy"): "fuzzy", ("motion", "rigid"): "rigid",
+            ("smoother", "kalman"): "kalman", ("compensator", "warp"): "warp"}
+
+
+def registered(plugins: PluginSet) -> dict:
+    return {(kind, info.name): info.plugin
+            for kind, infos in plugins.registry.by_kind().items() for info in infos}
+
+
+def test_builtin_stages_come_from_the_stabflow_entry_point_group():
+    assert registered(PluginSet()) == BUILTINS
+
+
+def test_autoload_can_be_turned_off(monkeypatch):
+    monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "1")
+    assert registered(PluginSet()) == {}
+    assert set(registered(PluginSet([str(TEST_STAGES)]))) == {
+        ("features", "lk"), ("clusterer", "everyone"), ("motion", "translation"),
+        ("smoother", "identity"), ("smoother", "still"), ("compensator", "shift")}
+
+
+def test_plugins_load_from_module_names():
+    plugins = PluginSet(["stabflow_plugins.av_io"])
+    assert registered(plugins)[("source", "av")] == "av"  # already loaded through its entry point
+
+
+def write_plugin(tmp_path, name, body):
+    path = tmp_path / f"{name}.py"
+    path.write_text("import numpy as np\nimport stabflow\nfrom stabflow import hookimpl\n" + body)
+    return str(path)
+
+
+def test_duplicate_stage_names_name_both_plugins(tmp_path):
+    clash = write_plugin(tmp_path, "clash", """
+class Kalman(stabflow.Smoother):
+    name = "kalman"
+    description = "another kalman"
+@hookimpl
+def stabflow_register_stages(registry):
+    registry.register(Kalman)
+""")
+    with pytest.raises(PluginError) as caught:
+        PluginSet([clash])
+    assert str(caught.value) == (f"plugin '{clash}': smoother stage 'kalman' is already "
+                                 "provided by plugin 'kalman'")
+
+
+def test_plugin_that_fails_to_import_is_named(tmp_path):
+    broken = write_plugin(tmp_path, "broken", "import does_not_exist\n")
+    with pytest.raises(PluginError, match=r"plugin '.*broken.py' failed to import: "
+                                          r"ModuleNotFoundError"):
+        PluginSet([broken])
+    with pytest.raises(PluginError, match="plugin 'no_such_module' failed to import"):
+        PluginSet(["no_such_module"])
+    with pytest.raises(PluginError, match="no such file"):
+        PluginSet(["./missing_plugin.py"], tmp_path)
+
+
+def test_entry_point_that_fails_to_import_is_named(monkeypatch):
+    broken = importlib.metadata.EntryPoint("shiny", "shiny_missing_module", "stabflow")
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [broken])
+    with pytest.raises(PluginError, match=r"plugin 'shiny' \(shiny_missing_module\) failed "
+                                          r"to import: ModuleNotFoundError"):
+        PluginSet()
+
+
+def test_registration_hook_that_raises_is_named(tmp_path):
+    raising = write_plugin(tmp_path, "raising", """
+@hookimpl
+def stabflow_register_stages(registry):
+    raise RuntimeError("boom")
+""")
+    with pytest.raises(PluginError, match=r"raising.py': stabflow_register_stages raised "
+                                          r"RuntimeError: boom"):
+        PluginSet([raising])
+
+
+def test_stage_without_a_declaration_is_refused(tmp_path):
+    bare = write_plugin(tmp_path, "bare", """
+class Nameless(stabflow.Smoother):
+    description = "no name"
+@hookimpl
+def stabflow_register_stages(registry):
+    registry.register(Nameless)
+""")
+    with pytest.raises(PluginError, match="stage class Nameless has no name"):
+        PluginSet([bare])
+
+
+def test_start_and_finish_hooks_see_the_run(tmp_path, write_pipeline, clip):
+    events = tmp_path / "events.txt"
+    watcher = write_plugin(tmp_path, "watcher", f"""
+@hookimpl
+def stabflow_pipeline_start(info):
+    open({str(events)!r}, "a").write(f"start {{info.stages['smoother']}} {{info.two_pass}}\\n")
+@hookimpl
+def stabflow_pipeline_finish(info, summary):
+    open({str(events)!r}, "a").write(f"finish {{summary.frames}}\\n")
+""")
+    Pipeline.from_yaml(write_pipeline(), plugins=[watcher]).run(clip, tmp_path / "out.mp4")
+    assert events.read_text() == "start still False\nfinish 24\n"
+
+
+def test_hook_that_raises_is_named_and_leaves_no_output(tmp_path, write_pipeline, clip):
+    angry = write_plugin(tmp_path, "angry", """
+@hookimpl
+def stabflow_pipeline_start(info):
+    raise ValueError("not today")
+""")
+    with pytest.raises(StabflowError, match=r"angry.py': stabflow_pipeline_start raised "
+                                            r"ValueError: not today"):
+        Pipeline.from_yaml(write_pipeline(), plugins=[angry]).run(clip, tmp_path / "out.mp4")
+    assert not list(tmp_path.glob("*.mp4"))
+
+
+def test_example_smoother_plugin_runs_from_a_file(tmp_path, write_pipeline, clip):
+    """The documented example: a moving average that holds back `radius` frames."""
+    pipeline = write_pipeline(plugins=[str(TEST_STAGES), str(EXAMPLES / "moving_average.py")],
+                              stages={"smoother": {"name": "moving-average", "radius": 3}})
+    summary = Pipeline.from_yaml(pipeline).run(clip, tmp_path / "out.mp4")
+    assert summary.frames == 24 and len(probe(tmp_path / "out.mp4")["pts"]) == 24
+    # The desired path is the centred average of the measured one (clipped at the ends).
+    path, desired = summary.path, summary.desired
+    for t in (0, 10, 23):
+        low, high = max(0, t - 3), min(24, t + 4)
+        np.testing.assert_allclose(desired[t], path[low:high].mean(axis=0))
+    # The textured test clip pans 1 px/frame in x: a 7-frame average of a ramp is the ramp.
+    assert np.abs(desired[5:19, 0] - path[5:19, 0]).max() < 0.6

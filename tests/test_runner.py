@@ -1,0 +1,145 @@
+"""The runner: streaming with bounded memory, the bus, two-pass smoothing, the Python API."""
+
+import numpy as np
+import pytest
+
+from conftest import TEST_STAGES
+from media import probe
+from stabflow import Pipeline, bus
+from stabflow.runner import make_proxy
+
+WINDOW_PROBE = '''
+import numpy as np
+import stabflow
+from stabflow import hookimpl
+
+in_flight = {"analysed": 0, "compensated": 0, "most": 0, "order": []}
+
+class CountingFeatures(stabflow.FeatureBackend):
+    name = "counting"
+    description = "No features; counts frames analysed."
+    def match(self, proxy):
+        in_flight["analysed"] += 1
+        in_flight["order"].append("a")
+        gap = in_flight["analysed"] - in_flight["compensated"]
+        in_flight["most"] = max(in_flight["most"], gap)
+        return stabflow.Matches.empty()
+
+class CountingCompensator(stabflow.Compensator):
+    name = "counting"
+    description = "Leaves frames as they are; counts frames compensated."
+    def compensate(self, picture, warp):
+        in_flight["compensated"] += 1
+        in_flight["order"].append("c")
+        return picture
+
+class WholePath(stabflow.Smoother):
+    name = "whole-path"
+    description = "Needs the whole path: the mean pose."
+    lookahead = None
+    def __init__(self, **props):
+        super().__init__(**props)
+        self.poses = []
+    def push(self, pose, reliable=True):
+        self.poses.append(pose)
+        return []
+    def finish(self):
+        return [np.mean(self.poses, axis=0)] * len(self.poses)
+
+@hookimpl
+def stabflow_register_stages(registry):
+    for stage in (CountingFeatures, CountingCompensator, WholePath):
+        registry.register(stage)
+'''
+
+
+@pytest.fixture
+def window_probe(tmp_path):
+    path = tmp_path / "window_probe.py"
+    path.write_text(WINDOW_PROBE)
+    return path
+
+
+def probe_state(pipeline):
+    plugin = next(p for name, p in pipeline.config.plugins.manager.list_name_plugin()
+                  if name.endswith("window_probe.py"))
+    return plugin.in_flight
+
+
+def test_frames_in_flight_are_bounded_by_the_smoothers_lookahead(write_pipeline, window_probe,
+                                                                 clip, tmp_path):
+    from conftest import EXAMPLES
+
+    path = write_pipeline(
+        plugins=[str(TEST_STAGES), str(window_probe), str(EXAMPLES / "moving_average.py")],
+        stages={"features": "counting", "compensator": "counting",
+                "smoother": {"name": "moving-average", "radius": 4}})
+    pipeline = Pipeline.from_yaml(path)
+    pipeline.run(clip, tmp_path / "out.mp4")
+    state = probe_state(pipeline)
+    assert state["analysed"] == state["compensated"] == 24
+    assert state["most"] == 4 + 1  # the lookahead plus the frame being analysed
+
+
+def test_whole_path_smoother_analyses_first_then_renders(write_pipeline, window_probe, clip,
+                                                          tmp_path):
+    path = write_pipeline(plugins=[str(TEST_STAGES), str(window_probe)],
+                          stages={"features": "counting", "compensator": "counting",
+                                  "smoother": "whole-path"})
+    pipeline = Pipeline.from_yaml(path)
+    summary = pipeline.run(clip, tmp_path / "out.mp4")
+    assert probe_state(pipeline)["order"] == ["a"] * 24 + ["c"] * 24
+    assert summary.frames == 24 and len(probe(tmp_path / "out.mp4")["pts"]) == 24
+
+
+def test_bus_carries_progress_stage_data_and_end_of_stream(write_pipeline, clip, tmp_path):
+    received = []
+    messages = bus.Bus()
+    messages.subscribe(received.append)
+    Pipeline.from_yaml(write_pipeline()).run(clip, tmp_path / "out.mp4", bus=messages)
+    progress = [m for m in received if isinstance(m, bus.Progress)]
+    assert [m.frame for m in progress] == list(range(1, 25))
+    assert all(m.total == 24 for m in progress)
+    motion = [m for m in received if isinstance(m, bus.StageData) and m.source == "motion"]
+    assert len(motion) == 23 and motion[0].data["status"] == "ok"
+    assert isinstance(received[-1], bus.EndOfStream) and received[-1].frames == 24
+
+
+def test_api_runs_with_overrides_and_returns_the_camera_path(write_pipeline, clip, tmp_path):
+    pipeline = Pipeline.from_yaml(write_pipeline())
+    summary = pipeline.run(clip, tmp_path / "out.mkv", **{"sink.crf": 28, "features.step": 6})
+    assert summary.frames == 24 and summary.path.shape == (24, 3)
+    # The test clip pans +1 px/frame in x and +0.5 in y (see media.textured_frames).
+    steps = np.diff(summary.path[:, :2], axis=0)
+    np.testing.assert_allclose(np.median(steps, axis=0), [1.0, 0.5], atol=0.15)
+    assert probe(tmp_path / "out.mkv")["streams"][0] == ("video", "h264")
+
+
+def test_stages_work_on_numpy_frames_without_a_runner(write_pipeline):
+    import cv2
+
+    from media import textured_frames
+
+    pipeline = Pipeline.from_yaml(write_pipeline())
+    features, motion, clusterer = (pipeline.build(k) for k in ("features", "motion", "clusterer"))
+    estimates = []
+    for index, bgr in enumerate(textured_frames(3, shift=(2.0, -1.0))):
+        grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+        from stabflow import Picture
+
+        picture = Picture([grey], [(1.0, 1.0)], 160, 120, [0])
+        matches = features.match(make_proxy(picture, 160, index))
+        if index:
+            estimates.append(motion.estimate(matches, clusterer).transform.translation)
+    np.testing.assert_allclose(estimates, [[2.0, -1.0]] * 2, atol=0.1)
+
+
+def test_proxy_is_grey_downscaled_and_maps_back_to_frame_coordinates():
+    luma = np.zeros((120, 160), np.uint16)
+    from stabflow import Picture
+
+    proxy = make_proxy(Picture([luma], [(1.0, 1.0)], 160, 120, [64], depth=10), 80, 0)
+    assert proxy.image.shape == (60, 80) and proxy.image.dtype == np.uint8
+    assert proxy.scale == 2.0
+    # Proxy pixel centres map to full-resolution pixel centres, origin at the frame centre.
+    np.testing.assert_allclose(proxy.to_frame([[0, 0], [39.5, 29.5]]), [[-79.0, -59.0], [0, 0]])
