@@ -7,6 +7,7 @@ non-video streams remuxed as they are, pts and time base handed to the encoder, 
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -22,6 +23,14 @@ from stabflow.errors import MediaError
 _PLANAR = {"yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "gray",
            "yuv420p10le", "yuv422p10le", "yuv444p10le", "yuv420p12le", "yuv422p12le",
            "yuv444p12le", "gray10le", "gray12le", "gray16le", "yuv444p16le"}
+
+
+# Containers whose muxer would shift every stream so that the first packet (often an audio
+# priming packet before 0, as mp4 demuxes AAC) starts at 0; they store negative times as they are.
+_KEEP_NEGATIVE_TS = {"matroska", "webm"}
+
+# Containers that store no presentation timestamps: the encoder must not reorder frames.
+_NO_PTS_FORMATS = {"avi"}
 
 
 def _working_format(fmt: av.VideoFormat) -> str:
@@ -64,8 +73,8 @@ class AvReader:
         except av.error.FFmpegError as error:
             raise MediaError(f"{path}: not a media file FFmpeg can read ({_reason(error)})") from None
         if not self.container.streams.video:
-            self.container.close()
             kinds = sorted({s.type for s in self.container.streams}) or ["no streams"]
+            self.container.close()
             raise MediaError(f"{path}: has no video stream (found: {', '.join(kinds)})")
         self.video = self.container.streams.video[0]
         self.video.thread_type = "AUTO"
@@ -75,6 +84,7 @@ class AvReader:
             and s.type in ("audio", "subtitle")]
         self.info = self._describe()
         self.frames_read = 0
+        self._last_time = None
         # Decode up to the first picture now: it carries the display rotation the sink needs
         # before writing its header, and a file with no decodable picture fails before any output.
         self._items = self._demux()
@@ -83,6 +93,7 @@ class AvReader:
             self._primed.append(item)
             if isinstance(item, Frame):
                 self.info.rotation = int(item.native.rotation or 0)
+                self.info.pix_fmt = item.native.format.name  # the decoder's guess may differ
                 break
         else:
             self.container.close()
@@ -119,8 +130,34 @@ class AvReader:
                 for native in packet.decode():
                     yield self._frame(native)
         except av.error.FFmpegError as error:
-            self._post(BusWarning("source", f"{self.path}: stopped reading after frame "
+            self._post(BusWarning("source", f"{self.path}: stopped reading at frame "
                                   f"{self.frames_read}: {_reason(error)}", self.frames_read))
+            yield from self._drain()
+            return
+        self._check_complete()
+
+    def _drain(self):
+        """The pictures still inside the decoder after a read error (reordering delay)."""
+        try:
+            for native in self.video.decode(None):
+                yield self._frame(native)
+        except av.error.FFmpegError:
+            pass
+
+    def _check_complete(self) -> None:
+        """Warn when the video ends well before the container says it does (a cut file whose
+        demuxer just hits the end, as Matroska's does)."""
+        declared, rate = self.info.duration, self.info.frame_rate
+        if self._last_time is None or not declared:
+            return
+        start = self.video.start_time
+        start = float(start * self.video.time_base) if start is not None else 0.0
+        slack = 2 / float(rate) if rate else 0.1
+        if self._last_time - start + slack < declared:
+            self._post(BusWarning("source", f"{self.path}: video ends at "
+                                  f"{self._last_time:.3f} s but the file declares {declared:.3f} s "
+                                  f"(truncated?); kept the {self.frames_read} frames that decoded",
+                                  self.frames_read))
 
     def _frame(self, native: av.VideoFrame) -> Frame:
         working = _working_format(native.format)
@@ -138,6 +175,8 @@ class AvReader:
             native.color_range == 2
         luma_black = 0 if full_range else 16 << (depth - 8)
         black = [luma_black] + [128 << (depth - 8)] * (len(planes) - 1)
+        if native.pts is not None and native.time_base:
+            self._last_time = float(native.pts * native.time_base)
         frame = Frame(self.frames_read, native.pts, native.time_base,
                       Picture(planes, scales, native.width, native.height, black, depth), native)
         self.frames_read += 1
@@ -172,28 +211,58 @@ class AvWriter:
         self._post = post
         self.props = props
         self.reader = reader
-        info = reader.info
+        self.path = path
+        try:
+            self._start(copy=True)
+        except _HeaderRejected as rejected:
+            # The muxer refused a stream copy (mp3 below 16 kHz in mp4, say): transcode instead.
+            self._start(copy=False, why=rejected.reason)
+
+    def _start(self, copy: bool, why: str = "") -> None:
+        """Open the output, add every stream and write the header, so a refusal surfaces here."""
+        props, path = self.props, self.path
         try:
             self.container = av.open(str(path), "w", format=props["container"])
         except (av.error.FFmpegError, ValueError) as error:
             raise MediaError(f"{path}: cannot create output ({_reason(error)})") from None
+        if self.container.format.name in _KEEP_NEGATIVE_TS:
+            self.container.options["avoid_negative_ts"] = "disabled"
         try:
-            self.container.metadata.update(reader.container.metadata)
-            self.video = self._add_video(info)
-            self._streams = {s.index: self._add_other(s) for s in reader.others}
-        except Exception:
+            self.container.metadata.update(self.reader.container.metadata)
+            self.video = self._add_video(self.reader.info)
+            self._streams = {s.index: self._add_other(s, copy, why) for s in self.reader.others}
+            self._write_header(copying=copy and any(isinstance(h, _Copy)
+                                                    for h in self._streams.values()))
+        except BaseException:
             self.container.close()
             raise
+
+    def _write_header(self, copying: bool) -> None:
+        try:
+            self.video.codec_context.open()
+        except av.error.FFmpegError as error:
+            raise MediaError(f"stages.sink: encoder '{self.props['codec']}' refused its settings "
+                             f"({_reason(error)}; see stages.sink.options and pix_fmt)") from None
+        try:
+            self.container.start_encoding()
+        except av.error.FFmpegError as error:
+            if copying:
+                raise _HeaderRejected(_reason(error)) from None
+            raise MediaError(f"{self.path}: {self.container.format.name} refused the streams "
+                             f"({_reason(error)})") from None
 
     def _add_video(self, info: VideoInfo):
         props = self.props
         codec_name = props["codec"]
         try:
             codec = av.codec.Codec(codec_name, "w")
-        except av.error.FFmpegError:
+        except (av.error.FFmpegError, ValueError):
             raise MediaError(f"stages.sink.codec: no encoder '{codec_name}' in this FFmpeg") from None
         if codec.type != "video":
             raise MediaError(f"stages.sink.codec: '{codec_name}' is not a video encoder")
+        if not _can_hold(self.container, codec):
+            raise MediaError(f"stages.sink.codec: {self.container.format.name} cannot hold "
+                             f"'{codec_name}' video (choose another codec or container)")
         stream = self.container.add_stream(codec_name, rate=info.frame_rate or Fraction(25))
         stream.width, stream.height = info.width, info.height
         stream.pix_fmt = props["pix_fmt"] or _best_pix_fmt(info.pix_fmt, codec)
@@ -205,23 +274,27 @@ class AvWriter:
         stream.codec_context.time_base = info.time_base
         options = _encoder_options(stream.codec_context, props)
         stream.options = options
+        if self.container.format.name in _NO_PTS_FORMATS and "bf" not in props["options"]:
+            stream.codec_context.max_b_frames = 0  # reordered frames would lose their pts
         if props["bitrate"]:
             stream.bit_rate = _parse_bitrate(props["bitrate"])
         if info.rotation:
             stream.set_display_rotation(info.rotation)
         return stream
 
-    def _add_other(self, source_stream):
+    def _add_other(self, source_stream, copy: bool = True, why: str = ""):
         name = source_stream.codec_context.name
-        if name in self.container.supported_codecs:
+        fmt = self.container.format.name
+        if _can_hold(self.container, source_stream.codec_context.codec) and \
+                (copy or source_stream.type != "audio"):
             stream = self.container.add_stream_from_template(source_stream)
             stream.metadata.update(source_stream.metadata)
             return _Copy(stream)
         if source_stream.type == "audio":
-            audio = self.props["audio_codec"]
-            self._post(BusWarning("sink", f"audio stream #{source_stream.index} ({name}) cannot "
-                                  f"be stored in {self.container.format.name}: transcoding to "
-                                  f"{audio}"))
+            audio = _audio_encoder(self.container, self.props["audio_codec"])
+            reason = f"{fmt} refused a copy: {why}" if why else f"cannot be stored in {fmt}"
+            self._post(BusWarning("sink", f"audio stream #{source_stream.index} ({name}) "
+                                  f"{reason}: transcoding to {audio}"))
             return _AudioTranscode(self.container, source_stream, audio)
         self._post(BusWarning("sink", f"{source_stream.type} stream #{source_stream.index} "
                               f"({name}) cannot be stored in {self.container.format.name}: "
@@ -257,6 +330,14 @@ class AvWriter:
                 "format": self.container.format.name}
 
 
+class _HeaderRejected(Exception):
+    """The muxer would not write a header with the streams copied as they are."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
 class _Copy:
     def __init__(self, stream):
         self.stream = stream
@@ -273,11 +354,13 @@ class _AudioTranscode:
     def __init__(self, container, source_stream, codec):
         ctx = source_stream.codec_context
         self.container = container
+        # A layout of unspecified order ("2 channels", as avi gives) becomes the default one.
+        layout = av.AudioLayout(f"{ctx.layout.nb_channels}c")
         self.stream = container.add_stream(codec, rate=ctx.sample_rate)
-        self.stream.layout = ctx.layout
+        self.stream.layout = layout
         formats = av.codec.Codec(codec, "w").audio_formats
         self.resampler = av.AudioResampler(format=formats[0].name if formats else "fltp",
-                                           layout=ctx.layout, rate=ctx.sample_rate)
+                                           layout=layout, rate=ctx.sample_rate)
 
     def write(self, packet) -> None:
         for frame in packet.decode():
@@ -339,6 +422,41 @@ def _to_native(frame: Frame) -> av.VideoFrame:
             except (AttributeError, ValueError):
                 pass
     return native
+
+
+def _can_hold(container, codec: av.Codec) -> bool:
+    """Whether the output container can store ``codec``'s streams (decoder and encoder names
+    differ, e.g. srt and subrip, so codecs are compared by id)."""
+    return codec.id in _held_codec_ids(container.format.name, frozenset(container.supported_codecs))
+
+
+@functools.lru_cache(maxsize=None)
+def _held_codec_ids(format_name: str, names: frozenset) -> frozenset:
+    held = set()
+    for name in names:
+        for mode in ("r", "w"):
+            try:
+                held.add(av.Codec(name, mode).id)
+                break
+            except (av.error.FFmpegError, ValueError):
+                continue
+    return frozenset(held)
+
+
+_AUDIO_FALLBACKS = ("aac", "libopus", "libvorbis", "libmp3lame", "flac", "pcm_s16le")
+
+
+def _audio_encoder(container, wanted: str) -> str:
+    """``wanted`` if the container holds it, else the first usual encoder it does (webm: opus)."""
+    for name in (wanted, *_AUDIO_FALLBACKS):
+        try:
+            codec = av.Codec(name, "w")
+        except (av.error.FFmpegError, ValueError):
+            continue
+        if _can_hold(container, codec):
+            return name
+    raise MediaError(f"stages.sink.audio_codec: {container.format.name} holds none of "
+                     f"{', '.join((wanted, *_AUDIO_FALLBACKS))}")
 
 
 def _best_pix_fmt(source: str, codec: av.Codec) -> str:

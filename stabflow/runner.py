@@ -329,18 +329,21 @@ class _Decoder:
     def _work(self, reader) -> None:
         try:
             for item in reader:
-                while not self.stop.is_set():
-                    try:
-                        self.queue.put(item, timeout=0.1)
-                        break
-                    except queue.Full:
-                        continue
-                if self.stop.is_set():
+                if not self._offer(item):
                     return
         except BaseException as error:  # handed to the consumer thread
             self.error = error
-        finally:
-            self.queue.put(_END) if not self.stop.is_set() else None
+        self._offer(_END)
+
+    def _offer(self, item) -> bool:
+        """Queue ``item`` unless the consumer has stopped listening; say whether it was queued."""
+        while not self.stop.is_set():
+            try:
+                self.queue.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
 
     def __iter__(self):
         try:

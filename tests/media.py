@@ -119,16 +119,19 @@ def probe(path: Path) -> dict:
         video = container.streams.video[0]
         info.update(width=video.codec_context.width, height=video.codec_context.height,
                     pix_fmt=video.codec_context.format.name, video_codec=video.codec_context.name)
-        pts, rotation, frames = [], None, []
+        pts, rotation, frames, last = [], None, [], None
         for frame in container.decode(video=0):
             pts.append(float(frame.pts * frame.time_base))
             rotation = frame.rotation if rotation is None else rotation
             frames.append(frame.to_ndarray(format="gray"))
-        info.update(pts=pts, rotation=rotation, frames=frames)
+            last = frame
+        # The video's own duration: first pts to the end of the last frame (0 s long in avi).
+        duration = pts[-1] - pts[0] + float((last.duration or 0) * last.time_base)
+        info.update(pts=pts, rotation=rotation, frames=frames, duration=duration)
     with av.open(str(path)) as container:
         others = [s for s in container.streams if s.type in ("audio", "subtitle")]
         packets = {s.type: [] for s in others}
-        for packet in container.demux(*others):
+        for packet in container.demux(*others) if others else ():
             if packet.size:
                 packets[packet.stream.type].append(bytes(packet))
         info["audio_packets"] = packets.get("audio", [])

@@ -1,0 +1,1 @@
+"""The benchmark (``bench/run.py``): stabflow against ffmpeg's vid.stab; not part of the tests."""

@@ -1,0 +1,131 @@
+"""The clips the benchmark runs on: real footage from ``../shared/clips`` and generated clips.
+
+Generated clips carry their ground truth (true accumulated camera poses and whether the intended
+motion is still or a linear pan) so camera-path estimates and stabilized outputs can be scored
+against it. They are encoded nearly losslessly (x264 crf 12) so the codec barely touches the truth.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from stabflow.synthetic import make_clip
+
+#: Real clips whose camera is meant to be still: the tripod pipeline's case.
+FIXED_CAMERA = ("sculpture_hold", "dog_lawn_1080p", "desk_roll_cif")
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mkv", ".mov", ".webm")
+
+
+@dataclass
+class BenchClip:
+    """One input video and what is known about it."""
+
+    name: str
+    path: Path
+    fps: float
+    width: int
+    height: int
+    frames: int
+    fixed_camera: bool = False  # the camera is meant to be still (tripod pipeline applies)
+    generated: bool = False
+    true_poses: np.ndarray | None = field(default=None, repr=False)  # (N, 3), generated only
+    intended: str | None = None  # "still" or "pan": the ideal output motion, generated only
+    role: str = ""  # what the clip is for in the report
+
+
+def real_clips(folder: Path, only: set[str] | None) -> list[BenchClip]:
+    """Every video in ``folder`` (sorted by name), probed with ffprobe; none if it is absent."""
+    if not folder.is_dir():
+        return []
+    clips = []
+    for path in sorted(folder.iterdir()):
+        if path.suffix.lower() not in VIDEO_SUFFIXES or (only and path.stem not in only):
+            continue
+        fps, width, height, frames = probe(path)
+        clips.append(BenchClip(path.stem, path, fps, width, height, frames,
+                               fixed_camera=path.stem in FIXED_CAMERA, role="real"))
+    return clips
+
+
+def probe(path: Path) -> tuple[float, int, int, int]:
+    """Frame rate, size and decoded frame count of the first video stream."""
+    out = subprocess.run(
+        ["ffprobe", "-v", "error", "-select_streams", "v:0", "-count_packets", "-show_entries",
+         "stream=avg_frame_rate,r_frame_rate,width,height,nb_read_packets", "-of",
+         "default=noprint_wrappers=1", str(path)],
+        check=True, capture_output=True, text=True).stdout
+    info = dict(line.split("=", 1) for line in out.split())
+    rate = info.get("avg_frame_rate", "0/1")
+    if rate in ("0/0", "0/1"):
+        rate = info["r_frame_rate"]
+    num, den = (float(v) for v in rate.split("/"))
+    return num / den, int(info["width"]), int(info["height"]), int(info["nb_read_packets"])
+
+
+@dataclass(frozen=True)
+class GeneratedSpec:
+    """How to make one generated clip (arguments of :func:`stabflow.synthetic.make_clip`)."""
+
+    name: str
+    intended: str  # "still" or "pan"
+    width: int = 640
+    height: int = 360
+    frames: int = 150
+    shake_px: float = 4.0
+    shake_deg: float = 1.0
+    pan: tuple[float, float] = (0.0, 0.0)
+    objects: int = 2
+    seed: int = 0
+    role: str = "ground truth"
+
+
+def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
+    """Static and panning clips with moving objects at 640x360, a longer copy of the static one
+    for the memory-versus-length check, and a 1080p clip for speed if no real one exists."""
+    short, long = (60, 240) if quick else (150, 600)
+    specs = [
+        GeneratedSpec("gen_static_objects", "still", frames=short, seed=1),
+        GeneratedSpec("gen_pan_objects", "pan", frames=short, pan=(3.0, 1.0), seed=2),
+        GeneratedSpec("gen_static_objects_long", "still", frames=long, seed=1,
+                      role="memory vs length"),
+    ]
+    if need_1080p:
+        specs.append(GeneratedSpec("gen_static_1080p", "still", 1920, 1080,
+                                   frames=60 if quick else 120, shake_px=12.0, seed=3,
+                                   role="1080p speed"))
+    return specs
+
+
+def generate(spec: GeneratedSpec, folder: Path) -> BenchClip:
+    """Render ``spec`` to ``folder/<name>.mp4`` (reused if already there) with its ground truth."""
+    synthetic = make_clip(spec.width, spec.height, spec.frames, spec.shake_px, spec.shake_deg,
+                          spec.pan, objects=spec.objects, seed=spec.seed)
+    path = folder / f"{spec.name}.mp4"
+    if not path.exists():
+        _encode_frames(synthetic, path)
+    return BenchClip(spec.name, path, synthetic.fps, spec.width, spec.height, len(synthetic),
+                     fixed_camera=spec.intended == "still", generated=True,
+                     true_poses=synthetic.poses, intended=spec.intended, role=spec.role)
+
+
+def _encode_frames(synthetic, path: Path) -> None:
+    """Pipe raw BGR frames into ffmpeg: libx264 crf 12, yuv420p, constant frame rate."""
+    partial = path.with_suffix(".partial.mp4")
+    command = ["ffmpeg", "-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "bgr24", "-s",
+               f"{synthetic.width}x{synthetic.height}", "-r", str(synthetic.fps), "-i", "-",
+               "-c:v", "libx264", "-preset", "medium", "-crf", "12", "-pix_fmt", "yuv420p",
+               str(partial)]
+    encoder = subprocess.Popen(command, stdin=subprocess.PIPE)
+    try:
+        for frame in synthetic.frames():
+            encoder.stdin.write(np.ascontiguousarray(frame).tobytes())
+    finally:
+        encoder.stdin.close()
+        if encoder.wait() != 0:
+            partial.unlink(missing_ok=True)
+            raise RuntimeError(f"ffmpeg failed writing {path}")
+    partial.rename(path)

@@ -1,0 +1,218 @@
+"""Rows, the printed Markdown table, the legend and the PASS/FAIL verdicts of the benchmark."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from bench.clips import FIXED_CAMERA
+from bench.metrics import MARGIN
+
+ITF_TOOLS = ("stabflow default", "stabflow tripod", "vid.stab")
+TRANSCODE = "input / plain x264"
+MAX_ERROR_PX = 0.5
+MAX_RATIO_1080P = 1.4
+MAX_MEMORY_GROWTH = 1.10
+
+
+@dataclass
+class Row:
+    """One tool on one clip. ``None`` means not applicable or not measurable."""
+
+    clip: str
+    tool: str
+    frames: int
+    size: str
+    itf_in: float | None = None
+    itf_out: float | None = None
+    itf_crop_in: float | None = None
+    itf_crop_out: float | None = None
+    jitter_in_px: float | None = None
+    jitter_out_px: float | None = None
+    jitter_out_deg: float | None = None
+    gt_path_px: float | None = None
+    gt_path_deg: float | None = None
+    gt_step_px: float | None = None
+    residual_px: float | None = None
+    residual_deg: float | None = None
+    analysis_fps: float | None = None
+    e2e_fps: float | None = None
+    e2e_seconds: float | None = None
+    vs_transcode: float | None = None
+    peak_mib: float | None = None
+    identical_pairs: int = 0
+    lost_pairs: int = 0
+    commands: list[str] = field(default_factory=list)
+
+    @property
+    def itf_gain(self) -> float | None:
+        return _minus(self.itf_out, self.itf_in)
+
+    @property
+    def itf_crop_gain(self) -> float | None:
+        return _minus(self.itf_crop_out, self.itf_crop_in)
+
+
+def _minus(a, b):
+    return None if a is None or b is None else a - b
+
+
+def _f(value, digits=2, signed=False) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    return f"{value:+.{digits}f}" if signed else f"{value:.{digits}f}"
+
+
+def _pair(a, b, digits=2) -> str:
+    return "—" if a is None else f"{_f(a, digits)} / {_f(b, digits)}"
+
+
+COLUMNS = ("clip", "tool", "frames", "ITF in → out dB", "ITF gain dB", f"gain crop dB",
+           "jitter in → out px", "GT path px / °", "GT step px", "out resid px / °",
+           "analysis fps", "e2e fps", "× transcode", "peak MiB")
+
+
+def table(rows: list[Row]) -> str:
+    """The per-clip Markdown table."""
+    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
+    for row in rows:
+        is_transcode = row.tool == TRANSCODE
+        itf = _f(row.itf_in) if is_transcode else f"{_f(row.itf_in)} → {_f(row.itf_out)}"
+        jitter = _f(row.jitter_in_px) if is_transcode else \
+            f"{_f(row.jitter_in_px)} → {_f(row.jitter_out_px)}"
+        cells = [row.clip, row.tool, str(row.frames), itf, _f(row.itf_gain, signed=True),
+                 _f(row.itf_crop_gain, signed=True), jitter,
+                 _pair(row.gt_path_px, row.gt_path_deg), _f(row.gt_step_px),
+                 _pair(row.residual_px, row.residual_deg), _f(row.analysis_fps, 1),
+                 _f(row.e2e_fps, 1), _f(row.vs_transcode), _f(row.peak_mib, 0)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+LEGEND = f"""\
+Legend (all figures from the same run; every output measured by the same neutral method):
+- ITF: mean PSNR (dB) of consecutive luma frames, whole frame (the paper's Table I metric);
+  bit-identical consecutive pairs (duplicated frames, PSNR infinite) are skipped. "gain" =
+  ITF(output) − ITF(input). "gain crop": the same on the centre crop with {MARGIN:.0%} cut off
+  every side (discounts black borders and zoom).
+- Neutral motion estimator (not stabflow's): OpenCV goodFeaturesToTrack (centre crop, away from
+  black fill) + pyramidal Lucas-Kanade with a forward-backward check + RANSAC similarity
+  (estimateAffinePartial2D), frames > 960 px wide tracked downscaled; accumulated into a path
+  (x, y, θ), centre origin. jitter = RMS over frames of |path − 1 s centred moving average| (px).
+- GT path: the tool's own camera-path estimate against the true accumulated poses of a
+  generated clip, RMS px over both axes / RMS degrees (stabflow: RunSummary.path; vid.stab: its
+  global_motions.trf, debug=1, accumulated). GT step: RMS px error of the frame-to-frame
+  motions (no accumulation, so no drift). On the "{TRANSCODE}" row these columns give the
+  neutral estimator on the input against the truth: the measurement's own noise floor.
+- out resid: the neutral estimator's path of the stabilized output minus the best fit of the
+  intended motion (a constant for a still camera, a straight line for a linear pan), RMS px / °:
+  0 is a perfectly still output or perfectly uniform pan.
+- analysis fps: stabflow's in-process motion analysis (RunSummary.analysis_fps); vid.stab's
+  vidstabdetect pass, wall clock including its decode. e2e fps: frames / wall seconds of the
+  whole child process(es) (vid.stab: detect + transform), median over --repeat.
+- × transcode: end-to-end wall time / ffmpeg's plain transcode of the same clip with the same
+  encoder settings (libx264 preset medium crf 18 yuv420p, audio copied), measured in this run.
+  The plain transcode is the baseline for every tool.
+- peak MiB: max resident set size of the tool's own process (wait4 rusage; the largest of
+  vid.stab's two ffmpeg processes).
+"""
+
+
+def verdicts(rows: list[Row]) -> list[dict]:
+    """One verdict per target of the issue, with the numbers it rests on."""
+    by = {(row.clip, row.tool): row for row in rows}
+    clips = list(dict.fromkeys(row.clip for row in rows))
+    return [_itf_fixed_camera(by, clips), _gt_error_bound(by, clips, rows),
+            _gt_error_vs_vidstab(by, clips, rows), _speed_1080p(by, rows), _memory_flat(by)]
+
+
+def _verdict(target: str, checks: list[tuple[bool, str]]) -> dict:
+    if not checks:
+        return {"target": target, "status": "N/A", "details": ["no clip to check"]}
+    status = "PASS" if all(ok for ok, _ in checks) else "FAIL"
+    return {"target": target, "status": status,
+            "details": [("ok   " if ok else "FAIL ") + text for ok, text in checks]}
+
+
+def _itf_fixed_camera(by, clips) -> dict:
+    checks = []
+    for clip in FIXED_CAMERA:
+        tripod, vs = by.get((clip, "stabflow tripod")), by.get((clip, "vid.stab"))
+        if tripod and vs and tripod.itf_gain is not None and vs.itf_gain is not None:
+            checks.append((tripod.itf_gain >= vs.itf_gain,
+                           f"{clip}: tripod {tripod.itf_gain:+.2f} dB vs vid.stab "
+                           f"{vs.itf_gain:+.2f} dB (crop: {_f(tripod.itf_crop_gain, signed=True)}"
+                           f" vs {_f(vs.itf_crop_gain, signed=True)})"))
+    return _verdict("ITF gain ≥ vid.stab's on the fixed-camera clips (tripod pipeline)", checks)
+
+
+def _ground_truth_clips(clips, rows):
+    return [c for c in clips if any(r.clip == c and r.gt_path_px is not None
+                                    and r.tool == "stabflow default" for r in rows)]
+
+
+def _gt_error_bound(by, clips, rows) -> dict:
+    checks = []
+    for clip in _ground_truth_clips(clips, rows):
+        row = by[(clip, "stabflow default")]
+        if row.size != "640x360":
+            continue
+        checks.append((row.gt_path_px <= MAX_ERROR_PX,
+                       f"{clip}: {row.gt_path_px:.3f} px RMS ({row.gt_path_deg:.3f}°) "
+                       f"≤ {MAX_ERROR_PX}"))
+    return _verdict(f"default pipeline's ground-truth path error ≤ {MAX_ERROR_PX} px RMS at "
+                    f"640x360", checks)
+
+
+def _gt_error_vs_vidstab(by, clips, rows) -> dict:
+    checks = []
+    for clip in _ground_truth_clips(clips, rows):
+        row, vs = by[(clip, "stabflow default")], by.get((clip, "vid.stab"))
+        if vs is None or vs.gt_path_px is None:
+            continue
+        checks.append((row.gt_path_px < vs.gt_path_px,
+                       f"{clip}: {row.gt_path_px:.3f} px vs vid.stab {vs.gt_path_px:.3f} px "
+                       f"(output residual {_f(row.residual_px)} vs {_f(vs.residual_px)} px)"))
+    return _verdict("default pipeline's ground-truth error below vid.stab's on every "
+                    "generated clip", checks)
+
+
+def _speed_1080p(by, rows) -> dict:
+    checks = []
+    for row in rows:
+        if row.tool != "stabflow default" or row.vs_transcode is None:
+            continue
+        if int(row.size.split("x")[1]) < 1080:
+            continue
+        others = ", ".join(f"{tool} {by[(row.clip, tool)].vs_transcode:.2f}×"
+                           for tool in ("stabflow tripod", "vid.stab")
+                           if (row.clip, tool) in by and by[(row.clip, tool)].vs_transcode)
+        checks.append((row.vs_transcode <= MAX_RATIO_1080P,
+                       f"{row.clip}: {row.vs_transcode:.2f}× plain transcode "
+                       f"(≤ {MAX_RATIO_1080P}; {others})"))
+    return _verdict(f"end-to-end ≤ {MAX_RATIO_1080P}× the plain transcode at 1080p "
+                    "(default pipeline)", checks)
+
+
+def _memory_flat(by) -> dict:
+    short, long = by.get(("gen_static_objects", "stabflow default")), \
+        by.get(("gen_static_objects_long", "stabflow default"))
+    if not short or not long:
+        return _verdict("memory flat with length", [])
+    ratio = long.peak_mib / short.peak_mib
+    vs_short, vs_long = by.get(("gen_static_objects", "vid.stab")), \
+        by.get(("gen_static_objects_long", "vid.stab"))
+    vs_text = f"; vid.stab {vs_long.peak_mib / vs_short.peak_mib:.2f}×" \
+        if vs_short and vs_long else ""
+    return _verdict(f"memory flat with length (peak RSS growth ≤ {MAX_MEMORY_GROWTH}×)", [
+        (ratio <= MAX_MEMORY_GROWTH,
+         f"stabflow default: {short.frames} frames {short.peak_mib:.0f} MiB, {long.frames} "
+         f"frames {long.peak_mib:.0f} MiB: {ratio:.2f}×{vs_text}")])
+
+
+def verdict_text(items: list[dict]) -> str:
+    lines = []
+    for item in items:
+        lines.append(f"- **{item['status']}** {item['target']}")
+        lines.extend(f"    - {detail}" for detail in item["details"])
+    return "\n".join(lines)

@@ -1,0 +1,134 @@
+"""The tools under test, each run as a child process so wall time and peak memory are its own.
+
+Every encode uses the same settings (:data:`X264`): libx264, preset medium, crf 18, yuv420p,
+audio copied. The baseline for every end-to-end ratio is :func:`plain_transcode`, ffmpeg
+re-encoding the clip with exactly those settings.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import statistics
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from bench.metrics import read_vidstab_motions
+
+HERE = Path(__file__).resolve().parent
+PIPELINES = HERE.parent / "pipelines"
+X264 = ["-c:v", "libx264", "-preset", "medium", "-crf", "18", "-pix_fmt", "yuv420p"]
+STABFLOW_SINK = ["sink.codec=libx264", "sink.preset=medium", "sink.crf=18", "sink.pix_fmt=yuv420p"]
+
+
+@dataclass
+class Process:
+    """One finished child process: wall seconds and peak resident memory (MiB)."""
+
+    command: list[str]
+    seconds: float
+    peak_mib: float
+
+
+@dataclass
+class ToolRun:
+    """A tool's run on one clip (median wall time over repeats, max peak memory)."""
+
+    output: Path
+    seconds: float  # end to end, all its processes
+    analysis_seconds: float | None  # the motion-analysis part, where the tool tells it apart
+    peak_mib: float  # the largest peak of any of its processes
+    commands: list[str]
+    path: np.ndarray | None = field(default=None, repr=False)  # its camera-path estimate
+    extra: dict = field(default_factory=dict)
+
+
+def run_process(command: list[str], cwd: Path, log: Path) -> Process:
+    """Run ``command`` to completion; its own max RSS comes from ``wait4``'s rusage."""
+    with open(log, "ab") as sink:
+        sink.write(("$ " + shlex.join(command) + "\n").encode())
+        sink.flush()
+        started = time.perf_counter()
+        child = subprocess.Popen(command, cwd=cwd, stdout=sink, stderr=sink)
+        _, status, usage = os.wait4(child.pid, 0)
+        seconds = time.perf_counter() - started
+    child.returncode = os.waitstatus_to_exitcode(status)
+    if child.returncode != 0:
+        raise RuntimeError(f"failed ({child.returncode}): {shlex.join(command)}; see {log}")
+    return Process(command, seconds, usage.ru_maxrss / 1024.0)  # ru_maxrss is KiB on Linux
+
+
+def repeated(make_processes, repeat: int) -> tuple[list[list[Process]], float, float]:
+    """Call ``make_processes()`` ``repeat`` times: all runs, median total seconds, max peak."""
+    runs = [make_processes() for _ in range(repeat)]
+    totals = [sum(p.seconds for p in run) for run in runs]
+    return runs, statistics.median(totals), max(p.peak_mib for run in runs for p in run)
+
+
+def plain_transcode(source: Path, work: Path, repeat: int) -> ToolRun:
+    """The baseline: decode and re-encode with the shared settings, nothing else."""
+    output = work / "plain.mp4"
+    command = ["ffmpeg", "-v", "error", "-y", "-i", str(source), *X264, "-c:a", "copy",
+               str(output)]
+    _, seconds, peak = repeated(lambda: [run_process(command, work, work / "log.txt")], repeat)
+    return ToolRun(output, seconds, None, peak, [shlex.join(command)])
+
+
+def vidstab(source: Path, work: Path, repeat: int) -> ToolRun:
+    """ffmpeg vid.stab with its defaults: vidstabdetect, then vidstabtransform (``debug=1``
+    makes it write ``global_motions.trf``, its per-frame global motion, in the cwd)."""
+    output = work / "vidstab.mp4"
+    detect = ["ffmpeg", "-v", "error", "-y", "-i", str(source), "-vf",
+              "vidstabdetect=result=transforms.trf", "-f", "null", "-"]
+    transform = ["ffmpeg", "-v", "error", "-y", "-i", str(source), "-vf",
+                 "vidstabtransform=input=transforms.trf:debug=1", *X264, "-c:a", "copy",
+                 str(output)]
+    log = work / "log.txt"
+    runs, seconds, peak = repeated(lambda: [run_process(detect, work, log),
+                                            run_process(transform, work, log)], repeat)
+    analysis = statistics.median(run[0].seconds for run in runs)
+    return ToolRun(output, seconds, analysis, peak, [shlex.join(detect), shlex.join(transform)],
+                   read_vidstab_motions(work / "global_motions.trf"))
+
+
+def stabflow(pipeline: str, source: Path, work: Path, repeat: int) -> ToolRun:
+    """A stabflow pipeline (``pipelines/<pipeline>.yaml``) through ``bench/stabflow_job.py``."""
+    output = work / f"stabflow_{pipeline}.mp4"
+    result = work / f"stabflow_{pipeline}.json"
+    yaml = PIPELINES / f"{pipeline}.yaml"
+    command = [sys.executable, str(HERE / "stabflow_job.py"), str(yaml), str(source),
+               str(output), str(result), *STABFLOW_SINK]
+    summaries = []
+
+    def once():
+        process = run_process(command, work, work / "log.txt")
+        summaries.append(json.loads(result.read_text()))
+        return [process]
+
+    _, seconds, peak = repeated(once, repeat)
+    summary = summaries[-1]
+    analysis = statistics.median(s["frames"] / s["analysis_fps"] if s["analysis_fps"] else 0
+                                 for s in summaries)
+    cli = shlex.join(["stabflow", "run", str(yaml.relative_to(HERE.parent)), "-i", str(source),
+                      "-o", str(output), "--overwrite",
+                      *[part for s in STABFLOW_SINK for part in ("--set", s)]])
+    return ToolRun(output, seconds, analysis, peak, [cli],
+                   np.array(summary["path"]) if summary.get("path") else None,
+                   {"summary": {k: v for k, v in summary.items() if k not in ("path", "desired")},
+                    "in_process_seconds": statistics.median(s["seconds"] for s in summaries)})
+
+
+def vidstab_available() -> bool:
+    """Whether ``ffmpeg`` is on PATH and was built with libvidstab."""
+    try:
+        filters = subprocess.run(["ffmpeg", "-hide_banner", "-filters"], capture_output=True,
+                                 text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return False
+    return "vidstabdetect" in filters and "vidstabtransform" in filters

@@ -1,0 +1,81 @@
+import numpy as np
+import pytest
+
+from chain_support import analyse
+from stabflow import Picture, RigidTransform
+from stabflow.synthetic import make_clip
+from stabflow_plugins.kalman import KalmanSmoother
+from stabflow_plugins.warp import WarpCompensator
+
+
+def bgr_picture(frame):
+    return Picture([frame], [(1.0, 1.0)], frame.shape[1], frame.shape[0], [0.0])
+
+
+def yuv420_picture(width=64, height=48, dtype=np.uint8, luma=100, chroma=90):
+    planes = [np.full((height, width), luma, dtype), np.full((height // 2, width // 2), chroma, dtype),
+              np.full((height // 2, width // 2), chroma, dtype)]
+    return Picture(planes, [(1.0, 1.0), (0.5, 0.5), (0.5, 0.5)], width, height, [16, 128, 128])
+
+
+def test_warp_undoes_a_known_motion():
+    clip = make_clip(160, 120, n_frames=2, shake_px=5, shake_deg=2, seed=3)
+    pose = RigidTransform.from_vector(clip.poses[1])
+    # Output p shows frame 1 at pose(p): the frame-0 content at p.
+    out = WarpCompensator().compensate(bgr_picture(clip.frame(1)), pose).planes[0]
+    centre = (slice(20, 100), slice(20, 140))
+    error = np.abs(out[centre].astype(float) - clip.frame(0)[centre]).mean()
+    unwarped = np.abs(clip.frame(1)[centre].astype(float) - clip.frame(0)[centre]).mean()
+    assert error < 4.0 and error < 0.2 * unwarped
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+@pytest.mark.parametrize("interpolation", ["nearest", "linear", "cubic", "lanczos"])
+def test_planes_keep_dtype_shape_and_black_level(dtype, interpolation):
+    picture = yuv420_picture(dtype=dtype)
+    shift = RigidTransform(0.0, 20.0, 0.0)  # output x shows input x + 20: the right edge is bare
+    out = WarpCompensator(interpolation=interpolation).compensate(picture, shift)
+    for plane, original, black in zip(out.planes, picture.planes, picture.black):
+        assert plane.dtype == dtype and plane.shape == original.shape
+        assert plane[:, -1].max() == black == plane[:, -1].min()
+        assert plane[:, 0].min() == original[0, 0]
+    assert out.scales == picture.scales and out.black == picture.black
+
+
+def test_chroma_planes_move_half_as_far():
+    picture = yuv420_picture()
+    picture.planes[0][:, 32:] = 200
+    picture.planes[1][:, 16:] = 200
+    out = WarpCompensator(interpolation="nearest").compensate(picture,
+                                                              RigidTransform(0.0, 8.0, 0.0))
+    assert np.argmax(out.planes[0][0] == 200) == 24 and np.argmax(out.planes[1][0] == 200) == 12
+
+
+def test_borders_and_zoom():
+    frame = make_clip(160, 120, n_frames=1).frame(0)
+    shift = RigidTransform(0.0, 30.0, 0.0)
+    black = WarpCompensator().compensate(bgr_picture(frame), shift).planes[0]
+    replicated = WarpCompensator(border="replicate").compensate(bgr_picture(frame), shift).planes[0]
+    reflected = WarpCompensator(border="reflect").compensate(bgr_picture(frame), shift).planes[0]
+    assert not black[:, -10:].any()
+    np.testing.assert_array_equal(replicated[:, -1], frame[:, -1])
+    np.testing.assert_array_equal(reflected[:, -1], frame[:, -30])
+    zoomed = WarpCompensator(zoom=2.0, interpolation="nearest").compensate(
+        bgr_picture(frame), RigidTransform()).planes[0]
+    # Zoom 2 about the centre: output pixel (x, y) shows input (x/2 + w/4, y/2 + h/4).
+    np.testing.assert_array_equal(zoomed[60, 80], frame[60, 80])
+    np.testing.assert_array_equal(zoomed[0, 0], frame[30, 40])
+
+
+def test_zero_smoother_makes_a_shaken_still_scene_still():
+    clip = make_clip(160, 120, n_frames=20, shake_px=4.0, shake_deg=1.0, seed=8)
+    _, path = analyse(clip)
+    smoother = KalmanSmoother(mode="causal", model_x="zero", model_y="zero", model_theta="zero")
+    compensator = WarpCompensator()
+    reference = clip.frame(0).astype(float)
+    centre = (slice(15, 105), slice(20, 140))
+    for index, (frame, pose) in enumerate(zip(clip.frames(), path)):
+        (desired,) = smoother.push(pose)
+        warp = RigidTransform.from_vector(pose) @ RigidTransform.from_vector(desired).inverse
+        out = compensator.compensate(bgr_picture(frame), warp).planes[0]
+        assert np.abs(out[centre] - reference[centre]).mean() < 4.0, index

@@ -1,0 +1,271 @@
+"""Media handling of the PyAV source and sink, checked on real files read back with PyAV:
+codecs and containers in and out, encoder settings, stream copy and transcode, timing, rotation,
+metadata, bit depth, and the temporary-file-then-rename output."""
+
+from pathlib import Path
+
+import av
+import pytest
+
+import stabflow
+from conftest import TEST_STAGES
+from media import SUBTITLES, has_encoder, probe, write_clip
+from stabflow.errors import MediaError
+
+ONE_FRAME = 0.05  # the longest frame step write_clip uses (it alternates 50 ms and 33 ms)
+AAC_FRAME = 1024  # samples of AAC priming / padding a transcode may add
+
+
+@pytest.fixture(autouse=True)
+def only_named_plugins(monkeypatch):
+    """The default stages (sift, fuzzy, ...) are not needed here: load only the named plugins."""
+    monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "1")
+
+
+@pytest.fixture
+def stabilize(write_pipeline):
+    """Run the test chain on ``source`` into ``target`` with sink settings; return the summary."""
+    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av_io"])
+
+    def run(source: Path, target: Path, **sink):
+        overrides = {f"sink.{key}": value for key, value in sink.items()}
+        return stabflow.Pipeline.from_yaml(pipeline).run(source, target, **overrides)
+
+    return run
+
+
+def require_encoders(*names):
+    missing = [name for name in names if name and not has_encoder(name)]
+    if missing:
+        pytest.skip(f"this PyAV build has no encoder {', '.join(missing)}")
+
+
+def leftovers(directory: Path) -> list[str]:
+    return [p.name for p in directory.iterdir() if ".partial" in p.name]
+
+
+def cues(packets: list[bytes]) -> list[bytes]:
+    """Subtitle packets that carry text (mov_text muxers add empty two-byte gap fillers)."""
+    return [data for data in packets if data.strip(b"\0")]
+
+
+def assert_same_timing(source: dict, output: dict) -> None:
+    assert len(output["pts"]) == len(source["pts"])
+    assert output["pts"] == pytest.approx(source["pts"], abs=1e-3)
+    assert abs(output["duration"] - source["duration"]) <= ONE_FRAME
+
+
+# -- decoding: whatever FFmpeg reads ----------------------------------------------------------
+
+@pytest.mark.parametrize("container, codec, pix_fmt, audio", [
+    ("mp4", "libx264", "yuv420p", "aac"),
+    ("mkv", "libx265", "yuv420p", "aac"),
+    ("avi", "mpeg4", "yuv420p", "libmp3lame"),
+    ("avi", "msmpeg4v2", "yuv420p", "pcm_mulaw"),
+    ("avi", "msmpeg4", "yuv420p", None),
+    ("mov", "mjpeg", "yuvj420p", "aac"),
+    ("webm", "libvpx-vp9", "yuv420p", "libopus"),
+    ("mkv", "libvpx-vp9", "yuv420p", "libopus"),
+])
+def test_every_container_and_codec_ffmpeg_reads_is_stabilized(tmp_path, stabilize, container,
+                                                               codec, pix_fmt, audio):
+    require_encoders(codec, audio)
+    source = tmp_path / f"in.{container}"
+    write_clip(source, codec=codec, pix_fmt=pix_fmt, audio=audio, audio_rate=16000)
+    stabilize(source, tmp_path / "out.mkv")
+    before, after = probe(source), probe(tmp_path / "out.mkv")
+    assert after["video_codec"] == "h264"
+    assert (after["width"], after["height"], after["pix_fmt"]) == (160, 120, pix_fmt)
+    assert [kind for kind, _ in after["streams"]] == [kind for kind, _ in before["streams"]]
+    assert_same_timing(before, after)
+
+
+# -- encoding settings ------------------------------------------------------------------------
+
+def test_codec_pix_fmt_crf_and_preset_are_applied(tmp_path, clip, stabilize):
+    require_encoders("libx265")
+    stabilize(clip, tmp_path / "out.mkv", codec="libx265", pix_fmt="yuv444p", crf=30,
+              preset="ultrafast", options={"x265-params": "log-level=error"})
+    after = probe(tmp_path / "out.mkv")
+    assert (after["video_codec"], after["pix_fmt"]) == ("hevc", "yuv444p")
+    assert (after["width"], after["height"]) == (160, 120)
+
+
+def test_raw_options_reach_the_encoder(tmp_path, clip, stabilize):
+    stabilize(clip, tmp_path / "out.mp4", options={"x264-params": "keyint=6:min-keyint=6"})
+    with av.open(str(tmp_path / "out.mp4")) as container:
+        packets = [p for p in container.demux(video=0) if p.size]
+        keyframes = sum(p.is_keyframe for p in packets)
+        first = bytes(packets[0])
+    assert b"keyint=6" in first  # x264 writes its settings into the stream
+    assert keyframes == 4  # 24 frames, a keyframe every 6
+
+
+def test_bitrate_replaces_crf(tmp_path, clip, stabilize):
+    stabilize(clip, tmp_path / "out.mp4", bitrate="200k")
+    with av.open(str(tmp_path / "out.mp4")) as container:
+        first = bytes(next(p for p in container.demux(video=0) if p.size))
+    assert b"rc=abr" in first and b"bitrate=200" in first
+
+
+@pytest.mark.parametrize("settings, named", [
+    ({"options": {"no_such_knob": 1}}, "stages.sink.options.no_such_knob"),
+    ({"codec": "mpeg4", "crf": 20}, "stages.sink.crf"),
+    ({"pix_fmt": "rgb24"}, "stages.sink.pix_fmt"),
+    ({"codec": "no_such_encoder"}, "stages.sink.codec"),
+    ({"options": {"preset": "warp-speed"}}, "stages.sink"),
+])
+def test_settings_the_encoder_refuses_name_their_key(tmp_path, clip, stabilize, settings, named):
+    with pytest.raises(MediaError, match=named.replace(".", r"\.")):
+        stabilize(clip, tmp_path / "out.mp4", **settings)
+    assert list(tmp_path.iterdir()) == [tmp_path / "pipeline.yaml"]
+
+
+def test_a_container_that_cannot_hold_the_codec_is_refused(tmp_path, clip, stabilize):
+    with pytest.raises(MediaError, match=r"stages\.sink\.codec: webm cannot hold 'libx264'"):
+        stabilize(clip, tmp_path / "out.webm")
+    require_encoders("libvpx-vp9")
+    stabilize(clip, tmp_path / "out.webm", codec="libvpx-vp9", crf=40)
+    assert probe(tmp_path / "out.webm")["video_codec"] == "vp9"
+
+
+@pytest.mark.parametrize("codec, pix_fmt", [("libx264", "yuv420p10le"), ("libx264", "yuv444p"),
+                                            ("mjpeg", "yuvj420p"), ("libx264", "yuv422p10le")])
+def test_output_keeps_the_sources_pixel_format_and_bit_depth(tmp_path, stabilize, codec, pix_fmt):
+    source = tmp_path / "in.mkv"
+    write_clip(source, codec=codec, pix_fmt=pix_fmt)
+    stabilize(source, tmp_path / "out.mkv")
+    after = probe(tmp_path / "out.mkv")
+    assert (after["video_codec"], after["pix_fmt"]) == ("h264", pix_fmt)
+    assert len(after["pts"]) == 24
+
+
+# -- other streams: copied, else transcoded -----------------------------------------------------
+
+@pytest.mark.parametrize("container, codec", [("mp4", "libx264"), ("mkv", "libx264"),
+                                              ("mov", "libx264"), ("avi", "mpeg4")])
+def test_audio_is_copied_packet_for_packet_and_timing_kept(tmp_path, stabilize, container, codec):
+    source = tmp_path / f"in.{container}"
+    write_clip(source, codec=codec)
+    stabilize(source, tmp_path / f"out.{container}", codec=codec,
+              **({"crf": None} if codec == "mpeg4" else {}))
+    before, after = probe(source), probe(tmp_path / f"out.{container}")
+    assert after["audio_packets"] == before["audio_packets"]
+    assert (after["audio_samples"], after["audio_start"]) == (before["audio_samples"],
+                                                              before["audio_start"])
+    assert_same_timing(before, after)
+
+
+@pytest.mark.parametrize("container", ["mp4", "mkv", "mov"])
+def test_subtitles_are_copied(tmp_path, stabilize, container):
+    source = tmp_path / f"in.{container}"
+    write_clip(source, subtitles=True)
+    stabilize(source, tmp_path / f"out.{container}")
+    before, after = probe(source), probe(tmp_path / f"out.{container}")
+    assert [kind for kind, _ in after["streams"]] == ["video", "audio", "subtitle"]
+    assert cues(after["subtitle_packets"]) == cues(before["subtitle_packets"])
+    assert [cue.decode()[-len(text):] for cue, text in
+            zip(cues(after["subtitle_packets"]), SUBTITLES)] == list(SUBTITLES)
+
+
+def test_subtitles_a_container_cannot_hold_are_dropped_with_a_warning(tmp_path, stabilize):
+    source = tmp_path / "in.mkv"
+    write_clip(source, subtitles=True)
+    summary = stabilize(source, tmp_path / "out.mp4")
+    assert [kind for kind, _ in probe(tmp_path / "out.mp4")["streams"]] == ["video", "audio"]
+    assert any("subtitle stream #2" in w and "dropped" in w for w in summary.warnings)
+
+
+@pytest.mark.parametrize("container, audio, rate, target, why", [
+    ("avi", "pcm_mulaw", 8000, "mp4", "cannot be stored in mp4"),
+    ("avi", "pcm_alaw", 8000, "mkv", "cannot be stored in matroska"),
+    ("avi", "libmp3lame", 8000, "mp4", "mp4 refused a copy"),  # mp3 below 16 kHz
+])
+def test_audio_the_container_rejects_is_transcoded_to_aac_in_sync(tmp_path, stabilize, container,
+                                                                  audio, rate, target, why):
+    require_encoders(audio)
+    source = tmp_path / f"in.{container}"
+    write_clip(source, codec="mpeg4", audio=audio, audio_rate=rate)
+    summary = stabilize(source, tmp_path / f"out.{target}", codec="mpeg4", crf=None)
+    before, after = probe(source), probe(tmp_path / f"out.{target}")
+    assert ("audio", "aac") in after["streams"]
+    assert any(why in w and "transcoding to aac" in w for w in summary.warnings)
+    # Same rate and start; the count may differ only by the codecs' priming and padding.
+    assert after["audio_rate"] == before["audio_rate"]
+    assert after["audio_start"] == pytest.approx(before["audio_start"], abs=1e-3)
+    assert abs(after["audio_samples"] - before["audio_samples"]) <= 2 * AAC_FRAME * rate // 8000
+    assert_same_timing(before, after)
+
+
+# -- timing, rotation, metadata ---------------------------------------------------------------
+
+def test_variable_frame_rate_pts_and_duration_survive(tmp_path, clip, stabilize):
+    stabilize(clip, tmp_path / "out.mp4")
+    before, after = probe(clip), probe(tmp_path / "out.mp4")
+    assert len(set(round(b - a, 3) for a, b in zip(after["pts"], after["pts"][1:]))) == 2
+    assert_same_timing(before, after)
+
+
+@pytest.mark.parametrize("container", ["mp4", "mov", "mkv"])
+def test_display_rotation_is_carried_once(tmp_path, stabilize, container):
+    source = tmp_path / f"in.{container}"
+    write_clip(source, rotation=90)
+    assert probe(source)["rotation"] == 90
+    stabilize(source, tmp_path / f"out.{container}")
+    after = probe(tmp_path / f"out.{container}")
+    assert after["rotation"] == 90
+    assert (after["width"], after["height"]) == (160, 120)  # coded size: frames not turned
+
+
+@pytest.mark.parametrize("container", ["mp4", "mkv"])
+def test_container_metadata_is_copied(tmp_path, stabilize, container):
+    source = tmp_path / f"in.{container}"
+    tags = {"title": "holiday", "comment": "shaky", "artist": "me"}
+    write_clip(source, metadata=tags)
+    stabilize(source, tmp_path / f"out.{container}")
+    metadata = {key.lower(): value for key, value in probe(tmp_path / f"out.{container}")
+                ["metadata"].items()}
+    assert tags.items() <= metadata.items()
+
+
+def test_a_one_frame_video_is_stabilized(tmp_path, stabilize):
+    source = tmp_path / "in.mp4"
+    write_clip(source, n_frames=1)
+    summary = stabilize(source, tmp_path / "out.mp4")
+    assert summary.frames == 1 and len(probe(tmp_path / "out.mp4")["pts"]) == 1
+
+
+# -- the output file ----------------------------------------------------------------------------
+
+def test_output_appears_only_complete_and_no_partial_file_remains(tmp_path, clip, stabilize,
+                                                                   monkeypatch):
+    from stabflow_plugins import av_io
+
+    seen = []
+    write = av_io.AvWriter.write
+
+    def spy(self, frame):
+        seen.append(sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".mp4"))
+        write(self, frame)
+
+    monkeypatch.setattr(av_io.AvWriter, "write", spy)
+    stabilize(clip, tmp_path / "out.mp4")
+    assert seen and all(names and "out.mp4" not in names for names in seen)
+    assert all(".partial" in name for names in seen for name in names)
+    assert leftovers(tmp_path) == [] and (tmp_path / "out.mp4").is_file()
+
+
+def test_a_failed_encode_leaves_neither_output_nor_partial_file(tmp_path, clip, stabilize,
+                                                                monkeypatch):
+    from stabflow_plugins import av_io
+
+    def fail(self, frame):
+        if frame.index == 5:
+            raise av.error.InvalidDataError(1094995529, "disk on fire")
+        return write(self, frame)
+
+    write = av_io.AvWriter.write
+    monkeypatch.setattr(av_io.AvWriter, "write", fail)
+    with pytest.raises(MediaError, match="sink stage 'av'.*disk on fire"):
+        stabilize(clip, tmp_path / "out.mp4")
+    assert not (tmp_path / "out.mp4").exists() and leftovers(tmp_path) == []
