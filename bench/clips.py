@@ -37,13 +37,13 @@ class BenchClip:
     role: str = ""  # what the clip is for in the report
 
 
-def real_clips(folder: Path, only: set[str] | None) -> list[BenchClip]:
+def real_clips(folder: Path) -> list[BenchClip]:
     """Every video in ``folder`` (sorted by name), probed with ffprobe; none if it is absent."""
     if not folder.is_dir():
         return []
     clips = []
     for path in sorted(folder.iterdir()):
-        if path.suffix.lower() not in VIDEO_SUFFIXES or (only and path.stem not in only):
+        if path.suffix.lower() not in VIDEO_SUFFIXES:
             continue
         fps, width, height, frames = probe(path)
         clips.append(BenchClip(path.stem, path, fps, width, height, frames,
@@ -106,6 +106,7 @@ def generate(spec: GeneratedSpec, folder: Path) -> BenchClip:
                           spec.pan, objects=spec.objects, seed=spec.seed)
     path = folder / f"{spec.name}.mp4"
     if not path.exists():
+        folder.mkdir(parents=True, exist_ok=True)
         _encode_frames(synthetic, path)
     return BenchClip(spec.name, path, synthetic.fps, spec.width, spec.height, len(synthetic),
                      fixed_camera=spec.intended == "still", generated=True,

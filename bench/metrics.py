@@ -129,13 +129,13 @@ def frame_motion(previous: np.ndarray, current: np.ndarray) -> np.ndarray | None
 
 
 def moving_average(values: np.ndarray, window: int) -> np.ndarray:
-    """Centred moving average along axis 0 (edges reflected so the ends are not pulled)."""
-    window = max(1, int(window) | 1)  # odd, so it is centred
-    half = window // 2
-    padded = np.pad(values, [(half, half)] + [(0, 0)] * (values.ndim - 1), mode="reflect") \
-        if len(values) > half else np.pad(values, [(half, half)] + [(0, 0)] * (values.ndim - 1),
-                                          mode="edge")
-    kernel = np.ones(window) / window
+    """Centred moving average along axis 0. The ends are padded by point reflection, which
+    continues a straight line exactly, so a steady pan is not mistaken for jitter at the ends."""
+    half = max(0, min(int(window) // 2, len(values) - 1))
+    if half == 0:
+        return values.copy()
+    padded = np.pad(values, [(half, half), (0, 0)], mode="reflect", reflect_type="odd")
+    kernel = np.ones(2 * half + 1) / (2 * half + 1)
     return np.column_stack([np.convolve(padded[:, i], kernel, mode="valid")
                             for i in range(values.shape[1])])
 

@@ -67,7 +67,7 @@ def _pair(a, b, digits=2) -> str:
     return "—" if a is None else f"{_f(a, digits)} / {_f(b, digits)}"
 
 
-COLUMNS = ("clip", "tool", "frames", "ITF in → out dB", "ITF gain dB", f"gain crop dB",
+COLUMNS = ("clip", "tool", "frames", "ITF in → out dB", "ITF gain dB", "gain crop dB",
            "jitter in → out px", "GT path px / °", "GT step px", "out resid px / °",
            "analysis fps", "e2e fps", "× transcode", "peak MiB")
 
@@ -113,8 +113,9 @@ Legend (all figures from the same run; every output measured by the same neutral
 - × transcode: end-to-end wall time / ffmpeg's plain transcode of the same clip with the same
   encoder settings (libx264 preset medium crf 18 yuv420p, audio copied), measured in this run.
   The plain transcode is the baseline for every tool.
-- peak MiB: max resident set size of the tool's own process (wait4 rusage; the largest of
-  vid.stab's two ffmpeg processes).
+- peak MiB: max resident set size of the tool's own process(es), from rusage of a child forked
+  by a small launcher (bench/peak_rss.py, floor ≈ 7 MiB); vid.stab: the larger of its two
+  ffmpeg processes; max over --repeat.
 """
 
 
@@ -159,7 +160,7 @@ def _gt_error_bound(by, clips, rows) -> dict:
             continue
         checks.append((row.gt_path_px <= MAX_ERROR_PX,
                        f"{clip}: {row.gt_path_px:.3f} px RMS ({row.gt_path_deg:.3f}°) "
-                       f"≤ {MAX_ERROR_PX}"))
+                       f"(limit {MAX_ERROR_PX})"))
     return _verdict(f"default pipeline's ground-truth path error ≤ {MAX_ERROR_PX} px RMS at "
                     f"640x360", checks)
 
@@ -189,7 +190,7 @@ def _speed_1080p(by, rows) -> dict:
                            if (row.clip, tool) in by and by[(row.clip, tool)].vs_transcode)
         checks.append((row.vs_transcode <= MAX_RATIO_1080P,
                        f"{row.clip}: {row.vs_transcode:.2f}× plain transcode "
-                       f"(≤ {MAX_RATIO_1080P}; {others})"))
+                       f"(limit {MAX_RATIO_1080P}; {others})"))
     return _verdict(f"end-to-end ≤ {MAX_RATIO_1080P}× the plain transcode at 1080p "
                     "(default pipeline)", checks)
 
@@ -207,7 +208,7 @@ def _memory_flat(by) -> dict:
     return _verdict(f"memory flat with length (peak RSS growth ≤ {MAX_MEMORY_GROWTH}×)", [
         (ratio <= MAX_MEMORY_GROWTH,
          f"stabflow default: {short.frames} frames {short.peak_mib:.0f} MiB, {long.frames} "
-         f"frames {long.peak_mib:.0f} MiB: {ratio:.2f}×{vs_text}")])
+         f"frames {long.peak_mib:.0f} MiB: {ratio:.2f}× (limit {MAX_MEMORY_GROWTH}){vs_text}")])
 
 
 def verdict_text(items: list[dict]) -> str:

@@ -2,7 +2,8 @@
 peak memory like any other tool's. Writes the run summary and the camera paths as JSON.
 
 Usage: ``python bench/stabflow_job.py PIPELINE.yaml IN OUT RESULT.json [key=value ...]``
-(the same ``Pipeline.run`` the ``stabflow run`` CLI calls, with the overrides as ``--set``).
+(the ``Pipeline.from_yaml(..., overrides).run`` that ``stabflow run`` calls; the
+``key=value`` settings are parsed as ``--set`` parses them).
 """
 
 from __future__ import annotations
@@ -15,8 +16,7 @@ from stabflow import Pipeline
 
 def main(argv: list[str]) -> None:
     pipeline, source, target, result, *settings = argv
-    overrides = dict(setting.split("=", 1) for setting in settings)
-    summary = Pipeline.from_yaml(pipeline).run(source, target, overwrite=True, **overrides)
+    summary = Pipeline.from_yaml(pipeline, overrides=settings).run(source, target, overwrite=True)
     data = summary.as_dict()
     data["path"] = summary.path.tolist() if summary.path is not None else None
     data["desired"] = summary.desired.tolist() if summary.desired is not None else None

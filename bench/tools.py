@@ -8,12 +8,10 @@ re-encoding the clip with exactly those settings.
 from __future__ import annotations
 
 import json
-import os
 import shlex
 import statistics
 import subprocess
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -50,18 +48,19 @@ class ToolRun:
 
 
 def run_process(command: list[str], cwd: Path, log: Path) -> Process:
-    """Run ``command`` to completion; its own max RSS comes from ``wait4``'s rusage."""
+    """Run ``command`` to completion under ``peak_rss.py``, which times it and reads its own
+    max RSS (``wait4`` here would report this process's memory: see that launcher)."""
+    measured = cwd / ".process.json"
     with open(log, "ab") as sink:
         sink.write(("$ " + shlex.join(command) + "\n").encode())
         sink.flush()
-        started = time.perf_counter()
-        child = subprocess.Popen(command, cwd=cwd, stdout=sink, stderr=sink)
-        _, status, usage = os.wait4(child.pid, 0)
-        seconds = time.perf_counter() - started
-    child.returncode = os.waitstatus_to_exitcode(status)
-    if child.returncode != 0:
-        raise RuntimeError(f"failed ({child.returncode}): {shlex.join(command)}; see {log}")
-    return Process(command, seconds, usage.ru_maxrss / 1024.0)  # ru_maxrss is KiB on Linux
+        code = subprocess.call([sys.executable, "-S", str(HERE / "peak_rss.py"), str(measured),
+                                *command], cwd=cwd, stdout=sink, stderr=sink)
+    if code != 0:
+        raise RuntimeError(f"failed ({code}): {shlex.join(command)}; see {log}")
+    figures = json.loads(measured.read_text())
+    measured.unlink()
+    return Process(command, figures["seconds"], figures["peak_kib"] / 1024.0)
 
 
 def repeated(make_processes, repeat: int) -> tuple[list[list[Process]], float, float]:

@@ -7,8 +7,6 @@ Run: ``.venv/bin/python bench/tune_kalman.py``.
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 
 from stabflow_plugins.kalman import KalmanSmoother
@@ -52,12 +50,13 @@ def main() -> None:
             mean = np.mean([px for px, _ in result.values()])
             print(f"  q={q:<7g} mean {mean:5.2f} px  " +
                   "  ".join(f"{name} {px:5.2f}" for name, (px, _) in result.items()))
-        print(f"mode {mode}: rotation (constant-position, r_theta = 3e-4)")
-        for q in (1e-8, 1e-7, 1e-6, 1e-5, 1e-4):
-            result = score({"mode": mode, "q_theta": q})
-            mean = np.mean([deg for _, deg in result.values()])
-            print(f"  q_theta={q:<7g} mean {mean:5.3f} deg  " +
-                  "  ".join(f"{name} {deg:5.3f}" for name, (_, deg) in result.items()))
+        for model in ("constant-position", "constant-velocity"):
+            print(f"mode {mode}: rotation ({model}, r_theta = 3e-4)")
+            for q in (1e-10, 1e-9, 1e-8, 1e-7, 1e-6, 1e-5):
+                result = score({"mode": mode, "model_theta": model, "q_theta": q})
+                mean = np.mean([deg for _, deg in result.values()])
+                print(f"  q_theta={q:<7g} mean {mean:5.3f} deg  " +
+                      "  ".join(f"{name} {deg:5.3f}" for name, (_, deg) in result.items()))
 
 
 if __name__ == "__main__":

@@ -31,12 +31,7 @@ class FuzzyClusterer(Clusterer):
                  "trust a feature gains each time it carries a global estimate", minimum=0.0),
         Property("seed", int, 0, "seed of the k-means initialisation", minimum=0),
     )
-    example = """\
-clusterer:
-  use: fuzzy
-  k: 4
-  threshold: 0.9
-"""
+    example = "stages:\n  clusterer: {name: fuzzy, k: 4, threshold: 0.9}"
 
     def __init__(self, **props):
         super().__init__(**props)

@@ -2,11 +2,12 @@
 
 Tuning (``bench/tune_kalman.py``): only q/r matters, so r is the shake variance (4 px, 1°) and q
 was swept; the score is the RMS of desired − intended path over a still camera, a linear pan, a
-pan that starts and stops, and a slow sway, with i.i.d. shake, 300 frames, 3 seeds. Lower q
-smooths more but lags when the intended motion changes. q_x = q_y = 0.01 and q_theta = 1e-6
-are at the minimum of the mean score for both modes: rts 1.19 px / 0.22° (causal 2.57 px /
-0.30°), against 5.7 px / 1.0° for the raw shake. RTS has no lag and wins at every q, so it is
-the default mode.
+pan that starts and stops, and a slow sway (with a 3° roll), i.i.d. shake, 300 frames, 3 seeds.
+Lower q smooths more but lags when the intended motion changes. Defaults are the minimum of the
+mean score in rts mode: x, y constant-velocity q = 0.01 → 1.19 px (causal 2.57 px); θ
+constant-velocity q = 1e-9 → 0.195° (constant-position q = 1e-6: 0.216°; causal 0.33° and
+0.30°), against 5.7 px / 1.0° of raw shake. RTS has no lag and wins at every q, so it is the
+default mode.
 """
 
 from __future__ import annotations
@@ -49,10 +50,10 @@ class KalmanSmoother(Smoother):
                  choices=("causal", "rts")),
         Property("model_x", str, "constant-velocity", "state model of x", choices=MODELS),
         Property("model_y", str, "constant-velocity", "state model of y", choices=MODELS),
-        Property("model_theta", str, "constant-position", "state model of θ", choices=MODELS),
+        Property("model_theta", str, "constant-velocity", "state model of θ", choices=MODELS),
         Property("q_x", float, 0.01, "process noise of x (px², per frame)", minimum=0.0),
         Property("q_y", float, 0.01, "process noise of y (px², per frame)", minimum=0.0),
-        Property("q_theta", float, 1e-6, "process noise of θ (rad², per frame)", minimum=0.0),
+        Property("q_theta", float, 1e-9, "process noise of θ (rad², per frame)", minimum=0.0),
         Property("r_x", float, 16.0, "measurement noise of x (px²)", minimum=0.0,
                  exclusive_minimum=True),
         Property("r_y", float, 16.0, "measurement noise of y (px²)", minimum=0.0,
@@ -62,13 +63,7 @@ class KalmanSmoother(Smoother):
         Property("unreliable_scale", float, 1e4,
                  "measurement noise factor for poses from weak or cut frames", minimum=1.0),
     )
-    example = """\
-smoother:
-  use: kalman
-  mode: rts
-  model_theta: zero
-  q_x: 0.01
-"""
+    example = "stages:\n  smoother: {name: kalman, mode: rts, model_theta: zero, q_x: 0.01}"
 
     def __init__(self, **props):
         super().__init__(**props)

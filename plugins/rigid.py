@@ -48,12 +48,7 @@ class RigidMotion(MotionModel):
         Property("min_tolerance_px", float, 0.5,
                  "smallest residual bound of the refit, full-resolution pixels", minimum=0.0),
     )
-    example = """\
-motion:
-  use: rigid
-  min_matches: 8
-  cut_fraction: 0.08
-"""
+    example = "stages:\n  motion: {name: rigid, min_matches: 8, cut_fraction: 0.08}"
 
     def __init__(self, **props):
         super().__init__(**props)
@@ -64,7 +59,8 @@ motion:
         min_matches = self.props["min_matches"]
         tracks_expected = self._tracks_expected
         self._tracks_expected = detected >= min_matches
-        if tracks_expected and detected >= min_matches and n < self.props["cut_fraction"] * detected:
+        few_matched = n < self.props["cut_fraction"] * detected
+        if tracks_expected and detected >= min_matches and few_matched:
             self._tracks_expected = False  # the features backend is reset at a cut
             return MotionEstimate.fallback(
                 n, "cut", f"only {n} of {detected} features matched the previous frame")
@@ -85,15 +81,16 @@ motion:
         if np.count_nonzero(translation.members) >= min_matches:
             members = members[translation.members]
             offsets = offsets[translation.members]
-        transform = RigidTransform(theta, *offsets.mean(axis=0))
-
-        used = np.zeros(n, bool)
-        used[members] = True
         if self.props["refine"]:
             transform, used = self._refine(prev, curr, trust, members, theta, offsets)
+        else:
+            transform = RigidTransform(theta, *offsets.mean(axis=0))
+            used = np.zeros(n, bool)
+            used[members] = True
         if np.count_nonzero(used) < min_matches:
+            agreeing = np.count_nonzero(used)
             return MotionEstimate.fallback(
-                n, "weak", f"{np.count_nonzero(used)} of {n} matches agree, fewer than {min_matches}")
+                n, "weak", f"{agreeing} of {n} matches agree, fewer than {min_matches}")
         return MotionEstimate(transform, used)
 
     def _refine(self, prev, curr, trust, members, theta, offsets):

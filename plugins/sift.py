@@ -1,10 +1,12 @@
-"""Feature backend ``sift``: OpenCV SIFT on the grey proxy, tracked with ids and trust (paper III-A).
+"""Feature backend ``sift``: OpenCV SIFT on the grey proxy, tracked with ids and trust (III-A).
 
 Each frame is detected once; its keypoints and descriptors become the next frame's reference, so
 matching costs one distance matrix per frame.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -33,69 +35,61 @@ class SiftFeatures(FeatureBackend):
                  "SIFT contrast threshold; lower finds more features in flat or dark frames",
                  minimum=0.0, exclusive_minimum=True),
     )
-    example = """\
-features:
-  use: sift
-  max_features: 500
-  ratio: 0.75
-"""
+    example = "stages:\n  features: {name: sift, max_features: 500, ratio: 0.75}"
 
     def __init__(self, **props):
         super().__init__(**props)
         self._sift = cv2.SIFT_create(nfeatures=self.props["max_features"],
                                      contrastThreshold=self.props["contrast_threshold"])
-        self.reset()
+        self._next_id = 0  # ids stay unique over the stage's life, across resets
+        self._previous: _Features | None = None
 
     def reset(self) -> None:
-        self._next_id = 0
-        self._prev = None  # (ids, xy, angle, descriptors, trust) of the last frame's features
+        self._previous = None
 
     def match(self, proxy: Proxy) -> Matches:
         keypoints, descriptors = self._sift.detectAndCompute(proxy.image, None)
         n = len(keypoints)
         if n:
-            xy = proxy.to_frame(np.array([kp.pt for kp in keypoints]))
+            xy = proxy.to_frame(cv2.KeyPoint_convert(keypoints))
             angle = np.radians(np.array([kp.angle for kp in keypoints]))
         else:
             xy, angle, descriptors = np.empty((0, 2)), np.empty(0), np.empty((0, 128), np.float32)
-        curr_index, prev_index = self._match_descriptors(descriptors)
+        current = _Features(np.empty(n, np.int64), xy, angle, descriptors,
+                            np.full(n, self.props["nominal_trust"]))
+        previous, self._previous = self._previous, current
+        curr_index, prev_index = self._match_descriptors(descriptors, previous)
 
-        ids = np.empty(n, np.int64)
-        trust = np.full(n, self.props["nominal_trust"])
         fresh = np.ones(n, bool)
         fresh[curr_index] = False
-        ids[fresh] = np.arange(self._next_id, self._next_id + np.count_nonzero(fresh))
-        self._next_id += int(np.count_nonzero(fresh))
-
-        if self._prev is None:
-            self._prev = [ids, xy, angle, descriptors, trust]
+        new_ids = np.count_nonzero(fresh)
+        current.ids[fresh] = np.arange(self._next_id, self._next_id + new_ids)
+        self._next_id += int(new_ids)
+        if previous is None:
             return Matches.empty(detected=n)
-        prev_ids, prev_xy, prev_angle, _, prev_trust = self._prev
-        ids[curr_index] = prev_ids[prev_index]
-        trust[curr_index] = prev_trust[prev_index]
-        self._prev = [ids, xy, angle, descriptors, trust]
-        return Matches(ids[curr_index], prev_xy[prev_index], xy[curr_index],
-                       prev_angle[prev_index], angle[curr_index], trust[curr_index].copy(), n)
+        current.ids[curr_index] = previous.ids[prev_index]
+        current.trust[curr_index] = previous.trust[prev_index]
+        return Matches(current.ids[curr_index], previous.xy[prev_index], xy[curr_index],
+                       previous.angle[prev_index], angle[curr_index],
+                       current.trust[curr_index], n)
 
     def reward(self, ids: np.ndarray, amount: float) -> None:
-        if self._prev is not None and len(ids):
-            self._prev[4][np.isin(self._prev[0], ids)] += amount
+        if self._previous is not None and len(ids):
+            self._previous.trust[np.isin(self._previous.ids, ids)] += amount
 
-    def _match_descriptors(self, descriptors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _match_descriptors(self, descriptors: np.ndarray, previous: "_Features | None"):
         """Indices (current, previous) of accepted matches, from one squared-distance matrix."""
         empty = np.empty(0, np.int64)
-        if self._prev is None or len(descriptors) == 0 or len(self._prev[3]) < 2:
+        if previous is None or len(descriptors) == 0 or len(previous.descriptors) < 2:
             return empty, empty
-        prev = self._prev[3]
+        prev = previous.descriptors
         dist2 = ((descriptors ** 2).sum(1)[:, None] + (prev ** 2).sum(1)[None, :]
                  - 2.0 * descriptors @ prev.T)
         np.maximum(dist2, 0.0, out=dist2)
-        two_best = np.argpartition(dist2, 1, axis=1)[:, :2]
+        two_best = np.argpartition(dist2, 1, axis=1)[:, :2]  # column 0 holds the nearest
         rows = np.arange(len(descriptors))
-        first, second = dist2[rows, two_best[:, 0]], dist2[rows, two_best[:, 1]]
-        swap = second < first
-        best = np.where(swap, two_best[:, 1], two_best[:, 0])
-        best_d2, second_d2 = np.minimum(first, second), np.maximum(first, second)
+        best = two_best[:, 0]
+        best_d2, second_d2 = dist2[rows, best], dist2[rows, two_best[:, 1]]
         keep = best_d2 < (self.props["ratio"] ** 2) * second_d2
         if self.props["mutual"]:
             keep &= np.argmin(dist2, axis=0)[best] == rows
@@ -105,6 +99,17 @@ features:
         _, first_claim = np.unique(prev_index[order], return_index=True)
         chosen = np.sort(order[first_claim])
         return curr[chosen], prev_index[chosen]
+
+
+@dataclass
+class _Features:
+    """One frame's features: the reference the next frame is matched against."""
+
+    ids: np.ndarray
+    xy: np.ndarray
+    angle: np.ndarray
+    descriptors: np.ndarray
+    trust: np.ndarray
 
 
 @hookimpl

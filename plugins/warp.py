@@ -24,17 +24,12 @@ class WarpCompensator(Compensator):
     name = "warp"
     description = "Rigid warp of every plane (eq. 9) with a choice of interpolation and border."
     properties = (
-        Property("interpolation", str, "linear", "resampling filter", choices=tuple(INTERPOLATIONS)),
+        Property("interpolation", str, "linear", "resampling filter",
+                 choices=tuple(INTERPOLATIONS)),
         Property("border", str, "black", "what fills uncovered areas", choices=tuple(BORDERS)),
         Property("zoom", float, 1.0, "fixed zoom about the centre", minimum=1.0),
     )
-    example = """\
-compensator:
-  use: warp
-  interpolation: linear
-  border: black
-  zoom: 1.05
-"""
+    example = "stages:\n  compensator: {name: warp, interpolation: cubic, zoom: 1.05}"
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
         zoom = self.props["zoom"]

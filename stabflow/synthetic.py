@@ -41,7 +41,7 @@ class SyntheticClip:
     motions: list[RigidTransform]
     background: np.ndarray = field(repr=False)
     objects: list[MovingObject] = field(default_factory=list, repr=False)
-    intended: np.ndarray = field(default=None, repr=False)  # (N, 3) the pan without the shake
+    intended: np.ndarray | None = field(default=None, repr=False)  # (N, 3) pan, no shake
 
     def __len__(self) -> int:
         return len(self.poses)
@@ -73,13 +73,21 @@ class SyntheticClip:
         return covered[:, :, 0] > 127
 
     def _paste(self, image: np.ndarray, obj: MovingObject, centre: np.ndarray) -> None:
+        """Blend ``obj`` centred at ``centre``, touching only its bounding box."""
         h, w = obj.mask.shape
-        shift = np.array([[1.0, 0, centre[0] + (self.width - 1) / 2.0 - (w - 1) / 2.0],
-                          [0, 1.0, centre[1] + (self.height - 1) / 2.0 - (h - 1) / 2.0]])
-        size = (self.width, self.height)
+        left = centre[0] + (self.width - 1) / 2.0 - (w - 1) / 2.0
+        top = centre[1] + (self.height - 1) / 2.0 - (h - 1) / 2.0
+        x0, y0 = max(int(np.floor(left)) - 1, 0), max(int(np.floor(top)) - 1, 0)
+        x1, y1 = min(int(np.ceil(left)) + w + 1, self.width), min(int(np.ceil(top)) + h + 1,
+                                                                  self.height)
+        if x1 <= x0 or y1 <= y0:
+            return
+        shift = np.array([[1.0, 0, left - x0], [0, 1.0, top - y0]])
+        size = (x1 - x0, y1 - y0)
         texture = cv2.warpAffine(obj.texture, shift, size, flags=cv2.INTER_LINEAR)
         alpha = cv2.warpAffine(obj.mask, shift, size, flags=cv2.INTER_LINEAR)[:, :, None] / 255.0
-        image[:] = (image * (1 - alpha) + texture * alpha + 0.5).astype(np.uint8)
+        region = image[y0:y1, x0:x1]
+        region[:] = (region * (1 - alpha) + texture * alpha + 0.5).astype(np.uint8)
 
 
 def make_clip(width: int = 160, height: int = 120, n_frames: int = 60, shake_px: float = 4.0,
@@ -134,10 +142,8 @@ def _moving_objects(width, height, n_frames, count, area, rng) -> list[MovingObj
     for index in range(count):
         side = int(np.sqrt(area * width * height / count))
         is_disc = index % 2 == 1
-        h = w = side if is_disc else None
-        if not is_disc:
-            aspect = rng.uniform(0.7, 1.4)
-            w, h = int(side * np.sqrt(aspect)), int(side / np.sqrt(aspect))
+        aspect = 1.0 if is_disc else rng.uniform(0.7, 1.4)
+        w, h = int(side * np.sqrt(aspect)), int(side / np.sqrt(aspect))
         texture = textured_image(w, h, rng)
         mask = np.zeros((h, w), np.uint8)
         if is_disc:

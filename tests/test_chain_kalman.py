@@ -45,7 +45,8 @@ def test_constant_velocity_keeps_the_pan_and_removes_the_shake(mode, tolerance):
     shake = rms(shaken[skip:, :2], intended[skip:, :2])
     error = rms(desired[skip:, :2], intended[skip:, :2])
     assert error < tolerance and error < 0.5 * shake
-    assert np.degrees(np.abs(desired[skip:, 2]).max()) < 0.6
+    roll_shake, roll_error = (np.sqrt(np.mean(x[skip:, 2] ** 2)) for x in (shaken, desired))
+    assert roll_error < 0.5 * roll_shake
 
 
 def test_rts_beats_causal_and_has_no_lag():

@@ -13,8 +13,8 @@ def bgr_picture(frame):
 
 
 def yuv420_picture(width=64, height=48, dtype=np.uint8, luma=100, chroma=90):
-    planes = [np.full((height, width), luma, dtype), np.full((height // 2, width // 2), chroma, dtype),
-              np.full((height // 2, width // 2), chroma, dtype)]
+    chroma_plane = np.full((height // 2, width // 2), chroma, dtype)
+    planes = [np.full((height, width), luma, dtype), chroma_plane, chroma_plane.copy()]
     return Picture(planes, [(1.0, 1.0), (0.5, 0.5), (0.5, 0.5)], width, height, [16, 128, 128])
 
 

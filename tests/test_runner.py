@@ -143,3 +143,23 @@ def test_proxy_is_grey_downscaled_and_maps_back_to_frame_coordinates():
     assert proxy.scale == 2.0
     # Proxy pixel centres map to full-resolution pixel centres, origin at the frame centre.
     np.testing.assert_allclose(proxy.to_frame([[0, 0], [39.5, 29.5]]), [[-79.0, -59.0], [0, 0]])
+
+
+@pytest.mark.parametrize("kind, stage", [
+    ("features", "lk"), ("clusterer", "everyone"), ("motion", "translation"),
+    ("smoother", "identity"), ("compensator", "shift"),
+])
+def test_each_default_stage_can_be_swapped_alone_for_a_test_stage(tmp_path, clip, kind, stage):
+    import yaml
+
+    path = tmp_path / "one_swapped.yaml"
+    path.write_text(yaml.safe_dump({"plugins": [str(TEST_STAGES)], "stages": {kind: stage}}))
+    pipeline = Pipeline.from_yaml(path)
+    names = {k: s.info.name for k, s in pipeline.config.stages.items()}
+    assert names == {"source": "av", "features": "sift", "clusterer": "fuzzy", "motion": "rigid",
+                     "smoother": "kalman", "compensator": "warp", "sink": "av", kind: stage}
+    summary = pipeline.run(clip, tmp_path / "out.mp4")
+    assert summary.frames == 24 and len(probe(tmp_path / "out.mp4")["pts"]) == 24
+    # Whatever was swapped, the path measured still follows the clip's +1/+0.5 px pan.
+    steps = np.median(np.diff(summary.path[:, :2], axis=0), axis=0)
+    np.testing.assert_allclose(steps, [1.0, 0.5], atol=0.2)

@@ -1,0 +1,210 @@
+"""Benchmark: stabflow against ffmpeg's vid.stab on real and generated clips; prints a table.
+
+Not part of the tests. For every clip it measures ITF (input and output), residual jitter,
+ground-truth motion error where the truth is known, analysis and end-to-end speed, peak memory,
+and end-to-end time relative to a plain ffmpeg transcode with the same encoder settings, then
+checks the issue's targets. Results also go to ``<out>/results.json``.
+
+Run: ``.venv/bin/python bench/run.py [--clips DIR] [--quick] [--only NAME] [--repeat N]
+[--out bench-out]`` (``make bench`` installs ffmpeg with vid.stab first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import platform
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # `bench` as a package
+
+from bench import clips as clip_sources  # noqa: E402
+from bench import metrics, report, tools  # noqa: E402
+from bench.clips import BenchClip  # noqa: E402
+from bench.report import Row  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+STARTED = time.perf_counter()
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--clips", type=Path, default=ROOT.parent / "shared" / "clips",
+                        help="folder of real clips (default: ../shared/clips; skipped if absent)")
+    parser.add_argument("--quick", action="store_true",
+                        help="generated clips only, short (60 and 240 frames)")
+    parser.add_argument("--only", action="append", default=[], metavar="NAME",
+                        help="only the clip(s) with this name (file stem); repeatable, or "
+                             "comma-separated")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="timed runs per tool and clip; times are medians (default 1)")
+    parser.add_argument("--out", type=Path, default=ROOT / "bench-out",
+                        help="where outputs, logs and results.json go (default bench-out)")
+    args = parser.parse_args(argv)
+    args.only = {name for item in args.only for name in item.split(",") if name}
+    if args.repeat < 1:
+        parser.error("--repeat must be at least 1")
+    return args
+
+
+def log(text: str) -> None:
+    """Progress on stderr, so stdout holds only the report."""
+    print(f"[{time.perf_counter() - STARTED:7.1f} s] {text}", file=sys.stderr, flush=True)
+
+
+def collect_clips(args) -> list[BenchClip]:
+    """Real clips (unless --quick), then the generated ones (written under <out>/clips); a
+    1080p clip is generated only when no real one exists, for the speed target."""
+    available = [] if args.quick else clip_sources.real_clips(args.clips)
+    if not args.quick and not args.clips.is_dir():
+        log(f"no real clips: {args.clips} is absent, skipped")
+    real = [clip for clip in available if not args.only or clip.name in args.only]
+    need_1080p = not args.quick and not any(clip.height >= 1080 for clip in available)
+    folder = args.out / "clips"
+    folder.mkdir(parents=True, exist_ok=True)
+    generated = []
+    for spec in clip_sources.generated_specs(args.quick, need_1080p):
+        if args.only and spec.name not in args.only:
+            continue
+        key = hashlib.sha1(repr(spec).encode()).hexdigest()[:8]
+        log(f"generating {spec.name} ({spec.width}x{spec.height}, {spec.frames} frames)")
+        clip = clip_sources.generate(spec, folder / key)
+        generated.append(clip)
+    unknown = args.only - {clip.name for clip in real + generated}
+    if unknown:
+        log(f"--only: no clip named {', '.join(sorted(unknown))}")
+    return real + generated
+
+
+def bench_clip(clip: BenchClip, args, have_vidstab: bool) -> list[Row]:
+    """Every tool on one clip, one after another (never two timed runs at once)."""
+    work = args.out / "work" / clip.name
+    work.mkdir(parents=True, exist_ok=True)
+    (work / "log.txt").unlink(missing_ok=True)
+    log(f"{clip.name}: measuring input")
+    source = metrics.measure_video(clip.path)
+    log(f"{clip.name}: plain transcode")
+    plain = tools.plain_transcode(clip.path, work, args.repeat)
+    rows = [transcode_row(clip, source, plain)]
+    pipelines = ["default"] + (["tripod"] if clip.fixed_camera and not clip.generated else [])
+    runs = []
+    for pipeline in pipelines:
+        log(f"{clip.name}: stabflow {pipeline}")
+        runs.append((f"stabflow {pipeline}", tools.stabflow(pipeline, clip.path, work,
+                                                             args.repeat)))
+    if have_vidstab:
+        log(f"{clip.name}: vid.stab")
+        runs.append(("vid.stab", tools.vidstab(clip.path, work, args.repeat)))
+    for tool, run in runs:
+        log(f"{clip.name}: measuring {tool} output")
+        rows.append(tool_row(clip, tool, run, source, plain))
+    return rows
+
+
+def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.ToolRun) -> Row:
+    """The input's own figures, the plain transcode's cost, and (generated clips) the neutral
+    estimator's error on the input: the floor under every measured output figure."""
+    row = Row(clip.name, report.TRANSCODE, source.frames, f"{clip.width}x{clip.height}",
+              itf_in=source.itf, itf_crop_in=source.itf_crop,
+              jitter_in_px=metrics.jitter(source.path, clip.fps)[0],
+              e2e_fps=source.frames / plain.seconds, e2e_seconds=plain.seconds,
+              vs_transcode=1.0, peak_mib=plain.peak_mib, identical_pairs=source.identical_pairs,
+              lost_pairs=source.lost, commands=plain.commands)
+    if clip.true_poses is not None:
+        row.gt_path_px, row.gt_path_deg = metrics.path_error(source.path, clip.true_poses)
+        row.gt_step_px = metrics.step_error(source.path, clip.true_poses)
+    return row
+
+
+def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.VideoMeasure,
+             plain: tools.ToolRun) -> Row:
+    output = metrics.measure_video(run.output)
+    jitter_px, jitter_deg = metrics.jitter(output.path, clip.fps)
+    row = Row(clip.name, tool, output.frames, f"{clip.width}x{clip.height}",
+              itf_in=source.itf, itf_out=output.itf, itf_crop_in=source.itf_crop,
+              itf_crop_out=output.itf_crop, jitter_in_px=metrics.jitter(source.path, clip.fps)[0],
+              jitter_out_px=jitter_px, jitter_out_deg=jitter_deg,
+              analysis_fps=source.frames / run.analysis_seconds if run.analysis_seconds else None,
+              e2e_fps=source.frames / run.seconds, e2e_seconds=run.seconds,
+              vs_transcode=run.seconds / plain.seconds, peak_mib=run.peak_mib,
+              identical_pairs=output.identical_pairs, lost_pairs=output.lost,
+              commands=run.commands)
+    if tool.startswith("stabflow") and run.extra.get("summary", {}).get("analysis_fps"):
+        row.analysis_fps = run.extra["summary"]["analysis_fps"]
+    if clip.true_poses is not None:
+        error = metrics.path_error(run.path, clip.true_poses)
+        if error is not None:
+            row.gt_path_px, row.gt_path_deg = error
+        row.gt_step_px = metrics.step_error(run.path, clip.true_poses)
+        row.residual_px, row.residual_deg = metrics.residual_motion(output.path, clip.intended)
+    return row
+
+
+def environment() -> dict:
+    """What the figures depend on: machine, ffmpeg, stabflow revision."""
+    def first_line(command):
+        try:
+            return subprocess.run(command, capture_output=True, text=True, cwd=ROOT,
+                                  check=True).stdout.splitlines()[0]
+        except (OSError, subprocess.CalledProcessError, IndexError):
+            return None
+    import stabflow
+    return {"cpus": os.cpu_count(), "machine": platform.machine(),
+            "python": platform.python_version(), "stabflow": stabflow.__version__,
+            "git": first_line(["git", "describe", "--always", "--dirty"]),
+            "ffmpeg": first_line(["ffmpeg", "-hide_banner", "-version"])}
+
+
+def print_report(rows: list[Row], verdict_items: list[dict], command: str, seconds: float,
+                 env: dict) -> None:
+    print("## stabflow benchmark\n")
+    print(f"Command: `{command}`  \nWall time of the run: {seconds / 60:.1f} min; "
+          f"{env['cpus']} CPUs; {env['ffmpeg']}; stabflow {env['stabflow']} ({env['git']})\n")
+    print(report.table(rows))
+    print()
+    print("### Targets\n")
+    print(report.verdict_text(verdict_items))
+    print()
+    print(report.LEGEND)
+    print("Commands, as run on the first clip (the same on every clip):")
+    shown = set()
+    for row in rows:
+        if row.tool not in shown:
+            shown.add(row.tool)
+            for command_line in row.commands:
+                print(f"- {row.tool}: `{command_line}`")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(sys.argv[1:] if argv is None else argv)
+    command = shlex.join([".venv/bin/python", "bench/run.py", *(sys.argv[1:] if argv is None
+                                                                else argv)])
+    have_vidstab = tools.vidstab_available()
+    if not have_vidstab:
+        log("ffmpeg with vid.stab not found (make bench installs it): vid.stab rows skipped")
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows: list[Row] = []
+    for clip in collect_clips(args):
+        rows.extend(bench_clip(clip, args, have_vidstab))
+    verdict_items = report.verdicts(rows)
+    seconds = time.perf_counter() - STARTED
+    env = environment()
+    print_report(rows, verdict_items, command, seconds, env)
+    results = {"command": command, "wall_seconds": seconds, "environment": env,
+               "rows": [dict(asdict(row), itf_gain=row.itf_gain,
+                             itf_crop_gain=row.itf_crop_gain) for row in rows],
+               "verdicts": verdict_items}
+    (args.out / "results.json").write_text(json.dumps(results, indent=2))
+    log(f"wrote {args.out / 'results.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
