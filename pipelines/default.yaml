@@ -2,7 +2,7 @@
 # the Rauch-Tung-Striebel pass removes shake without lag. `stabflow run` without a pipeline
 # uses this chain.
 analysis:
-  width: 640
+  width: 320   # SIFT doubles its input internally: 320 costs what 640 would, and measured best
 stages:
   source: av
   features: sift

@@ -30,8 +30,8 @@ class RigidMotion(MotionModel):
     Hard frames: fewer than ``min_matches`` matches or carrying features → ``weak`` (identity);
     matched/detected below ``cut_fraction`` with enough features detected → ``cut`` (identity),
     but only when the previous call had features to match and was not itself a cut: the first
-    frame, the frame after a black one and the frame after a reset have nothing to match, so
-    they are ``weak``. That memory is this stage's only state.
+    frame and the frame after a black one have nothing to match, so they are ``weak``. That
+    memory is this stage's only state.
     """
 
     name = "rigid"

@@ -45,7 +45,13 @@ class SiftFeatures(FeatureBackend):
         self._previous: _Features | None = None
 
     def reset(self) -> None:
-        self._previous = None
+        """A scene cut: the current frame's features restart as new tracks at nominal trust,
+        so the next frame already has something to match."""
+        if self._previous is not None:
+            n = len(self._previous.ids)
+            self._previous.ids = np.arange(self._next_id, self._next_id + n)
+            self._previous.trust = np.full(n, self.props["nominal_trust"])
+            self._next_id += n
 
     def match(self, proxy: Proxy) -> Matches:
         keypoints, descriptors = self._sift.detectAndCompute(proxy.image, None)

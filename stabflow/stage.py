@@ -21,8 +21,9 @@ Kinds and their contracts:
                 opaque passthrough items (packets of other streams) in demux order.
 ``features``    ``match(proxy) -> Matches``: detects features on the grey proxy, matches them to
                 the previous frame's, tracks them with ids and trust. State: last frame's features
-                and the trust table. ``reward(ids, amount)`` raises trust; ``reset()`` forgets all
-                (scene cut). The first frame returns empty matches.
+                and the trust table. ``reward(ids, amount)`` raises trust; ``reset()`` (scene cut)
+                restarts every track at nominal trust under a new id. The first frame returns
+                empty matches.
 ``clusterer``   ``cluster(values (N, D), trust (N,)) -> Clustering``: picks the most trusted group.
                 Stateless apart from its seed; ``trust_increment`` says what a use is worth.
 ``motion``      ``estimate(matches, clusterer) -> MotionEstimate``: the frame-to-frame transform
@@ -230,7 +231,7 @@ class FeatureBackend(Stage):
         """Raise the trust of the features with these ids (they carried a global estimate)."""
 
     def reset(self) -> None:
-        """Forget tracked features and trust (scene cut)."""
+        """Scene cut: restart the current features as new tracks at nominal trust."""
 
 
 class Clusterer(Stage):

@@ -84,8 +84,8 @@ def test_a_cut_to_another_scene_is_flagged():
     after = list(make_clip(160, 120, n_frames=4, seed=99).frames())
     estimates = hard_frame_estimates(before + after)
     statuses = [e.status for e in estimates]
-    # Frame 4 is the cut; the reset leaves frame 5 nothing to match; then tracking resumes.
-    assert statuses == ["ok", "ok", "ok", "cut", "weak", "ok", "ok"]
+    # Frame 4 is the cut; the reset restarts tracks on it, so frame 5 is tracked again.
+    assert statuses == ["ok", "ok", "ok", "cut", "ok", "ok", "ok"]
     np.testing.assert_allclose(estimates[3].transform.params, np.eye(3))
 
 

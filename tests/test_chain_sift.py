@@ -69,12 +69,17 @@ def test_lost_features_are_dropped_and_new_ones_get_new_ids():
     assert len(back) < 0.1 * len(tracked)
 
 
-def test_reset_forgets_everything():
+def test_reset_restarts_tracks_at_nominal_trust():
     frame = make_clip(160, 120, n_frames=1).frame(0)
-    features = SiftFeatures()
+    features = SiftFeatures(nominal_trust=2.0)
     features.match(make_proxy(frame, 160, 0))
+    before = features.match(make_proxy(frame, 160, 1))
+    features.reward(before.ids, 5.0)
     features.reset()
-    assert len(features.match(make_proxy(frame, 160, 1))) == 0
+    after = features.match(make_proxy(frame, 160, 2))
+    assert len(after) == len(before) > 30  # still matchable: the frame after a cut is tracked
+    assert np.all(after.trust == 2.0)  # but nothing keeps the trust it had earned
+    assert not set(after.ids) & set(before.ids)  # and the tracks are new
 
 
 @pytest.mark.parametrize("mutual", [True, False])
