@@ -17,14 +17,13 @@ from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import cv2
 import numpy as np
 
 from . import bus as messages
 from .config import PipelineConfig, build_config, load_pipeline
 from .errors import MediaError, StabflowError, StageError
 from .geometry import RigidTransform
-from .stage import Frame, Picture, Proxy, Stage
+from .stage import Frame, Proxy, Stage
 
 _END = object()
 
@@ -234,7 +233,7 @@ class _Run:
     def _analyse(self, frame: Frame) -> RigidTransform:
         """Measure frame-to-frame motion and return the accumulated camera pose of ``frame``."""
         features, motion, clusterer = (self.stages[k] for k in ("features", "motion", "clusterer"))
-        proxy = make_proxy(frame.picture, self.config.analysis["width"], frame.index)
+        proxy = Proxy.from_picture(frame.picture, self.config.analysis["width"], frame.index)
         matches = self._call("features", features.match, frame.index, proxy)
         if frame.index == 0:
             self._pose = RigidTransform()
@@ -276,22 +275,6 @@ class _Run:
 
     def _who(self, kind: str) -> str:
         return f"{kind} stage '{self.stages[kind].name}' (plugin '{self.plugin_of[kind]}')"
-
-
-def make_proxy(picture: Picture, width: int, index: int) -> Proxy:
-    """The grey 8-bit analysis frame: the luma plane, downscaled (never up) to ``width``."""
-    luma = picture.planes[0]
-    if luma.ndim == 3:
-        luma = luma[:, :, 0]
-    if picture.depth > 8:
-        luma = (luma >> (picture.depth - 8)).astype(np.uint8)
-    proxy_width = min(width, picture.width)
-    if proxy_width != picture.width:
-        height = max(1, round(picture.height * proxy_width / picture.width))
-        luma = cv2.resize(luma, (proxy_width, height), interpolation=cv2.INTER_AREA)
-    else:
-        luma = np.ascontiguousarray(luma)
-    return Proxy(luma, picture.width / proxy_width, picture.width, picture.height, index)
 
 
 def _temporary_path(target: Path) -> Path:

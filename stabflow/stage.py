@@ -44,6 +44,7 @@ from dataclasses import dataclass
 from fractions import Fraction
 from typing import Any, ClassVar
 
+import cv2
 import numpy as np
 
 from .geometry import RigidTransform, Transform, wrap_angle
@@ -128,6 +129,22 @@ class Proxy:
     frame_width: int
     frame_height: int
     index: int
+
+    @classmethod
+    def from_picture(cls, picture: Picture, width: int, index: int) -> "Proxy":
+        """The luma plane as 8-bit grey, downscaled (never up) to ``width`` pixels."""
+        luma = picture.planes[0]
+        if luma.ndim == 3:
+            luma = luma[:, :, 0]
+        if picture.depth > 8:
+            luma = (luma >> (picture.depth - 8)).astype(np.uint8)
+        proxy_width = min(width, picture.width)
+        if proxy_width != picture.width:
+            height = max(1, round(picture.height * proxy_width / picture.width))
+            luma = cv2.resize(luma, (proxy_width, height), interpolation=cv2.INTER_AREA)
+        else:
+            luma = np.ascontiguousarray(luma)
+        return cls(luma, picture.width / proxy_width, picture.width, picture.height, index)
 
     def to_frame(self, points: np.ndarray) -> np.ndarray:
         """Proxy pixel coordinates -> full-resolution, centre-origin coordinates."""

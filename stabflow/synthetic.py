@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 
 from .geometry import RigidTransform, Transform, wrap_angle
-from .stage import Proxy
+from .stage import Picture, Proxy
 
 
 @dataclass
@@ -160,14 +160,11 @@ def _moving_objects(width, height, n_frames, count, area, rng) -> list[MovingObj
 
 
 def make_proxy(frame: np.ndarray, width: int, index: int = 0) -> Proxy:
-    """The grey analysis proxy of a BGR frame, ``width`` pixels wide (as the runner builds it)."""
-    height, frame_width = frame.shape[:2]
+    """The analysis proxy of a BGR (or grey) frame, built exactly as the runner builds it."""
     grey = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else frame
-    if width < frame_width:
-        scale = frame_width / width
-        size = (width, max(1, int(round(height / scale))))
-        grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
-    return Proxy(grey, frame_width / grey.shape[1], frame_width, height, index)
+    height, frame_width = grey.shape
+    return Proxy.from_picture(Picture([grey], [(1.0, 1.0)], frame_width, height, [0]), width,
+                              index)
 
 
 def trajectory_error(estimated_poses, true_poses) -> tuple[float, float]:

@@ -5,8 +5,7 @@ import pytest
 
 from conftest import TEST_STAGES
 from media import probe
-from stabflow import Pipeline, bus
-from stabflow.runner import make_proxy
+from stabflow import Picture, Pipeline, Proxy, bus
 
 WINDOW_PROBE = '''
 import numpy as np
@@ -125,10 +124,8 @@ def test_stages_work_on_numpy_frames_without_a_runner(write_pipeline):
     estimates = []
     for index, bgr in enumerate(textured_frames(3, shift=(2.0, -1.0))):
         grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
-        from stabflow import Picture
-
         picture = Picture([grey], [(1.0, 1.0)], 160, 120, [0])
-        matches = features.match(make_proxy(picture, 160, index))
+        matches = features.match(Proxy.from_picture(picture, 160, index))
         if index:
             estimates.append(motion.estimate(matches, clusterer).transform.translation)
     np.testing.assert_allclose(estimates, [[2.0, -1.0]] * 2, atol=0.1)
@@ -136,9 +133,7 @@ def test_stages_work_on_numpy_frames_without_a_runner(write_pipeline):
 
 def test_proxy_is_grey_downscaled_and_maps_back_to_frame_coordinates():
     luma = np.zeros((120, 160), np.uint16)
-    from stabflow import Picture
-
-    proxy = make_proxy(Picture([luma], [(1.0, 1.0)], 160, 120, [64], depth=10), 80, 0)
+    proxy = Proxy.from_picture(Picture([luma], [(1.0, 1.0)], 160, 120, [64], depth=10), 80, 0)
     assert proxy.image.shape == (60, 80) and proxy.image.dtype == np.uint8
     assert proxy.scale == 2.0
     # Proxy pixel centres map to full-resolution pixel centres, origin at the frame centre.
