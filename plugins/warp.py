@@ -19,7 +19,7 @@ class WarpCompensator(Compensator):
     """Resamples each plane in its own format (no colour conversion): the output at p shows the
     input at ``warp(p / zoom)``, so a zoom above 1 magnifies about the centre and hides borders.
     ``black`` borders use each plane's black level (``Picture.black``, e.g. 16/128 for
-    limited-range YUV), 0 when the picture does not say."""
+    limited-range YUV)."""
 
     name = "warp"
     description = "Rigid warp of every plane (eq. 9) with a choice of interpolation and border."
@@ -37,9 +37,8 @@ class WarpCompensator(Compensator):
             warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
         flags = INTERPOLATIONS[self.props["interpolation"]] | cv2.WARP_INVERSE_MAP
         border = BORDERS[self.props["border"]]
-        black = getattr(picture, "black", None) or [0.0] * len(picture.planes)
         planes = []
-        for plane, (sx, sy), level in zip(picture.planes, picture.scales, black):
+        for plane, (sx, sy), level in zip(picture.planes, picture.scales, picture.black):
             matrix = warp.to_pixels(picture.width, picture.height, sx, sy)
             size = (plane.shape[1], plane.shape[0])
             fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
