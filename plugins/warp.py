@@ -12,24 +12,30 @@ from stabflow import Compensator, Picture, Property, Transform, hookimpl
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
                   "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
 BORDERS = {"black": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE,
-           "reflect": cv2.BORDER_REFLECT}
+           "reflect": cv2.BORDER_REFLECT, "keep": cv2.BORDER_REPLICATE}
 
 
 class WarpCompensator(Compensator):
     """Resamples each plane in its own format (no colour conversion): the output at p shows the
     input at ``warp(p / zoom)``, so a zoom above 1 magnifies about the centre and hides borders.
     ``black`` borders use each plane's black level (``Picture.black``, e.g. 16/128 for
-    limited-range YUV)."""
+    limited-range YUV); ``keep`` fills them from the previous output frame, as vid.stab's
+    ``crop=keep`` does, so a still scene stays still up to the frame's edge."""
 
     name = "warp"
     description = "Rigid warp of every plane (eq. 9) with a choice of interpolation and border."
     properties = (
         Property("interpolation", str, "linear", "resampling filter",
                  choices=tuple(INTERPOLATIONS)),
-        Property("border", str, "black", "what fills uncovered areas", choices=tuple(BORDERS)),
+        Property("border", str, "black", "what fills uncovered areas (keep: the previous output "
+                 "frame)", choices=tuple(BORDERS)),
         Property("zoom", float, 1.0, "fixed zoom about the centre", minimum=1.0),
     )
     example = "stages:\n  compensator: {name: warp, interpolation: cubic, zoom: 1.05}"
+
+    def __init__(self, **props):
+        super().__init__(**props)
+        self._previous: Picture | None = None  # the last output, for border: keep
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
         zoom = self.props["zoom"]
@@ -44,7 +50,24 @@ class WarpCompensator(Compensator):
             fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
             planes.append(cv2.warpAffine(plane, matrix, size, flags=flags, borderMode=border,
                                          borderValue=fill))
-        return dataclasses.replace(picture, planes=planes)
+        output = dataclasses.replace(picture, planes=planes)
+        if self.props["border"] == "keep":
+            self._keep_previous_where_uncovered(output, warp)
+            self._previous = output
+        return output
+
+    def _keep_previous_where_uncovered(self, output: Picture, warp: Transform) -> None:
+        if self._previous is None:
+            return
+        for plane, previous, (sx, sy) in zip(output.planes, self._previous.planes,
+                                             output.scales):
+            matrix = warp.to_pixels(output.width, output.height, sx, sy)
+            covered = cv2.warpAffine(np.full(plane.shape[:2], 255, np.uint8), matrix,
+                                     (plane.shape[1], plane.shape[0]),
+                                     flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            uncovered = covered == 0
+            plane[uncovered] = previous[uncovered]
 
 
 @hookimpl

@@ -200,6 +200,7 @@ def _stage(plugins: PluginSet, kind: str, spec) -> StageConfig:
         raise ConfigError(name_path, f"must be a stage name, got {name!r}")
     info = plugins.registry.get(kind, name, name_path)
     values = validate_properties(info.cls.properties, props, path, f"{kind} stage '{name}'")
+    info.cls.check(values)
     return StageConfig(info, values)
 
 

@@ -77,7 +77,13 @@ class Stage:
 
     def __init__(self, **props: Any):
         self.props = validate_properties(self.properties, props, self.name, f"stage '{self.name}'")
+        self.check(self.props)
         self.bus = None
+
+    @classmethod
+    def check(cls, props: dict) -> None:
+        """Constraints between properties (each one's own range is already checked): raise
+        :class:`~stabflow.errors.ConfigError` naming the key. Runs at validation time."""
 
     def post(self, message) -> None:
         """Publish a message on the bus the runner attached (dropped when used standalone)."""

@@ -11,7 +11,7 @@ def run(smoother, poses, reliable=None):
         out = smoother.push(pose, bool(ok))
         if smoother.lookahead == 0:
             assert len(out) == 1
-        else:
+        elif smoother.lookahead is None:
             assert out == []
         desired += out
     desired += smoother.finish()
@@ -85,3 +85,27 @@ def test_roll_through_pi_does_not_jump():
     desired = run(KalmanSmoother(mode="rts", q_theta=1e-3), poses)
     steps = np.angle(np.exp(1j * np.diff(desired[:, 2])))
     assert np.abs(steps).max() < 0.05 and np.all(np.abs(desired[:, 2]) <= np.pi)
+
+
+def test_windowed_rts_is_one_pass_and_matches_the_whole_path_pass():
+    intended, shaken = shaken_pan(seed=3)
+    windowed_smoother = KalmanSmoother(mode="rts", window=60)
+    assert windowed_smoother.lookahead == 60
+    released = [len(windowed_smoother.push(pose)) for pose in shaken]
+    assert released == [0] * 60 + [1] * (len(shaken) - 60)  # each pose 60 frames late
+    windowed = run(KalmanSmoother(mode="rts", window=60), shaken)
+    whole = run(KalmanSmoother(mode="rts"), shaken)
+    assert np.abs(windowed - whole).max() < 0.05  # px (and rad): the same smoothing
+    assert rms(windowed[:, :2], intended[:, :2]) < 0.5 * rms(shaken[:, :2], intended[:, :2])
+
+
+def test_window_with_causal_mode_is_refused_not_ignored():
+    from stabflow.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"stages.smoother.window: only applies to mode: rts"):
+        KalmanSmoother(mode="causal", window=10)
+
+
+def test_an_all_zero_model_needs_no_lookahead():
+    assert KalmanSmoother(mode="rts", model_x="zero", model_y="zero",
+                          model_theta="zero").lookahead == 0

@@ -79,3 +79,15 @@ def test_zero_smoother_makes_a_shaken_still_scene_still():
         warp = RigidTransform.from_vector(pose) @ RigidTransform.from_vector(desired).inverse
         out = compensator.compensate(bgr_picture(frame), warp).planes[0]
         assert np.abs(out[centre] - reference[centre]).mean() < 4.0, index
+
+
+def test_keep_border_fills_uncovered_areas_from_the_previous_output():
+    first, second = yuv420_picture(luma=100, chroma=90), yuv420_picture(luma=150, chroma=60)
+    compensator = WarpCompensator(border="keep")
+    still = compensator.compensate(first, RigidTransform())
+    assert still.planes[0].min() == 100  # nothing uncovered, nothing kept
+    moved = compensator.compensate(second, RigidTransform(0.0, 20.0, 0.0))
+    luma, chroma = moved.planes[0], moved.planes[1]
+    assert (luma[:, :40] == 150).all() and (luma[:, -20:] == 100).all()  # right edge: kept
+    assert (chroma[:, :20] == 60).all() and (chroma[:, -10:] == 90).all()
+    assert first.planes[0].min() == 100 and second.planes[0].min() == 150  # inputs untouched
