@@ -1,13 +1,14 @@
 """Smoother ``kalman``: the desired camera path from the accumulated one (paper III-C, filterpy).
 
-Tuning (``bench/tune_kalman.py``): only q/r matters, so r is the shake variance (4 px, 1°) and q
-was swept; the score is the RMS of desired − intended path over a still camera, a linear pan, a
-pan that starts and stops, and a slow sway (with a 3° roll), i.i.d. shake, 300 frames, 3 seeds.
-Lower q smooths more but lags when the intended motion changes. Defaults are the minimum of the
-mean score in rts mode: x, y constant-velocity q = 0.01 → 1.19 px (causal 2.57 px); θ
-constant-velocity q = 1e-9 → 0.195° (constant-position q = 1e-6: 0.216°; causal 0.33° and
-0.30°), against 5.7 px / 1.0° of raw shake. RTS has no lag and wins at every q, so it is the
-default mode.
+Tuning (``bench/tune_kalman.py`` on synthetic paths, ``bench/run.py`` on the real clips): r is
+the shake variance (4 px, 1°) and q/r sets the smoothing. On synthetic paths with i.i.d. shake
+(a still camera, a linear pan, a pan that starts and stops, a slow sway; 300 frames, 3 seeds)
+the RMS of desired − intended is lowest at q = 0.01 (1.19 px; q = 0.001: 1.52 px, the
+start-stop pan deviating 3.1 px). Real handheld shake is slower than i.i.d. noise: on
+mountain_pan and park_walk, q = 0.001 halves the output's residual jitter (5.1 → 2.3 px and
+5.0 → 1.5 px) against q = 0.01, so the default is q = 0.001. θ: constant-velocity q = 1e-9 →
+0.195° (constant-position q = 1e-6: 0.216°). RTS has no lag and wins over causal at every q
+(1.19 px against 2.57 px at q = 0.01), so it is the default mode.
 """
 
 from __future__ import annotations
@@ -42,8 +43,9 @@ class KalmanSmoother(Smoother):
     ``mode: causal`` answers every push at once (lookahead 0); ``mode: rts`` adds filterpy's
     Rauch-Tung-Striebel backward pass, over the whole path (``window: null``, lookahead None:
     ``finish`` returns everything) or, as a fixed-lag smoother, over the next ``window`` frames
-    (lookahead ``window``: one pass, the runner holds that many frames). With the default noise,
-    a 30-frame window lands within 0.13 px of the whole-path result and 60 frames within 0.005. An unreliable pose has its measurement noise multiplied by
+    (lookahead ``window``: one pass, the runner holds that many frames). At q = 0.01 a 30-frame
+    window lands within 0.13 px of the whole-path result and 60 frames within 0.005; at the
+    default q = 0.001, 60 frames score the same as the whole path on the tuning set. An unreliable pose has its measurement noise multiplied by
     ``unreliable_scale``, so the filter coasts on its model through weak frames. θ is unwrapped
     against the previous sample so a roll through ±π does not jump.
     """
@@ -58,8 +60,8 @@ class KalmanSmoother(Smoother):
         Property("model_x", str, "constant-velocity", "state model of x", choices=MODELS),
         Property("model_y", str, "constant-velocity", "state model of y", choices=MODELS),
         Property("model_theta", str, "constant-velocity", "state model of θ", choices=MODELS),
-        Property("q_x", float, 0.01, "process noise of x (px², per frame)", minimum=0.0),
-        Property("q_y", float, 0.01, "process noise of y (px², per frame)", minimum=0.0),
+        Property("q_x", float, 0.001, "process noise of x (px², per frame)", minimum=0.0),
+        Property("q_y", float, 0.001, "process noise of y (px², per frame)", minimum=0.0),
         Property("q_theta", float, 1e-9, "process noise of θ (rad², per frame)", minimum=0.0),
         Property("r_x", float, 16.0, "measurement noise of x (px²)", minimum=0.0,
                  exclusive_minimum=True),

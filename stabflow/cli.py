@@ -14,7 +14,7 @@ from . import __version__
 from . import bus as messages
 from .config import ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, load_pipeline
 from .errors import ConfigError, StabflowError
-from .plugins import PluginSet
+from .plugins import PluginSet, resolve_spec
 from .stage import KIND_TITLES
 
 EXIT_INTERRUPTED = 130
@@ -159,7 +159,7 @@ def validate(pipeline, overrides, plugins, debug):
 def inspect(name, as_json, markdown, plugins, debug):
     """List every stage by kind, or describe stage NAME."""
     try:
-        registry = PluginSet(plugins, Path.cwd()).registry
+        registry = PluginSet([resolve_spec(p, Path.cwd()) for p in plugins]).registry
         if name is None:
             _list_stages(registry, as_json, markdown)
             return

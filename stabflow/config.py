@@ -15,7 +15,7 @@ from typing import Any
 import yaml
 
 from .errors import ConfigError
-from .plugins import PluginSet
+from .plugins import PluginSet, resolve_spec
 from .properties import Property, YamlLoader, parse_cli_value, validate_properties
 from .stage import KINDS, StageInfo
 from .suggest import did_you_mean
@@ -31,7 +31,7 @@ DEFAULT_STAGES = {
 }
 
 ANALYSIS_PROPERTIES = (
-    Property("width", int, 320, "width in pixels of the grey proxy frames motion is measured on "
+    Property("width", int, 240, "width in pixels of the grey proxy frames motion is measured on "
              "(never upscaled; motion is scaled back to full resolution)", minimum=32),
     Property("queue", int, 8, "frames buffered between the decode, process and encode threads",
              minimum=1, maximum=256),
@@ -157,7 +157,8 @@ def _build(raw, base_dir, extra_plugins) -> PipelineConfig:
     plugin_specs = raw.get("plugins") or []
     if not isinstance(plugin_specs, list) or not all(isinstance(p, str) for p in plugin_specs):
         raise ConfigError("plugins", "must be a list of module names or .py paths")
-    plugins = PluginSet(list(plugin_specs) + list(extra_plugins), base_dir)
+    here = base_dir or Path.cwd()
+    plugins = PluginSet([resolve_spec(spec, here) for spec in plugin_specs] + list(extra_plugins))
 
     analysis = raw.get("analysis") or {}
     if not isinstance(analysis, dict):
@@ -208,4 +209,5 @@ def load_pipeline(path: Path | None = None, overrides=(), extra_plugins=()) -> P
     """Load, override and validate a pipeline file (the default pipeline when ``path`` is None)."""
     path = Path(path) if path is not None else default_pipeline_path()
     raw = apply_overrides(load_yaml(path), overrides)
-    return build_config(raw, str(path), path.parent.resolve(), extra_plugins)
+    extra = [resolve_spec(spec, Path.cwd()) for spec in extra_plugins]  # -p: relative to here
+    return build_config(raw, str(path), path.parent.resolve(), extra)

@@ -26,19 +26,19 @@ DISABLE_AUTOLOAD = "STABFLOW_DISABLE_PLUGIN_AUTOLOAD"
 class PluginSet:
     """A plugin manager with its plugins loaded and their stages registered."""
 
-    def __init__(self, extra=(), base_dir: Path | None = None):
+    def __init__(self, extra=()):
         self.manager = pluggy.PluginManager("stabflow")
         self.manager.add_hookspecs(hookspecs)
         if os.environ.get(DISABLE_AUTOLOAD, "") in ("", "0"):
             self._load_entry_points()
         for spec in extra:
-            self.add(spec, base_dir)
+            self.add(spec)
         self.registry = StageRegistry()
         self._register_stages()
 
-    def add(self, spec: str, base_dir: Path | None = None) -> None:
+    def add(self, spec: str) -> None:
         """Load a plugin given as a module name or a path to a ``.py`` file."""
-        module = _import_plugin(spec, base_dir)
+        module = _import_plugin(spec)
         name = spec
         if self.manager.is_registered(module):
             return
@@ -94,12 +94,22 @@ class PluginSet:
                 ) from error
 
 
-def _import_plugin(spec: str, base_dir: Path | None) -> ModuleType:
-    looks_like_file = spec.endswith(".py") or os.sep in spec or "/" in spec
-    if looks_like_file:
+def is_file_spec(spec: str) -> bool:
+    """A plugin named by path (``./x.py``) rather than by module name (``package.module``)."""
+    return spec.endswith(".py") or os.sep in spec or "/" in spec
+
+
+def resolve_spec(spec: str, base_dir: Path) -> str:
+    """A file plugin's path made absolute against ``base_dir``; module names unchanged."""
+    if not is_file_spec(spec):
+        return spec
+    path = Path(spec).expanduser()
+    return str(path if path.is_absolute() else base_dir / path)
+
+
+def _import_plugin(spec: str) -> ModuleType:
+    if is_file_spec(spec):
         path = Path(spec).expanduser()
-        if not path.is_absolute() and base_dir is not None:
-            path = base_dir / path
         if not path.is_file():
             raise PluginError(f"plugin '{spec}': no such file {path}")
         module_name = f"stabflow_plugin_{path.stem}_{abs(hash(str(path.resolve())))}"

@@ -82,3 +82,12 @@ def test_docs_reference_is_generated_from_the_declarations():
     reference = Path(__file__).parent.parent / "docs" / "reference.md"
     assert reference.read_text() == invoke("inspect", "--markdown").output, \
         "docs/reference.md is stale: run `make docs`"
+
+
+def test_plugin_paths_on_the_command_line_are_relative_to_the_working_directory(
+        tmp_path, monkeypatch):
+    (tmp_path / "example.py").write_text((EXAMPLES / "moving_average.py").read_text())
+    monkeypatch.chdir(tmp_path)
+    result = invoke("inspect", "moving-average", "-p", "./example.py")
+    assert result.exit_code == 0, result.output
+    assert f"plugin '{tmp_path / 'example.py'}'" in result.output

@@ -68,7 +68,7 @@ def test_plugin_that_fails_to_import_is_named(tmp_path):
     with pytest.raises(PluginError, match="plugin 'no_such_module' failed to import"):
         PluginSet(["no_such_module"])
     with pytest.raises(PluginError, match="no such file"):
-        PluginSet(["./missing_plugin.py"], tmp_path)
+        PluginSet([str(tmp_path / "missing_plugin.py")])
 
 
 def test_entry_point_that_fails_to_import_is_named(monkeypatch):
