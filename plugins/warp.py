@@ -11,6 +11,7 @@ from stabflow import Compensator, Picture, Property, Transform, hookimpl
 
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
                   "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
+# ``keep`` starts like ``replicate``: the first frame has no previous output to keep.
 BORDERS = {"black": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE,
            "reflect": cv2.BORDER_REFLECT, "keep": cv2.BORDER_REPLICATE}
 
@@ -42,32 +43,26 @@ class WarpCompensator(Compensator):
         if zoom != 1.0:
             warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
         flags = INTERPOLATIONS[self.props["interpolation"]] | cv2.WARP_INVERSE_MAP
-        border = BORDERS[self.props["border"]]
+        keep = self.props["border"] == "keep" and self._previous is not None
         planes = []
-        for plane, (sx, sy), level in zip(picture.planes, picture.scales, picture.black):
+        for index, (plane, (sx, sy), level) in enumerate(
+                zip(picture.planes, picture.scales, picture.black)):
             matrix = warp.to_pixels(picture.width, picture.height, sx, sy)
             size = (plane.shape[1], plane.shape[0])
-            fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
-            planes.append(cv2.warpAffine(plane, matrix, size, flags=flags, borderMode=border,
-                                         borderValue=fill))
+            if keep:
+                # Transparent borders leave the destination as it was: the previous output.
+                kept = self._previous.planes[index].copy()
+                planes.append(cv2.warpAffine(plane, matrix, size, dst=kept, flags=flags,
+                                             borderMode=cv2.BORDER_TRANSPARENT))
+            else:
+                fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
+                planes.append(cv2.warpAffine(plane, matrix, size, flags=flags,
+                                             borderMode=BORDERS[self.props["border"]],
+                                             borderValue=fill))
         output = dataclasses.replace(picture, planes=planes)
         if self.props["border"] == "keep":
-            self._keep_previous_where_uncovered(output, warp)
             self._previous = output
         return output
-
-    def _keep_previous_where_uncovered(self, output: Picture, warp: Transform) -> None:
-        if self._previous is None:
-            return
-        for plane, previous, (sx, sy) in zip(output.planes, self._previous.planes,
-                                             output.scales):
-            matrix = warp.to_pixels(output.width, output.height, sx, sy)
-            covered = cv2.warpAffine(np.full(plane.shape[:2], 255, np.uint8), matrix,
-                                     (plane.shape[1], plane.shape[0]),
-                                     flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
-                                     borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            uncovered = covered == 0
-            plane[uncovered] = previous[uncovered]
 
 
 @hookimpl
