@@ -324,11 +324,6 @@ class AvWriter:
         finally:
             self.container.close()
 
-    @property
-    def info(self) -> dict:
-        return {"codec": self.video.codec_context.name, "pix_fmt": self.video.pix_fmt,
-                "format": self.container.format.name}
-
 
 class _HeaderRejected(Exception):
     """The muxer would not write a header with the streams copied as they are."""

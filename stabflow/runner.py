@@ -146,8 +146,10 @@ class _Run:
             else:
                 path, desired, frames, analysis_seconds = self._single_pass(temporary)
             os.replace(temporary, self.target)
-        except BaseException:
+        except BaseException as error:
             temporary.unlink(missing_ok=True)
+            if isinstance(error, Exception):
+                self.bus.post(messages.Error("runner", str(error)))
             raise
         seconds = time.perf_counter() - started
         self.bus.post(messages.EndOfStream("runner", frames))

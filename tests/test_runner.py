@@ -158,3 +158,19 @@ def test_each_default_stage_can_be_swapped_alone_for_a_test_stage(tmp_path, clip
     # Whatever was swapped, the path measured still follows the clip's +1/+0.5 px pan.
     steps = np.median(np.diff(summary.path[:, :2], axis=0), axis=0)
     np.testing.assert_allclose(steps, [1.0, 0.5], atol=0.2)
+
+
+def test_pipeline_from_a_mapping_and_a_failure_on_the_bus(clip, tmp_path):
+    """Scripts build pipelines from dicts; a failing run posts an Error before raising."""
+    from conftest import TEST_CHAIN
+
+    pipeline = Pipeline.from_dict({"plugins": [str(TEST_STAGES)], "stages": TEST_CHAIN})
+    assert pipeline.run(clip, tmp_path / "a.mp4").frames == 24
+    errors = []
+    messages = bus.Bus()
+    messages.subscribe(errors.append, bus.Error)
+    with pytest.raises(Exception, match="stages.sink.crf: encoder 'mpeg4' has no crf option"):
+        pipeline.run(clip, tmp_path / "b.avi", bus=messages,
+                     **{"sink.codec": "mpeg4", "sink.crf": 20})
+    assert [e.text for e in errors] == ["stages.sink.crf: encoder 'mpeg4' has no crf option"]
+    assert not (tmp_path / "b.avi").exists()
