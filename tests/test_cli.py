@@ -91,3 +91,19 @@ def test_plugin_paths_on_the_command_line_are_relative_to_the_working_directory(
     result = invoke("inspect", "moving-average", "-p", "./example.py")
     assert result.exit_code == 0, result.output
     assert f"plugin '{tmp_path / 'example.py'}'" in result.output
+
+
+def test_progress_line_shows_frames_fps_and_eta(capsys):
+    from stabflow import bus
+    from stabflow.cli import _Reporter
+
+    reporter = _Reporter(quiet=False)
+    reporter.tty = True
+    messages = bus.Bus()
+    reporter.attach(messages)
+    messages.post(bus.Progress("runner", 50, 200, 25.0, "render"))
+    messages.post(bus.Warning("motion", "frame 51: weak estimate (3 matches, fewer than 8)"))
+    reporter.end_line()
+    err = capsys.readouterr().err
+    assert "50/200 frames" in err and "25.0 fps" in err and "ETA 0:06" in err
+    assert "\nwarning: frame 51: weak estimate" in err
