@@ -17,7 +17,7 @@ import numpy as np
 
 from stabflow import Frame, Picture, Property, Sink, Source, hookimpl
 from stabflow.bus import Warning as BusWarning
-from stabflow.errors import MediaError
+from stabflow.errors import ConfigError, MediaError
 
 # Planar formats warped as they are; anything else is converted to the entry it maps to.
 _PLANAR = {"yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "gray",
@@ -50,7 +50,6 @@ def _depth(fmt_name: str) -> int:
 class VideoInfo:
     """What the runner and sink need to know about the input's video stream."""
 
-    path: Path
     width: int
     height: int
     pix_fmt: str
@@ -76,6 +75,14 @@ class AvReader:
             kinds = sorted({s.type for s in self.container.streams}) or ["no streams"]
             self.container.close()
             raise MediaError(f"{path}: has no video stream (found: {', '.join(kinds)})")
+        try:
+            self._prepare(video_only, threads)
+        except BaseException:
+            self.container.close()
+            raise
+
+    def _prepare(self, video_only: bool, threads: int) -> None:
+        path = self.path
         self.video = self.container.streams.video[0]
         self.video.thread_type = "AUTO"
         self.video.codec_context.thread_count = threads
@@ -96,7 +103,6 @@ class AvReader:
                 self.info.pix_fmt = item.native.format.name  # the decoder's guess may differ
                 break
         else:
-            self.container.close()
             raise MediaError(f"{path}: no video frame could be decoded")
 
     def _describe(self) -> VideoInfo:
@@ -110,7 +116,7 @@ class AvReader:
         elif self.container.duration:
             duration = self.container.duration / av.time_base
         frames = stream.frames or (round(duration * rate) if duration and rate else None)
-        return VideoInfo(self.path, ctx.width, ctx.height, ctx.format.name,
+        return VideoInfo(ctx.width, ctx.height, ctx.format.name,
                          Fraction(rate) if rate else None, stream.time_base, frames or None,
                          duration, rotation=0)
 
@@ -127,7 +133,15 @@ class AvReader:
                     if packet.size:
                         yield packet
                     continue
-                for native in packet.decode():
+                try:
+                    decoded = packet.decode()
+                except av.error.InvalidDataError as error:
+                    # One corrupt packet costs its picture, not the rest of the file (as ffmpeg).
+                    self._post(BusWarning("source", f"{self.path}: skipped undecodable video "
+                                          f"data after frame {self.frames_read}: "
+                                          f"{_reason(error)}", self.frames_read))
+                    continue
+                for native in decoded:
                     yield self._frame(native)
         except av.error.FFmpegError as error:
             self._post(BusWarning("source", f"{self.path}: stopped reading at frame "
@@ -254,22 +268,13 @@ class AvWriter:
     def _add_video(self, info: VideoInfo):
         props = self.props
         codec_name = props["codec"]
-        try:
-            codec = av.codec.Codec(codec_name, "w")
-        except (av.error.FFmpegError, ValueError):
-            raise MediaError(f"stages.sink.codec: no encoder '{codec_name}' in this FFmpeg") from None
-        if codec.type != "video":
-            raise MediaError(f"stages.sink.codec: '{codec_name}' is not a video encoder")
+        codec = av.codec.Codec(codec_name, "w")  # checked by AvSink.check
         if not _can_hold(self.container, codec):
             raise MediaError(f"stages.sink.codec: {self.container.format.name} cannot hold "
                              f"'{codec_name}' video (choose another codec or container)")
         stream = self.container.add_stream(codec_name, rate=info.frame_rate or Fraction(25))
         stream.width, stream.height = info.width, info.height
         stream.pix_fmt = props["pix_fmt"] or _best_pix_fmt(info.pix_fmt, codec)
-        if props["pix_fmt"] and props["pix_fmt"] not in {f.name for f in codec.video_formats or ()}:
-            supported = ", ".join(f.name for f in codec.video_formats or ())
-            raise MediaError(f"stages.sink.pix_fmt: '{codec_name}' cannot encode "
-                             f"'{props['pix_fmt']}' (it can: {supported})")
         stream.time_base = info.time_base
         stream.codec_context.time_base = info.time_base
         options = _encoder_options(stream.codec_context, props)
@@ -394,6 +399,29 @@ class AvSink(Sink):
     example = ("stages:\n  sink: {name: av, codec: libx264, crf: 18, preset: medium,\n"
                "         options: {tune: film}}")
 
+    @classmethod
+    def check(cls, props: dict, given: frozenset) -> None:
+        """Everything about the encoder that can be known before any media is opened."""
+        name = props["codec"]
+        try:
+            codec = av.codec.Codec(name, "w")
+        except (av.error.FFmpegError, ValueError):
+            raise ConfigError("stages.sink.codec", f"no encoder '{name}' in this FFmpeg") from None
+        if codec.type != "video":
+            raise ConfigError("stages.sink.codec", f"'{name}' is not a video encoder")
+        formats = [f.name for f in codec.video_formats or ()]
+        if props["pix_fmt"] and formats and props["pix_fmt"] not in formats:
+            raise ConfigError("stages.sink.pix_fmt", f"'{name}' cannot encode "
+                              f"'{props['pix_fmt']}' (it can: {', '.join(formats)})")
+        if props["container"] and props["container"] not in av.formats_available:
+            raise ConfigError("stages.sink.container", f"no muxer '{props['container']}' in "
+                              "this FFmpeg")
+        if props["bitrate"]:
+            if props["crf"] is not None:
+                raise ConfigError("stages.sink.bitrate", "cannot be combined with crf; set one")
+            _parse_bitrate(props["bitrate"])
+        _encoder_options(av.codec.CodecContext.create(name, "w"), props)
+
     def open(self, path: Path, reader: AvReader) -> AvWriter:
         return AvWriter(Path(path), reader, self.props, self.post)
 
@@ -477,13 +505,14 @@ def _encoder_options(ctx, props: dict) -> dict:
         value = props[key]
         if value is not None:
             if key not in names:
-                raise MediaError(f"stages.sink.{key}: encoder '{ctx.name}' has no {key} option")
+                raise ConfigError(f"stages.sink.{key}", f"encoder '{ctx.name}' has no {key} option")
             options[key] = str(value)
         elif key in names and not (key == "crf" and props["bitrate"]):
             options[key] = automatic
     for key, value in props["options"].items():
         if key not in names:
-            raise MediaError(f"stages.sink.options.{key}: encoder '{ctx.name}' has no such option")
+            raise ConfigError(f"stages.sink.options.{key}",
+                              f"encoder '{ctx.name}' has no such option")
         options[key] = str(value)
     return options
 
@@ -494,8 +523,8 @@ def _parse_bitrate(text: str) -> int:
         scale = units.get(text[-1].lower(), 1)
         return int(float(text[:-1] if text[-1].lower() in units else text) * scale)
     except (ValueError, IndexError):
-        raise MediaError(f"stages.sink.bitrate: expected a number such as 4M or 800k, "
-                         f"got '{text}'") from None
+        raise ConfigError("stages.sink.bitrate",
+                          f"expected a number such as 4M or 800k, got '{text}'") from None
 
 
 def _reason(error: Exception) -> str:

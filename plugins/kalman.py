@@ -75,9 +75,19 @@ class KalmanSmoother(Smoother):
     example = "stages:\n  smoother: {name: kalman, mode: rts, model_theta: zero, q_x: 0.01}"
 
     @classmethod
-    def check(cls, props: dict) -> None:
+    def check(cls, props: dict, given: frozenset) -> None:
+        path = f"stages.{cls.kind}"
         if props["window"] is not None and props["mode"] != "rts":
-            raise ConfigError(f"stages.{cls.kind}.window", "only applies to mode: rts")
+            raise ConfigError(f"{path}.window", "only applies to mode: rts")
+        zero = [axis for axis in AXES if props[f"model_{axis}"] == "zero"]
+        for axis in zero:
+            for key in (f"q_{axis}", f"r_{axis}"):
+                if key in given:
+                    raise ConfigError(f"{path}.{key}", f"has no effect with model_{axis}: zero")
+        if len(zero) == len(AXES):
+            for key in ("window", "unreliable_scale"):
+                if key in given and props[key] is not None:
+                    raise ConfigError(f"{path}.{key}", "has no effect when every axis is zero")
 
     def __init__(self, **props):
         super().__init__(**props)

@@ -1,11 +1,13 @@
 """The pipeline bus: typed messages that the CLI, the API and tests subscribe to.
 
-Stages and the runner ``post``; subscribers are called synchronously on the posting thread, so
-a subscriber must be quick (the CLI's progress bar only redraws).
+Stages and the runner ``post``; subscribers are called synchronously on the posting thread
+(the source's warnings come from the decode thread), one message at a time, so a subscriber
+must be quick (the CLI's progress bar only redraws).
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -13,7 +15,7 @@ from typing import Any
 
 @dataclass(frozen=True)
 class Message:
-    source: str  # "runner" or the stage name that posted it
+    source: str  # "runner", or the kind of stage the message is about ("motion", "sink", ...)
 
 
 @dataclass(frozen=True)
@@ -53,11 +55,16 @@ class Bus:
 
     def __init__(self):
         self._subscribers: list[tuple[type, Callable[[Any], None]]] = []
+        self._lock = threading.RLock()
 
     def subscribe(self, callback: Callable[[Any], None], kind: type = Message) -> None:
         self._subscribers.append((kind, callback))
 
+    def unsubscribe(self, callback: Callable[[Any], None]) -> None:
+        self._subscribers = [(k, c) for k, c in self._subscribers if c is not callback]
+
     def post(self, message: Message) -> None:
-        for kind, callback in self._subscribers:
-            if isinstance(message, kind):
-                callback(message)
+        with self._lock:
+            for kind, callback in list(self._subscribers):
+                if isinstance(message, kind):
+                    callback(message)

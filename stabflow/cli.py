@@ -13,7 +13,7 @@ import click
 from . import __version__
 from . import bus as messages
 from .config import ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, load_pipeline
-from .errors import ConfigError, StabflowError
+from .errors import ConfigError, PluginError, StabflowError
 from .plugins import PluginSet, resolve_spec
 from .stage import KIND_TITLES
 
@@ -79,7 +79,7 @@ def _fail(error: BaseException, debug: bool) -> None:
         sys.exit(EXIT_INTERRUPTED)
     if isinstance(error, StabflowError):
         click.echo(f"stabflow: error: {error}", err=True)
-        sys.exit(2 if isinstance(error, ConfigError) else 1)
+        sys.exit(2 if isinstance(error, (ConfigError, PluginError)) else 1)
     click.echo(f"stabflow: internal error: {type(error).__name__}: {error} "
                "(run with --debug for a traceback)", err=True)
     sys.exit(1)
@@ -143,7 +143,7 @@ def validate(pipeline, overrides, plugins, debug):
     """Check PIPELINE without opening any media."""
     try:
         config = load_pipeline(pipeline, overrides, plugins)
-    except Exception as error:  # noqa: BLE001
+    except BaseException as error:  # noqa: BLE001 - Ctrl-C too: one line, exit 130
         _fail(error, debug)
         return
     chain = ", ".join(f"{kind}={stage.info.name}" for kind, stage in config.stages.items())
@@ -174,7 +174,7 @@ def inspect(name, as_json, markdown, plugins, debug):
             return
         for info in found:
             click.echo(_describe_stage(info))
-    except Exception as error:  # noqa: BLE001
+    except BaseException as error:  # noqa: BLE001
         _fail(error, debug)
 
 

@@ -49,10 +49,11 @@ TOP_LEVEL_KEYS = {
 @dataclass
 class StageConfig:
     info: StageInfo
-    props: dict
+    props: dict  # every property, defaults filled in
+    given: frozenset  # the keys the pipeline set
 
     def build(self):
-        return self.info.cls(**self.props)
+        return self.info.cls(**{key: self.props[key] for key in self.given})
 
 
 @dataclass
@@ -201,13 +202,15 @@ def _stage(plugins: PluginSet, kind: str, spec) -> StageConfig:
         raise ConfigError(name_path, f"must be a stage name, got {name!r}")
     info = plugins.registry.get(kind, name, name_path)
     values = validate_properties(info.cls.properties, props, path, f"{kind} stage '{name}'")
-    info.cls.check(values)
-    return StageConfig(info, values)
+    info.cls.check(values, frozenset(props))
+    return StageConfig(info, values, frozenset(props))
 
 
 def load_pipeline(path: Path | None = None, overrides=(), extra_plugins=()) -> PipelineConfig:
     """Load, override and validate a pipeline file (the default pipeline when ``path`` is None)."""
+    # Relative paths in a user's file are relative to it; in the built-in one, to here.
+    base_dir = Path(path).parent.resolve() if path is not None else Path.cwd()
     path = Path(path) if path is not None else default_pipeline_path()
     raw = apply_overrides(load_yaml(path), overrides)
     extra = [resolve_spec(spec, Path.cwd()) for spec in extra_plugins]  # -p: relative to here
-    return build_config(raw, str(path), path.parent.resolve(), extra)
+    return build_config(raw, str(path), base_dir, extra)

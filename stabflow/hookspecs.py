@@ -14,7 +14,7 @@ hookspec = pluggy.HookspecMarker("stabflow")
 
 
 @hookspec
-def stabflow_register_stages(registry: "StageRegistry") -> None:
+def stabflow_register_stages(registry: StageRegistry) -> None:
     """Register stage classes with ``registry.register(StageClass)``.
 
     Called once per plugin manager, for built-in and third-party plugins alike.
@@ -22,10 +22,10 @@ def stabflow_register_stages(registry: "StageRegistry") -> None:
 
 
 @hookspec
-def stabflow_pipeline_start(info: "PipelineInfo") -> None:
+def stabflow_start_pipeline(info: PipelineInfo) -> None:
     """A run is about to decode its first frame; ``info`` names the stages, input and output."""
 
 
 @hookspec
-def stabflow_pipeline_finish(info: "PipelineInfo", summary: "RunSummary") -> None:
+def stabflow_finish_pipeline(info: PipelineInfo, summary: RunSummary) -> None:
     """A run has finished and its output is in place; ``summary`` holds its figures."""

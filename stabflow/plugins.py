@@ -52,9 +52,15 @@ class PluginSet:
     def _load_entry_points(self) -> None:
         from importlib.metadata import entry_points
 
+        loaded: dict[str, str] = {}
         for entry_point in entry_points(group=ENTRY_POINT_GROUP):
-            if self.manager.get_plugin(entry_point.name) is not None:
-                continue
+            if entry_point.name in loaded:
+                if loaded[entry_point.name] == entry_point.value:
+                    continue  # the same distribution seen twice (e.g. a stale egg-info)
+                raise PluginError(
+                    f"plugin '{entry_point.name}' is declared twice: {loaded[entry_point.name]} "
+                    f"and {entry_point.value}")
+            loaded[entry_point.name] = entry_point.value
             try:
                 plugin = entry_point.load()
             except Exception as error:
@@ -72,7 +78,7 @@ class PluginSet:
         for impl in self.manager.hook.stabflow_register_stages.get_hookimpls():
             self.registry.current_plugin = impl.plugin_name
             try:
-                impl.function(registry=self.registry)
+                impl.function(**{arg: self.registry for arg in impl.argnames})
             except StabflowError:
                 raise
             except Exception as error:

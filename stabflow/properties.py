@@ -6,8 +6,9 @@ optional range or set of choices and a line of documentation.
 
 from __future__ import annotations
 
+import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import yaml
@@ -34,13 +35,10 @@ class Property:
     exclusive_minimum: bool = False
     choices: tuple = ()
     nullable: bool = False
-    item_type: type | None = field(default=None)
 
     @property
     def type_name(self) -> str:
         name = _TYPE_NAMES.get(self.type, self.type.__name__)
-        if self.type is list and self.item_type is not None:
-            name = f"list of {_TYPE_NAMES[self.item_type]}"
         return f"{name} or null" if self.nullable else name
 
     @property
@@ -76,14 +74,12 @@ class Property:
         kind = self.type
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
             return float(value)
+        if kind is float and isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(path, f"must be a finite number, got {value}")
         if kind in (int, float) and isinstance(value, bool):
             raise ConfigError(path, f"must be {self.type_name}, got {value!r}")
         if not isinstance(value, kind):
             raise ConfigError(path, f"must be {self.type_name}, got {_describe(value)}")
-        if kind is list and self.item_type is not None:
-            for index, item in enumerate(value):
-                if not isinstance(item, self.item_type):
-                    raise ConfigError(f"{path}[{index}]", f"must be {_TYPE_NAMES[self.item_type]}")
         if kind is dict:
             return {str(k): v for k, v in value.items()}
         return value

@@ -30,7 +30,7 @@ _END = object()
 
 @dataclass
 class PipelineInfo:
-    """Handed to ``stabflow_pipeline_start``/``finish``: which stages run on what."""
+    """Handed to ``stabflow_start_pipeline`` and ``stabflow_finish_pipeline``."""
 
     input: Path
     output: Path
@@ -121,13 +121,15 @@ class _Run:
         self.config = config
         self.source_path, self.target = source, target
         self.bus = bus
-        self.stages = {kind: stage.build() for kind, stage in config.stages.items()}
+        self.plugin_of = {kind: stage.info.plugin for kind, stage in config.stages.items()}
+        self.stages = {kind: self._call_stage(kind, "construction", stage.build)
+                       for kind, stage in config.stages.items()}
         for stage in self.stages.values():
             stage.bus = bus
-        self.plugin_of = {kind: stage.info.plugin for kind, stage in config.stages.items()}
         self.warnings: list[str] = []
-        bus.subscribe(lambda m: self.warnings.append(m.text), messages.Warning)
         self.weak = self.cuts = 0
+        self._pose = RigidTransform()
+        self._reliable = True
 
     # -- the two shapes of a run ------------------------------------------------------------
 
@@ -136,7 +138,9 @@ class _Run:
         two_pass = smoother.lookahead is None
         info = PipelineInfo(self.source_path, self.target,
                             {k: s.name for k, s in self.stages.items()}, two_pass)
-        self.config.plugins.notify("stabflow_pipeline_start", info=info)
+        collect = lambda message: self.warnings.append(message.text)  # noqa: E731
+        self.bus.subscribe(collect, messages.Warning)
+        self.config.plugins.notify("stabflow_start_pipeline", info=info)
         started = time.perf_counter()
         temporary = _temporary_path(self.target)
         try:
@@ -145,30 +149,40 @@ class _Run:
                 frames = self._render(temporary, path, desired)
             else:
                 path, desired, frames, analysis_seconds = self._single_pass(temporary)
-            os.replace(temporary, self.target)
+            _publish(temporary, self.target)
         except BaseException as error:
             temporary.unlink(missing_ok=True)
             if isinstance(error, Exception):
                 self.bus.post(messages.Error("runner", str(error)))
             raise
+        finally:
+            self.bus.unsubscribe(collect)
         seconds = time.perf_counter() - started
         self.bus.post(messages.EndOfStream("runner", frames))
         summary = RunSummary(str(self.source_path), str(self.target), frames, seconds,
                              frames / seconds if seconds else 0.0,
                              len(path) / analysis_seconds if analysis_seconds else 0.0,
                              self.weak, self.cuts, list(self.warnings), path, desired)
-        self.config.plugins.notify("stabflow_pipeline_finish", info=info, summary=summary)
+        self.config.plugins.notify("stabflow_finish_pipeline", info=info, summary=summary)
         return summary
 
     def _single_pass(self, temporary: Path):
-        source, smoother = self.stages["source"], self.stages["smoother"]
+        smoother = self.stages["smoother"]
         analysis_seconds = 0.0
         path, desired = [], []
-        pending: deque[tuple[Frame, np.ndarray]] = deque()
-        with source.open(self.source_path) as reader:
+        pending: deque[tuple[Frame, RigidTransform]] = deque()
+        with self._open_source() as reader:
             with _Encoder(self, reader, temporary) as encoder:
-                total = reader.info.frames
-                progress = _Progress(self.bus, total, "render")
+                progress = _Progress(self.bus, reader.info.frames, "render")
+
+                def render(released) -> None:
+                    self._check_release(released, len(pending))
+                    for wanted in released:
+                        frame, pose_then = pending.popleft()
+                        desired.append(wanted)
+                        encoder.put(self._compensate(frame, pose_then, wanted))
+                        progress.step()
+
                 for item in _Decoder(reader, self.config.analysis["queue"]):
                     if not isinstance(item, Frame):
                         encoder.put(item)
@@ -176,46 +190,44 @@ class _Run:
                     tick = time.perf_counter()
                     pose = self._analyse(item)
                     path.append(pose.vector)
+                    pending.append((item, pose))
                     released = self._call("smoother", smoother.push, item.index, pose.vector,
                                           self._reliable)
                     analysis_seconds += time.perf_counter() - tick
-                    pending.append((item, pose))
-                    for wanted in released:
-                        frame, pose_then = pending.popleft()
-                        desired.append(wanted)
-                        encoder.put(self._compensate(frame, pose_then, wanted))
-                        progress.step()
-                for wanted in self._call("smoother", smoother.finish, len(path)):
-                    frame, pose_then = pending.popleft()
-                    desired.append(wanted)
-                    encoder.put(self._compensate(frame, pose_then, wanted))
-                    progress.step()
+                    render(released)
+                    if len(pending) > smoother.lookahead:
+                        raise StageError(f"{self._who('smoother')}: holds {len(pending)} frames, "
+                                         f"more than its lookahead of {smoother.lookahead}")
+                render(self._call("smoother", smoother.finish, len(path)))
                 if pending:
-                    raise StageError(self._who("smoother") + f": released {len(desired)} poses "
+                    raise StageError(f"{self._who('smoother')}: released {len(desired)} poses "
                                      f"for {len(path)} frames")
         return np.array(path), np.array(desired), len(desired), analysis_seconds
 
     def _analyse_only(self):
-        source, smoother = self.stages["source"], self.stages["smoother"]
+        smoother = self.stages["smoother"]
         started = time.perf_counter()
         path = []
-        with source.open(self.source_path, video_only=True) as reader:
+        with self._open_source(video_only=True) as reader:
             progress = _Progress(self.bus, reader.info.frames, "analyse")
             for item in _Decoder(reader, self.config.analysis["queue"]):
                 pose = self._analyse(item)
                 path.append(pose.vector)
-                self._call("smoother", smoother.push, item.index, pose.vector, self._reliable)
+                self._check_release(
+                    self._call("smoother", smoother.push, item.index, pose.vector,
+                               self._reliable), 0)
                 progress.step()
         desired = self._call("smoother", smoother.finish, len(path))
-        if len(desired) != len(path):
-            raise StageError(self._who("smoother") + f": returned {len(desired)} poses for "
+        if not isinstance(desired, list) or len(desired) != len(path):
+            count = len(desired) if isinstance(desired, list) else repr(desired)
+            raise StageError(f"{self._who('smoother')}: returned {count} poses for "
                              f"{len(path)} frames")
         return np.array(path), np.array(desired), time.perf_counter() - started
 
     def _render(self, temporary: Path, path: np.ndarray, desired: np.ndarray) -> int:
-        source = self.stages["source"]
         written = 0
-        with source.open(self.source_path) as reader:
+        # The analysis pass already reported what the source found; decode quietly this time.
+        with self._open_source(quiet=True) as reader:
             with _Encoder(self, reader, temporary) as encoder:
                 progress = _Progress(self.bus, len(path), "render")
                 for item in _Decoder(reader, self.config.analysis["queue"]):
@@ -223,12 +235,29 @@ class _Run:
                         encoder.put(item)
                         continue
                     if item.index >= len(path):
-                        break
+                        raise MediaError(f"{self.source_path}: decoded more frames the second "
+                                         f"time ({item.index + 1}) than the first ({len(path)})")
                     pose = RigidTransform.from_vector(path[item.index])
                     encoder.put(self._compensate(item, pose, desired[item.index]))
                     written += 1
                     progress.step()
+        if written != len(path):
+            raise MediaError(f"{self.source_path}: decoded {written} frames the second time, "
+                             f"{len(path)} the first")
         return written
+
+    def _open_source(self, video_only: bool = False, quiet: bool = False):
+        source = self.stages["source"]
+        source.bus = None if quiet else self.bus
+        return self._call_stage("source", f"opening {self.source_path}", source.open,
+                                self.source_path, video_only=video_only)
+
+    def _check_release(self, released, holding: int) -> None:
+        """A smoother releases a list of poses, never more than the frames it was given."""
+        if not isinstance(released, list) or len(released) > holding:
+            got = f"{len(released)} poses" if isinstance(released, list) else repr(released)
+            raise StageError(f"{self._who('smoother')}: push returned {got} with "
+                             f"{holding} frames waiting")
 
     # -- per-frame work ----------------------------------------------------------------------
 
@@ -238,8 +267,6 @@ class _Run:
         proxy = Proxy.from_picture(frame.picture, self.config.analysis["width"], frame.index)
         matches = self._call("features", features.match, frame.index, proxy)
         if frame.index == 0:
-            self._pose = RigidTransform()
-            self._reliable = True
             return self._pose
         estimate = self._call("motion", motion.estimate, frame.index, matches, clusterer)
         self._reliable = estimate.reliable
@@ -267,12 +294,16 @@ class _Run:
         return Frame(frame.index, frame.pts, frame.time_base, picture, frame.native)
 
     def _call(self, kind: str, method, index: int, *args):
+        return self._call_stage(kind, f"frame {index}", method, *args)
+
+    def _call_stage(self, kind: str, when: str, method, *args, **kwargs):
+        """Call into a stage; anything but a stabflow error is re-raised naming the stage."""
         try:
-            return method(*args)
+            return method(*args, **kwargs)
         except StabflowError:
             raise
         except Exception as error:
-            raise StageError(f"{self._who(kind)} failed at frame {index}: "
+            raise StageError(f"{self._who(kind)} failed at {when}: "
                              f"{type(error).__name__}: {error}") from error
 
     def _who(self, kind: str) -> str:
@@ -281,10 +312,21 @@ class _Run:
 
 def _temporary_path(target: Path) -> Path:
     """A hidden file beside the target, ending like it so the muxer is chosen the same way."""
-    handle, name = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".partial{target.suffix}",
-                                    dir=target.parent)
+    try:
+        handle, name = tempfile.mkstemp(prefix=f".{target.stem}.",
+                                        suffix=f".partial{target.suffix}", dir=target.parent)
+    except OSError as error:
+        raise MediaError(f"{target.parent}: cannot write there ({error.strerror})") from None
     os.close(handle)
     return Path(name)
+
+
+def _publish(temporary: Path, target: Path) -> None:
+    """Give the finished file the mode a new file gets (mkstemp's is 0600) and its final name."""
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(temporary, 0o666 & ~umask)
+    os.replace(temporary, target)
 
 
 class _Progress:
@@ -348,10 +390,12 @@ class _Encoder:
     """Feeds the sink on a thread of its own behind a bounded queue."""
 
     def __init__(self, run: _Run, reader, temporary: Path):
-        self.writer = run.stages["sink"].open(temporary, reader)
+        self.writer = run._call_stage("sink", f"opening {temporary}", run.stages["sink"].open,
+                                      temporary, reader)
         self.run = run
         self.queue: queue.Queue = queue.Queue(maxsize=run.config.analysis["queue"])
         self.error: BaseException | None = None
+        self.abort = threading.Event()  # a failed run: drop what is queued, encode nothing more
         self.thread = threading.Thread(target=self._work, daemon=True, name="stabflow-encode")
         self.thread.start()
 
@@ -368,11 +412,12 @@ class _Encoder:
     def _work(self) -> None:
         try:
             while (item := self.queue.get()) is not _END:
-                if self.error is None:
-                    if isinstance(item, Frame):
-                        self.writer.write(item)
-                    else:
-                        self.writer.passthrough(item)
+                if self.abort.is_set():
+                    continue
+                if isinstance(item, Frame):
+                    self.writer.write(item)
+                else:
+                    self.writer.passthrough(item)
         except BaseException as error:
             self.error = _as_sink_error(self.run, error)
             while self.queue.get() is not _END:
@@ -382,6 +427,8 @@ class _Encoder:
         return self
 
     def __exit__(self, kind, value, traceback):
+        if kind is not None:
+            self.abort.set()
         self.queue.put(_END)
         self.thread.join()
         complete = kind is None and self.error is None

@@ -17,8 +17,10 @@ Per frame t the runner does::
 
 Kinds and their contracts:
 
-``source``      ``open(path) -> SourceReader``: yields :class:`Frame` (decoded video) and
-                opaque passthrough items (packets of other streams) in demux order.
+``source``      ``open(path, video_only=False) -> reader``: a context manager with ``info``
+                (``frames``: expected count or None) that yields :class:`Frame` (decoded
+                video) and, unless ``video_only``, opaque passthrough items (packets of other
+                streams) in demux order.
 ``features``    ``match(proxy) -> Matches``: detects features on the grey proxy, matches them to
                 the previous frame's, tracks them with ids and trust. State: last frame's features
                 and the trust table. ``reward(ids, amount)`` raises trust; ``reset()`` (scene cut)
@@ -34,8 +36,10 @@ Kinds and their contracts:
                 first and renders it in a second pass).
 ``compensator`` ``compensate(picture, warp) -> Picture``: resamples every plane so the output at
                 point p shows the input at ``warp(p)``.
-``sink``        ``open(path, reader) -> SinkWriter``: encodes :class:`Frame` s, remuxes
-                passthrough items, writes to ``path`` (a temporary name the runner renames).
+``sink``        ``open(path, reader) -> writer`` with ``write(frame)``, ``passthrough(item)`` and
+                ``close(complete)``: encodes :class:`Frame` s and remuxes the reader's
+                passthrough items into ``path`` (a temporary name the runner renames; a sink
+                may rely on the reader of its own plugin's source, as ``av`` does).
 """
 
 from __future__ import annotations
@@ -77,13 +81,14 @@ class Stage:
 
     def __init__(self, **props: Any):
         self.props = validate_properties(self.properties, props, self.name, f"stage '{self.name}'")
-        self.check(self.props)
+        self.check(self.props, frozenset(props))
         self.bus = None
 
     @classmethod
-    def check(cls, props: dict) -> None:
-        """Constraints between properties (each one's own range is already checked): raise
-        :class:`~stabflow.errors.ConfigError` naming the key. Runs at validation time."""
+    def check(cls, props: dict, given: frozenset) -> None:
+        """What a single property's type and range cannot say: combinations, settings that
+        would have no effect (``given`` holds the keys the user set), the encoder's abilities.
+        Raise :class:`~stabflow.errors.ConfigError` naming the key; runs at validation time."""
 
     def post(self, message) -> None:
         """Publish a message on the bus the runner attached (dropped when used standalone)."""
@@ -233,14 +238,14 @@ class MotionEstimate:
 class Source(Stage):
     kind = "source"
 
-    def open(self, path):  # -> context manager yielding a reader with .info and iteration
+    def open(self, path, video_only: bool = False):
         raise NotImplementedError
 
 
 class Sink(Stage):
     kind = "sink"
 
-    def open(self, path, reader):  # -> context manager with write(frame), passthrough(item)
+    def open(self, path, reader):
         raise NotImplementedError
 
 

@@ -21,11 +21,13 @@ def test_version():
 def test_inspect_lists_every_stage_by_kind_with_its_plugin():
     result = invoke("inspect")
     assert result.exit_code == 0
+    lines = result.output.splitlines()
     for title, stage in [("Feature backends", "sift"), ("Clusterers", "fuzzy"),
                          ("Motion models", "rigid"), ("Smoothers", "kalman"),
                          ("Compensators", "warp"), ("Sources", "av"), ("Sinks", "av")]:
-        assert title in result.output
-    assert "[plugin: kalman]" in result.output
+        heading = next(i for i, line in enumerate(lines) if line.startswith(title))
+        assert lines[heading + 1].split()[0] == stage
+        assert lines[heading + 1].endswith(f"[plugin: {stage}]")
 
 
 def test_inspect_a_stage_shows_properties_with_type_default_range_and_doc():

@@ -93,3 +93,27 @@ def test_relative_input_output_are_relative_to_the_pipeline_file(write_pipeline,
     config = load_pipeline(write_pipeline(input="in.mp4", output="out/o.mkv"))
     assert config.input == tmp_path / "in.mp4"
     assert config.output == tmp_path / "out" / "o.mkv"
+
+
+def test_settings_that_would_have_no_effect_are_refused(write_pipeline):
+    tripod = write_pipeline(stages={"smoother": {"name": "kalman", "model_x": "zero",
+                                                 "model_y": "zero", "model_theta": "zero"}})
+    assert error_of(tripod, ["smoother.q_x=0.5"]).endswith(
+        "stages.smoother.q_x: has no effect with model_x: zero")
+    assert error_of(tripod, ["smoother.window=30"]).endswith(
+        "stages.smoother.window: has no effect when every axis is zero")
+    assert error_of(write_pipeline(), ["smoother=kalman", "smoother.mode=causal",
+                                       "smoother.window=10"]).endswith(
+        "stages.smoother.window: only applies to mode: rts")
+
+
+def test_non_finite_numbers_are_refused(write_pipeline):
+    assert error_of(write_pipeline(), ["smoother=kalman", "smoother.q_x=.nan"]).endswith(
+        "stages.smoother.q_x: must be a finite number, got nan")
+
+
+def test_paths_set_on_the_builtin_pipeline_are_relative_to_the_working_directory(
+        tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    config = load_pipeline(None, ["input=in.mp4", "output=out.mp4"])
+    assert (config.input, config.output) == (tmp_path / "in.mp4", tmp_path / "out.mp4")

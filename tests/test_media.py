@@ -2,6 +2,7 @@
 codecs and containers in and out, encoder settings, stream copy and transcode, timing, rotation,
 metadata, bit depth, and the temporary-file-then-rename output."""
 
+import re
 from pathlib import Path
 
 import av
@@ -10,7 +11,7 @@ import pytest
 import stabflow
 from conftest import TEST_STAGES
 from media import SUBTITLES, has_encoder, probe, write_clip
-from stabflow.errors import MediaError
+from stabflow.errors import ConfigError, MediaError
 
 ONE_FRAME = 0.05  # the longest frame step write_clip uses (it alternates 50 ms and 33 ms)
 AAC_FRAME = 1024  # samples of AAC priming / padding a transcode may add
@@ -108,16 +109,26 @@ def test_bitrate_replaces_crf(tmp_path, clip, stabilize):
     assert b"rc=abr" in first and b"bitrate=200" in first
 
 
-@pytest.mark.parametrize("settings, named", [
-    ({"options": {"no_such_knob": 1}}, "stages.sink.options.no_such_knob"),
-    ({"codec": "mpeg4", "crf": 20}, "stages.sink.crf"),
-    ({"pix_fmt": "rgb24"}, "stages.sink.pix_fmt"),
-    ({"codec": "no_such_encoder"}, "stages.sink.codec"),
-    ({"options": {"preset": "warp-speed"}}, "stages.sink"),
+@pytest.mark.parametrize("settings, message", [
+    ({"options": {"no_such_knob": 1}},
+     "stages.sink.options.no_such_knob: encoder 'libx264' has no such option"),
+    ({"codec": "mpeg4", "crf": 20}, "stages.sink.crf: encoder 'mpeg4' has no crf option"),
+    ({"pix_fmt": "rgb24"}, "stages.sink.pix_fmt: 'libx264' cannot encode 'rgb24'"),
+    ({"codec": "no_such_encoder"}, "stages.sink.codec: no encoder 'no_such_encoder'"),
+    ({"crf": 20, "bitrate": "2M"}, "stages.sink.bitrate: cannot be combined with crf"),
+    ({"bitrate": "fast"}, "stages.sink.bitrate: expected a number such as 4M"),
+    ({"container": "no_such_muxer"}, "stages.sink.container: no muxer 'no_such_muxer'"),
 ])
-def test_settings_the_encoder_refuses_name_their_key(tmp_path, clip, stabilize, settings, named):
-    with pytest.raises(MediaError, match=named.replace(".", r"\.")):
+def test_encoder_settings_are_checked_before_any_media_is_opened(tmp_path, clip, stabilize,
+                                                                 settings, message):
+    with pytest.raises(ConfigError, match=re.escape(message)):
         stabilize(clip, tmp_path / "out.mp4", **settings)
+    assert list(tmp_path.iterdir()) == [tmp_path / "pipeline.yaml"]
+
+
+def test_settings_only_the_open_encoder_refuses_name_the_sink(tmp_path, clip, stabilize):
+    with pytest.raises(MediaError, match=r"stages\.sink: encoder 'libx264' refused its settings"):
+        stabilize(clip, tmp_path / "out.mp4", options={"preset": "warp-speed"})
     assert list(tmp_path.iterdir()) == [tmp_path / "pipeline.yaml"]
 
 

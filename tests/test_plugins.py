@@ -34,9 +34,11 @@ def test_autoload_can_be_turned_off(monkeypatch):
         ("smoother", "identity"), ("smoother", "still"), ("compensator", "shift")}
 
 
-def test_plugins_load_from_module_names():
+def test_plugins_load_from_module_names(monkeypatch):
+    monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "1")
     plugins = PluginSet(["stabflow_plugins.av_io"])
-    assert registered(plugins)[("source", "av")] == "av"  # already loaded through its entry point
+    assert registered(plugins) == {("source", "av"): "stabflow_plugins.av_io",
+                                   ("sink", "av"): "stabflow_plugins.av_io"}
 
 
 def write_plugin(tmp_path, name, body):
@@ -106,10 +108,10 @@ def test_start_and_finish_hooks_see_the_run(tmp_path, write_pipeline, clip):
     events = tmp_path / "events.txt"
     watcher = write_plugin(tmp_path, "watcher", f"""
 @hookimpl
-def stabflow_pipeline_start(info):
+def stabflow_start_pipeline(info):
     open({str(events)!r}, "a").write(f"start {{info.stages['smoother']}} {{info.two_pass}}\\n")
 @hookimpl
-def stabflow_pipeline_finish(info, summary):
+def stabflow_finish_pipeline(info, summary):
     open({str(events)!r}, "a").write(f"finish {{summary.frames}}\\n")
 """)
     Pipeline.from_yaml(write_pipeline(), plugins=[watcher]).run(clip, tmp_path / "out.mp4")
@@ -119,10 +121,10 @@ def stabflow_pipeline_finish(info, summary):
 def test_hook_that_raises_is_named_and_leaves_no_output(tmp_path, write_pipeline, clip):
     angry = write_plugin(tmp_path, "angry", """
 @hookimpl
-def stabflow_pipeline_start(info):
+def stabflow_start_pipeline(info):
     raise ValueError("not today")
 """)
-    with pytest.raises(StabflowError, match=r"angry.py': stabflow_pipeline_start raised "
+    with pytest.raises(StabflowError, match=r"angry.py': stabflow_start_pipeline raised "
                                             r"ValueError: not today"):
         Pipeline.from_yaml(write_pipeline(), plugins=[angry]).run(clip, tmp_path / "out.mp4")
     assert not list(tmp_path.glob("*.mp4"))
@@ -141,3 +143,12 @@ def test_example_smoother_plugin_runs_from_a_file(tmp_path, write_pipeline, clip
         np.testing.assert_allclose(desired[t], path[low:high].mean(axis=0))
     # The textured test clip pans 1 px/frame in x: a 7-frame average of a ramp is the ramp.
     assert np.abs(desired[5:19, 0] - path[5:19, 0]).max() < 0.6
+
+
+def test_two_packages_declaring_one_entry_point_name_are_refused(monkeypatch):
+    ours = importlib.metadata.EntryPoint("kalman", "stabflow_plugins.kalman", "stabflow")
+    theirs = importlib.metadata.EntryPoint("kalman", "their_package.kalman", "stabflow")
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [ours, ours, theirs])
+    with pytest.raises(PluginError, match=r"plugin 'kalman' is declared twice: "
+                                          r"stabflow_plugins.kalman and their_package.kalman"):
+        PluginSet()

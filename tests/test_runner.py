@@ -6,6 +6,7 @@ import pytest
 from conftest import TEST_STAGES
 from media import probe
 from stabflow import Picture, Pipeline, Proxy, bus
+from stabflow.errors import MediaError
 
 WINDOW_PROBE = '''
 import numpy as np
@@ -169,8 +170,50 @@ def test_pipeline_from_a_mapping_and_a_failure_on_the_bus(clip, tmp_path):
     errors = []
     messages = bus.Bus()
     messages.subscribe(errors.append, bus.Error)
-    with pytest.raises(Exception, match="stages.sink.crf: encoder 'mpeg4' has no crf option"):
-        pipeline.run(clip, tmp_path / "b.avi", bus=messages,
-                     **{"sink.codec": "mpeg4", "sink.crf": 20})
-    assert [e.text for e in errors] == ["stages.sink.crf: encoder 'mpeg4' has no crf option"]
-    assert not (tmp_path / "b.avi").exists()
+    refusal = "stages.sink.codec: webm cannot hold 'libx264' video"
+    with pytest.raises(MediaError, match=refusal):
+        pipeline.run(clip, tmp_path / "b.webm", bus=messages)
+    assert [e.text for e in errors] == [refusal + " (choose another codec or container)"]
+    assert not list(tmp_path.glob("*b.*webm"))
+
+
+def test_output_gets_the_mode_of_a_new_file(write_pipeline, clip, tmp_path):
+    import os
+
+    umask = os.umask(0o022)
+    try:
+        Pipeline.from_yaml(write_pipeline()).run(clip, tmp_path / "out.mp4")
+    finally:
+        os.umask(umask)
+    assert (tmp_path / "out.mp4").stat().st_mode & 0o777 == 0o644
+
+
+GREEDY_SMOOTHER = '''
+import numpy as np
+import stabflow
+
+class Hoarder(stabflow.Smoother):
+    name = "hoarder"
+    description = "Says it needs no lookahead, then keeps every frame."
+    def push(self, pose, reliable=True):
+        return []
+    def finish(self):
+        return []
+
+@stabflow.hookimpl
+def stabflow_register_stages(registry):
+    registry.register(Hoarder)
+'''
+
+
+def test_a_smoother_breaking_its_lookahead_is_stopped_and_named(write_pipeline, clip, tmp_path):
+    from stabflow.errors import StageError
+
+    plugin = tmp_path / "hoarder.py"
+    plugin.write_text(GREEDY_SMOOTHER)
+    pipeline = Pipeline.from_yaml(write_pipeline(plugins=[str(TEST_STAGES), str(plugin)],
+                                                 stages={"smoother": "hoarder"}))
+    with pytest.raises(StageError, match=r"smoother stage 'hoarder' \(plugin '.*hoarder.py'\): "
+                                         r"holds 1 frames, more than its lookahead of 0"):
+        pipeline.run(clip, tmp_path / "out.mp4")
+    assert not list(tmp_path.glob("*.mp4"))
