@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from . import bus as messages
 from .config import PipelineConfig, build_config, load_pipeline
@@ -135,16 +136,24 @@ class _Run:
 
     def execute(self) -> RunSummary:
         smoother = self.stages["smoother"]
-        two_pass = smoother.lookahead is None
         info = PipelineInfo(self.source_path, self.target,
-                            {k: s.name for k, s in self.stages.items()}, two_pass)
+                            {k: s.name for k, s in self.stages.items()}, smoother.lookahead is None)
         collect = lambda message: self.warnings.append(message.text)  # noqa: E731
         self.bus.subscribe(collect, messages.Warning)
+        # Stages multiply small matrices: a multi-threaded BLAS gains nothing there, and its idle
+        # workers spin (sched_yield) on the core the encoder needs.
+        try:
+            with threadpool_limits(limits=1, user_api="blas"):
+                return self._execute(info)
+        finally:
+            self.bus.unsubscribe(collect)
+
+    def _execute(self, info: PipelineInfo) -> RunSummary:
         self.config.plugins.notify("stabflow_start_pipeline", info=info)
         started = time.perf_counter()
         temporary = _temporary_path(self.target)
         try:
-            if two_pass:
+            if info.two_pass:
                 path, desired, analysis_seconds = self._analyse_only()
                 frames = self._render(temporary, path, desired)
             else:
@@ -155,8 +164,6 @@ class _Run:
             if isinstance(error, Exception):
                 self.bus.post(messages.Error("runner", str(error)))
             raise
-        finally:
-            self.bus.unsubscribe(collect)
         seconds = time.perf_counter() - started
         self.bus.post(messages.EndOfStream("runner", frames))
         summary = RunSummary(str(self.source_path), str(self.target), frames, seconds,
