@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import warnings
-
+import cv2
 import numpy as np
-from scipy.cluster.vq import kmeans2
 
 from stabflow import Clusterer, Clustering, Property, hookimpl
+
+
+_KMEANS_STOP = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 10, 1e-6)
 
 
 class FuzzyClusterer(Clusterer):
@@ -17,7 +18,8 @@ class FuzzyClusterer(Clusterer):
     distances are divided by the largest squared distance from any value to any centroid, so
     ``M(x, c) = 1 - ||x - c||² / max ||x_i - c_j||²``. The value farthest from a centroid gets 0,
     a value on a centroid gets 1, and the scale adapts to the spread of each frame's data.
-    A fresh generator seeded with ``seed`` is used on every call, so equal input gives equal output.
+    OpenCV's k-means++ (``cv2.kmeans``, ten Lloyd iterations) is reseeded with ``seed`` on every
+    call, so equal input gives equal output.
     """
 
     name = "fuzzy"
@@ -58,11 +60,10 @@ class FuzzyClusterer(Clusterer):
         distinct = np.unique(values, axis=0)
         if len(distinct) <= self.props["k"]:
             return distinct  # every distinct value is its own centroid
-        rng = np.random.default_rng(self.props["seed"])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # an empty cluster keeps its initial centroid
-            centroids, _ = kmeans2(values, self.props["k"], minit="++", seed=rng)
-        return centroids
+        cv2.setRNGSeed(self.props["seed"])  # the calling thread's generator
+        _, _, centroids = cv2.kmeans(values.astype(np.float32), self.props["k"], None,
+                                     _KMEANS_STOP, 1, cv2.KMEANS_PP_CENTERS)
+        return centroids.astype(np.float64)
 
 
 @hookimpl

@@ -1,7 +1,8 @@
 """Feature backend ``sift``: OpenCV SIFT on the grey proxy, tracked with ids and trust (III-A).
 
-Each frame is detected once; its keypoints and descriptors become the next frame's reference, so
-matching costs one distance matrix per frame.
+Each frame is detected once (``detect``, which the runner overlaps with the previous frame's
+matching); its keypoints and descriptors become the next frame's reference, so matching costs
+one distance matrix per frame.
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ class SiftFeatures(FeatureBackend):
             self._previous.trust = np.full(n, self.props["nominal_trust"])
             self._next_id += n
 
-    def match(self, proxy: Proxy) -> Matches:
+    def detect(self, proxy: Proxy) -> _Features:
+        """Keypoints and descriptors of one frame (the costly part, and frame-local)."""
         keypoints, descriptors = self._sift.detectAndCompute(proxy.image, None)
         n = len(keypoints)
         if n:
@@ -61,10 +63,13 @@ class SiftFeatures(FeatureBackend):
             angle = np.radians(np.array([kp.angle for kp in keypoints]))
         else:
             xy, angle, descriptors = np.empty((0, 2)), np.empty(0), np.empty((0, 128), np.float32)
-        current = _Features(np.empty(n, np.int64), xy, angle, descriptors,
-                            np.full(n, self.props["nominal_trust"]))
+        return _Features(np.empty(n, np.int64), xy, angle, descriptors,
+                         np.full(n, self.props["nominal_trust"]))
+
+    def match(self, proxy: Proxy, detected: _Features) -> Matches:
+        current, n = detected, len(detected.ids)
         previous, self._previous = self._previous, current
-        curr_index, prev_index = self._match_descriptors(descriptors, previous)
+        curr_index, prev_index = self._match_descriptors(current.descriptors, previous)
 
         fresh = np.ones(n, bool)
         fresh[curr_index] = False
@@ -75,8 +80,8 @@ class SiftFeatures(FeatureBackend):
             return Matches.empty(detected=n)
         current.ids[curr_index] = previous.ids[prev_index]
         current.trust[curr_index] = previous.trust[prev_index]
-        return Matches(current.ids[curr_index], previous.xy[prev_index], xy[curr_index],
-                       previous.angle[prev_index], angle[curr_index],
+        return Matches(current.ids[curr_index], previous.xy[prev_index], current.xy[curr_index],
+                       previous.angle[prev_index], current.angle[curr_index],
                        current.trust[curr_index], n)
 
     def reward(self, ids: np.ndarray, amount: float) -> None:

@@ -11,7 +11,8 @@ from stabflow import Compensator, Picture, Property, Transform, hookimpl
 
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
                   "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
-# ``keep`` starts like ``replicate``: the first frame has no previous output to keep.
+# ``keep`` warps like ``replicate`` (so interpolation at the edge sees no black), then shows the
+# previous output wherever the source point lies outside the input; the first frame has none.
 BORDERS = {"black": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE,
            "reflect": cv2.BORDER_REFLECT, "keep": cv2.BORDER_REPLICATE}
 
@@ -43,26 +44,52 @@ class WarpCompensator(Compensator):
         if zoom != 1.0:
             warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
         flags = INTERPOLATIONS[self.props["interpolation"]] | cv2.WARP_INVERSE_MAP
-        keep = self.props["border"] == "keep" and self._previous is not None
         planes = []
         for index, (plane, (sx, sy), level) in enumerate(
                 zip(picture.planes, picture.scales, picture.black)):
             matrix = warp.to_pixels(picture.width, picture.height, sx, sy)
-            size = (plane.shape[1], plane.shape[0])
-            if keep:
-                # Transparent borders leave the destination as it was: the previous output.
-                kept = self._previous.planes[index].copy()
-                planes.append(cv2.warpAffine(plane, matrix, size, dst=kept, flags=flags,
-                                             borderMode=cv2.BORDER_TRANSPARENT))
-            else:
-                fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
-                planes.append(cv2.warpAffine(plane, matrix, size, flags=flags,
-                                             borderMode=BORDERS[self.props["border"]],
-                                             borderValue=fill))
+            fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
+            out = cv2.warpAffine(plane, matrix, (plane.shape[1], plane.shape[0]), flags=flags,
+                                 borderMode=BORDERS[self.props["border"]], borderValue=fill)
+            if self.props["border"] == "keep" and self._previous is not None:
+                _keep_uncovered(out, self._previous.planes[index], matrix)
+            planes.append(out)
         output = dataclasses.replace(picture, planes=planes)
         if self.props["border"] == "keep":
             self._previous = output
         return output
+
+
+def _keep_uncovered(out: np.ndarray, previous: np.ndarray, matrix: np.ndarray) -> None:
+    """Give the pixels of ``out`` whose source point (``matrix``, output -> input pixels) lies
+    outside the input the values of ``previous``. Faster than ``BORDER_TRANSPARENT`` (which
+    halves warpAffine's speed) because only the strips along the edges that the input's outline
+    leaves bare are masked, with the outline filled as a polygon."""
+    height, width = out.shape[:2]
+    corners = np.array([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], float)
+    forward = cv2.invertAffineTransform(matrix)
+    outline = corners @ forward[:, :2].T + forward[:, 2]  # the input's corners in the output
+    (tlx, tly), (trx, try_), (brx, bry), (blx, bly) = outline
+    top, bottom = np.clip([np.ceil(max(tly, try_)), np.floor(min(bly, bry))], 0, height)
+    left, right = np.clip([np.ceil(max(tlx, blx)), np.floor(min(trx, brx))], 0, width)
+    # Below 45° of rotation the outline's edges keep their sides, so everything inside those
+    # bounds is covered; otherwise mask the whole frame.
+    if abs(np.arctan2(forward[1, 0], forward[0, 0])) < np.pi / 4 and top < bottom and \
+            left < right:
+        top, bottom, left, right = int(top), int(bottom), int(left), int(right)
+        strips = [(0, top, 0, width), (bottom, height, 0, width),
+                  (top, bottom, 0, left), (top, bottom, right, width)]
+    else:
+        strips = [(0, height, 0, width)]
+    for y0, y1, x0, x1 in strips:
+        if y1 <= y0 or x1 <= x0:
+            continue
+        covered = np.zeros((y1 - y0, x1 - x0), np.uint8)
+        vertices = np.round((outline - [x0, y0]) * 16).astype(np.int32)  # 4 fractional bits
+        cv2.fillConvexPoly(covered, vertices, 1, lineType=cv2.LINE_8, shift=4)
+        bare = covered == 0
+        np.copyto(out[y0:y1, x0:x1], previous[y0:y1, x0:x1],
+                  where=bare[..., None] if out.ndim == 3 else bare)
 
 
 @hookimpl

@@ -1,7 +1,9 @@
 """The pipeline runner: decode -> analyse -> smooth -> compensate -> encode, streaming.
 
 Decode and encode run in their own threads behind bounded queues, so both cores work and memory
-is bounded by the queues and the smoother's lookahead, never by the video's length. A smoother
+is bounded by the queues and the smoother's lookahead, never by the video's length. A third
+thread makes each frame's proxy and runs the feature backend's frame-local ``detect``, so that
+work overlaps decoding and the sequential analysis of the frames before it. A smoother
 with ``lookahead = None`` needs the whole camera path: the runner then analyses the clip in a
 first pass, keeping only the path (three floats a frame), and renders in a second pass.
 """
@@ -16,6 +18,7 @@ import time
 from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -27,6 +30,15 @@ from .geometry import RigidTransform
 from .stage import Frame, Proxy, Stage
 
 _END = object()
+
+
+@dataclass
+class _Detected:
+    """A decoded frame with its proxy and what the feature backend detected on it."""
+
+    frame: Frame
+    proxy: Proxy
+    features: Any
 
 
 @dataclass
@@ -131,6 +143,7 @@ class _Run:
         self.weak = self.cuts = 0
         self._pose = RigidTransform()
         self._reliable = True
+        self._detect_seconds = 0.0  # spent in _detect, on the detect thread
 
     # -- the two shapes of a run ------------------------------------------------------------
 
@@ -190,16 +203,16 @@ class _Run:
                         encoder.put(self._compensate(frame, pose_then, wanted))
                         progress.step()
 
-                for item in _Decoder(reader, self.config.analysis["queue"]):
-                    if not isinstance(item, Frame):
+                for item in self._detected(reader):
+                    if not isinstance(item, _Detected):
                         encoder.put(item)
                         continue
                     tick = time.perf_counter()
                     pose = self._analyse(item)
                     path.append(pose.vector)
-                    pending.append((item, pose))
-                    released = self._call("smoother", smoother.push, item.index, pose.vector,
-                                          self._reliable)
+                    pending.append((item.frame, pose))
+                    released = self._call("smoother", smoother.push, item.frame.index,
+                                          pose.vector, self._reliable)
                     analysis_seconds += time.perf_counter() - tick
                     render(released)
                     if len(pending) > smoother.lookahead:
@@ -209,7 +222,8 @@ class _Run:
                 if pending:
                     raise StageError(f"{self._who('smoother')}: released {len(desired)} poses "
                                      f"for {len(path)} frames")
-        return np.array(path), np.array(desired), len(desired), analysis_seconds
+        return (np.array(path), np.array(desired), len(desired),
+                analysis_seconds + self._detect_seconds)
 
     def _analyse_only(self):
         smoother = self.stages["smoother"]
@@ -217,11 +231,11 @@ class _Run:
         path = []
         with self._open_source(video_only=True) as reader:
             progress = _Progress(self.bus, reader.info.frames, "analyse")
-            for item in _Decoder(reader, self.config.analysis["queue"]):
+            for item in self._detected(reader):
                 pose = self._analyse(item)
                 path.append(pose.vector)
                 self._check_release(
-                    self._call("smoother", smoother.push, item.index, pose.vector,
+                    self._call("smoother", smoother.push, item.frame.index, pose.vector,
                                self._reliable), 0)
                 progress.step()
         desired = self._call("smoother", smoother.finish, len(path))
@@ -237,7 +251,7 @@ class _Run:
         with self._open_source(quiet=True) as reader:
             with _Encoder(self, reader, temporary) as encoder:
                 progress = _Progress(self.bus, len(path), "render")
-                for item in _Decoder(reader, self.config.analysis["queue"]):
+                for item in _Pump(reader, self.config.analysis["queue"], "decode"):
                     if not isinstance(item, Frame):
                         encoder.put(item)
                         continue
@@ -268,11 +282,25 @@ class _Run:
 
     # -- per-frame work ----------------------------------------------------------------------
 
-    def _analyse(self, frame: Frame) -> RigidTransform:
-        """Measure frame-to-frame motion and return the accumulated camera pose of ``frame``."""
-        features, motion, clusterer = (self.stages[k] for k in ("features", "motion", "clusterer"))
+    def _detected(self, reader) -> _Pump:
+        """The reader's items, each frame as :class:`_Detected`: decoding and detection run on
+        threads of their own, each a queue ahead of the next."""
+        size = self.config.analysis["queue"]
+        return _Pump(_Pump(reader, size, "decode"), size, "detect", self._detect)
+
+    def _detect(self, frame: Frame) -> _Detected:
+        """The frame-local part of the analysis; the detect thread runs it ahead of _analyse."""
+        started = time.perf_counter()
         proxy = Proxy.from_picture(frame.picture, self.config.analysis["width"], frame.index)
-        matches = self._call("features", features.match, frame.index, proxy)
+        found = self._call("features", self.stages["features"].detect, frame.index, proxy)
+        self._detect_seconds += time.perf_counter() - started
+        return _Detected(frame, proxy, found)
+
+    def _analyse(self, item: _Detected) -> RigidTransform:
+        """Measure frame-to-frame motion and return the accumulated camera pose of the frame."""
+        features, motion, clusterer = (self.stages[k] for k in ("features", "motion", "clusterer"))
+        frame = item.frame
+        matches = self._call("features", features.match, frame.index, item.proxy, item.features)
         if frame.index == 0:
             return self._pose
         estimate = self._call("motion", motion.estimate, frame.index, matches, clusterer)
@@ -349,24 +377,32 @@ class _Progress:
                                         self.count / elapsed if elapsed else 0.0, self.phase))
 
 
-class _Decoder:
-    """Iterates a reader on a thread of its own, a bounded queue ahead of the consumer."""
+class _Pump:
+    """Iterates ``items`` on a thread of its own, a bounded queue ahead of the consumer;
+    ``prepare``, if given, turns each :class:`Frame` into what is queued (other items pass)."""
 
-    def __init__(self, reader, size: int):
+    def __init__(self, items, size: int, name: str, prepare=None):
         self.queue: queue.Queue = queue.Queue(maxsize=size)
         self.stop = threading.Event()
         self.error: BaseException | None = None
-        self.thread = threading.Thread(target=self._work, args=(reader,), daemon=True,
-                                       name="stabflow-decode")
+        self.prepare = prepare
+        self.thread = threading.Thread(target=self._work, args=(items,), daemon=True,
+                                       name=f"stabflow-{name}")
         self.thread.start()
 
-    def _work(self, reader) -> None:
+    def _work(self, items) -> None:
+        iterator = iter(items)
         try:
-            for item in reader:
+            for item in iterator:
+                if self.prepare is not None and isinstance(item, Frame):
+                    item = self.prepare(item)
                 if not self._offer(item):
                     return
         except BaseException as error:  # handed to the consumer thread
             self.error = error
+        finally:
+            if hasattr(iterator, "close"):
+                iterator.close()  # stops an upstream pump too
         self._offer(_END)
 
     def _offer(self, item) -> bool:

@@ -8,7 +8,8 @@ the frame centre.
 Per frame t the runner does::
 
     proxy    = grey analysis frame (width ``analysis.width``), see :class:`Proxy`
-    matches  = features.match(proxy)                    # Matches against frame t-1
+    detected = features.detect(proxy)                   # on its own thread, ahead of match
+    matches  = features.match(proxy, detected)          # Matches against frame t-1
     estimate = motion.estimate(matches, clusterer)      # MotionEstimate: frame t-1 -> t
     features.reward(matches.ids[estimate.used], clusterer.trust_increment)
     path[t]  = estimate.transform @ path[t-1]           # accumulated camera motion, (x, y, θ)
@@ -21,11 +22,14 @@ Kinds and their contracts:
                 (``frames``: expected count or None) that yields :class:`Frame` (decoded
                 video) and, unless ``video_only``, opaque passthrough items (packets of other
                 streams) in demux order.
-``features``    ``match(proxy) -> Matches``: detects features on the grey proxy, matches them to
-                the previous frame's, tracks them with ids and trust. State: last frame's features
-                and the trust table. ``reward(ids, amount)`` raises trust; ``reset()`` (scene cut)
-                restarts every track at nominal trust under a new id. The first frame returns
-                empty matches.
+``features``    ``detect(proxy) -> detected``: the work that needs no other frame (keypoints,
+                descriptors); the runner calls it on a thread of its own, in frame order and up to
+                ``analysis.queue`` frames ahead of ``match``, so it overlaps the sequential
+                analysis. It must not touch what ``match`` keeps. ``match(proxy, detected) ->
+                Matches``: matches them to the previous frame's, tracks them with ids and trust.
+                State: last frame's features and the trust table. ``reward(ids, amount)`` raises
+                trust; ``reset()`` (scene cut) restarts every track at nominal trust under a new
+                id. The first frame returns empty matches.
 ``clusterer``   ``cluster(values (N, D), trust (N,)) -> Clustering``: picks the most trusted group.
                 Stateless apart from its seed; ``trust_increment`` says what a use is worth.
 ``motion``      ``estimate(matches, clusterer) -> MotionEstimate``: the frame-to-frame transform
@@ -252,7 +256,12 @@ class Sink(Stage):
 class FeatureBackend(Stage):
     kind = "features"
 
-    def match(self, proxy: Proxy) -> Matches:
+    def detect(self, proxy: Proxy) -> Any:
+        """Frame-local work, run ahead on a thread of its own; its result is ``match``'s
+        ``detected``. A backend with nothing frame-local returns None."""
+        return None
+
+    def match(self, proxy: Proxy, detected: Any) -> Matches:
         raise NotImplementedError
 
     def reward(self, ids: np.ndarray, amount: float) -> None:

@@ -11,13 +11,18 @@ from stabflow_plugins.rigid import RigidMotion
 from stabflow_plugins.sift import SiftFeatures
 
 
+def track(features, proxy):
+    """One frame through a feature backend, as the runner does: detect, then match."""
+    return features.match(proxy, features.detect(proxy))
+
+
 def analyse(clip: SyntheticClip, proxy_width: int | None = None, frames=None, seed: int = 0):
     """Per frame after the first: (Matches, MotionEstimate); and the accumulated path, (N, 3)."""
     features, clusterer, motion = SiftFeatures(), FuzzyClusterer(seed=seed), RigidMotion()
     frames = clip.frames() if frames is None else frames
     results, path, pose = [], [], RigidTransform()
     for index, frame in enumerate(frames):
-        matches = features.match(make_proxy(frame, proxy_width or clip.width, index))
+        matches = track(features, make_proxy(frame, proxy_width or clip.width, index))
         if index:
             estimate = motion.estimate(matches, clusterer)
             features.reward(matches.ids[estimate.used], clusterer.trust_increment)

@@ -21,7 +21,7 @@ class LucasKanade(stabflow.FeatureBackend):
         super().__init__(**props)
         self.previous = None
 
-    def match(self, proxy):
+    def match(self, proxy, detected):
         image, previous, self.previous = proxy.image, self.previous, proxy.image
         if previous is None:
             return stabflow.Matches.empty()

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from chain_support import analyse, on_objects
+from chain_support import analyse, on_objects, track
 from stabflow import Matches
 from stabflow.synthetic import make_clip, make_proxy, motion_error, trajectory_error
 from stabflow_plugins.fuzzy import FuzzyClusterer
@@ -58,7 +58,7 @@ def hard_frame_estimates(frames):
     features, clusterer, motion = SiftFeatures(), FuzzyClusterer(), RigidMotion()
     estimates = []
     for index, frame in enumerate(frames):
-        matches = features.match(make_proxy(frame, 160, index))
+        matches = track(features, make_proxy(frame, 160, index))
         if index:
             estimates.append(motion.estimate(matches, clusterer))
             features.reward(matches.ids[estimates[-1].used], clusterer.trust_increment)

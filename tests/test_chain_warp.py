@@ -91,3 +91,38 @@ def test_keep_border_fills_uncovered_areas_from_the_previous_output():
     assert (luma[:, :40] == 150).all() and (luma[:, -20:] == 100).all()  # right edge: kept
     assert (chroma[:, :20] == 60).all() and (chroma[:, -10:] == 90).all()
     assert first.planes[0].min() == 100 and second.planes[0].min() == 150  # inputs untouched
+
+
+@pytest.mark.parametrize("vector", [(3.3, -2.7, np.radians(2.0)), (-12.0, 8.0, np.radians(-5.0)),
+                                    (4.0, 4.0, np.radians(60.0)), (200.0, 0.0, 0.0)])
+def test_keep_border_shows_the_previous_output_exactly_where_the_input_is_missing(vector):
+    import cv2
+
+    rng = np.random.default_rng(1)
+    textured = [rng.integers(0, 256, plane.shape, np.uint8)
+                for plane in yuv420_picture(160, 120).planes]
+    first = Picture([rng.integers(0, 256, p.shape, np.uint8) for p in textured],
+                    [(1.0, 1.0), (0.5, 0.5), (0.5, 0.5)], 160, 120, [16, 128, 128])
+    second = Picture(textured, first.scales, 160, 120, first.black)
+    compensator = WarpCompensator(border="keep")
+    previous = compensator.compensate(first, RigidTransform())
+    warp = RigidTransform.from_vector(vector)
+    out = compensator.compensate(second, warp)
+    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+    for plane, kept, result, (sx, sy) in zip(second.planes, previous.planes, out.planes,
+                                             second.scales):
+        matrix = warp.to_pixels(160, 120, sx, sy)
+        h, w = plane.shape
+        # OpenCV's transparent border is the reference (it only differs in rounding, by 1 level).
+        reference = cv2.warpAffine(plane, matrix, (w, h), dst=kept.copy(), flags=flags,
+                                   borderMode=cv2.BORDER_TRANSPARENT)
+        ys, xs = np.mgrid[0:h, 0:w]
+        src_x = matrix[0, 0] * xs + matrix[0, 1] * ys + matrix[0, 2]
+        src_y = matrix[1, 0] * xs + matrix[1, 1] * ys + matrix[1, 2]
+        near_outline = np.minimum.reduce([abs(src_x), abs(src_x - (w - 1)), abs(src_y),
+                                          abs(src_y - (h - 1))]) < 1.5
+        inside = (src_x >= 0) & (src_x <= w - 1) & (src_y >= 0) & (src_y <= h - 1)
+        assert (~inside).any()
+        away = ~near_outline
+        assert np.abs(result.astype(int) - reference)[away].max() <= 1
+        assert (result[away & ~inside] == kept[away & ~inside]).all()

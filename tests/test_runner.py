@@ -1,24 +1,36 @@
 """The runner: streaming with bounded memory, the bus, two-pass smoothing, the Python API."""
 
+import os
+
 import numpy as np
 import pytest
 
 from conftest import TEST_STAGES
 from media import probe
 from stabflow import Picture, Pipeline, Proxy, bus
-from stabflow.errors import MediaError
+from stabflow.errors import MediaError, StageError
 
 WINDOW_PROBE = '''
+import threading
 import numpy as np
 import stabflow
 from stabflow import hookimpl
 
-in_flight = {"analysed": 0, "compensated": 0, "most": 0, "order": []}
+in_flight = {"analysed": 0, "compensated": 0, "most": 0, "order": [], "detected": [],
+             "matched": []}
 
 class CountingFeatures(stabflow.FeatureBackend):
     name = "counting"
     description = "No features; counts frames analysed."
-    def match(self, proxy):
+    properties = (stabflow.Property("fail_at", int, None, "detect raises at this frame",
+                                    nullable=True),)
+    def detect(self, proxy):
+        if proxy.index == self.props["fail_at"]:
+            raise ValueError(f"no keypoints at {proxy.index}")
+        in_flight["detected"].append((proxy.index, threading.current_thread().name))
+        return ("found", proxy.index)
+    def match(self, proxy, detected):
+        in_flight["matched"].append((proxy.index, detected))
         in_flight["analysed"] += 1
         in_flight["order"].append("a")
         gap = in_flight["analysed"] - in_flight["compensated"]
@@ -81,6 +93,29 @@ def test_frames_in_flight_are_bounded_by_the_smoothers_lookahead(write_pipeline,
     assert state["most"] == 4 + 1  # the lookahead plus the frame being analysed
 
 
+@pytest.mark.parametrize("smoother", ["identity", "whole-path"])
+def test_detect_runs_on_its_own_thread_in_frame_order_and_feeds_match(
+        write_pipeline, window_probe, clip, tmp_path, smoother):
+    path = write_pipeline(plugins=[str(TEST_STAGES), str(window_probe)],
+                          stages={"features": "counting", "smoother": smoother})
+    pipeline = Pipeline.from_yaml(path)
+    pipeline.run(clip, tmp_path / "out.mp4")
+    state = probe_state(pipeline)
+    assert [index for index, _ in state["detected"]] == list(range(24))
+    assert {thread for _, thread in state["detected"]} == {"stabflow-detect"}
+    assert state["matched"] == [(index, ("found", index)) for index in range(24)]
+
+
+def test_a_failing_detect_is_reported_naming_the_stage_and_frame(write_pipeline, window_probe,
+                                                                  clip, tmp_path):
+    path = write_pipeline(plugins=[str(TEST_STAGES), str(window_probe)],
+                          stages={"features": {"name": "counting", "fail_at": 7}})
+    with pytest.raises(StageError, match=r"features stage 'counting' .* failed at frame 7: "
+                                         r"ValueError: no keypoints at 7"):
+        Pipeline.from_yaml(path).run(clip, tmp_path / "out.mp4")
+    assert not [name for name in os.listdir(tmp_path) if "out" in name]  # nor a partial file
+
+
 def test_whole_path_smoother_analyses_first_then_renders(write_pipeline, window_probe, clip,
                                                           tmp_path):
     path = write_pipeline(plugins=[str(TEST_STAGES), str(window_probe)],
@@ -126,7 +161,8 @@ def test_stages_work_on_numpy_frames_without_a_runner(write_pipeline):
     for index, bgr in enumerate(textured_frames(3, shift=(2.0, -1.0))):
         grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
         picture = Picture([grey], [(1.0, 1.0)], 160, 120, [0])
-        matches = features.match(Proxy.from_picture(picture, 160, index))
+        proxy = Proxy.from_picture(picture, 160, index)
+        matches = features.match(proxy, features.detect(proxy))
         if index:
             estimates.append(motion.estimate(matches, clusterer).transform.translation)
     np.testing.assert_allclose(estimates, [[2.0, -1.0]] * 2, atol=0.1)
@@ -207,8 +243,6 @@ def stabflow_register_stages(registry):
 
 
 def test_a_smoother_breaking_its_lookahead_is_stopped_and_named(write_pipeline, clip, tmp_path):
-    from stabflow.errors import StageError
-
     plugin = tmp_path / "hoarder.py"
     plugin.write_text(GREEDY_SMOOTHER)
     pipeline = Pipeline.from_yaml(write_pipeline(plugins=[str(TEST_STAGES), str(plugin)],
