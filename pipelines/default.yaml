@@ -1,7 +1,8 @@
 # Handheld footage that may pan: every axis follows intended motion (constant velocity) while
-# the Rauch-Tung-Striebel pass removes shake without lag. A 60-frame window keeps it to one
-# pass (the same smoothing as the whole-clip pass, measured faster end to end). Uncovered
-# borders keep the previous frame's content, as vid.stab does. `stabflow run` without a
+# the Rauch-Tung-Striebel pass removes shake without lag. A window of at least 48 future frames
+# keeps it to one pass (the same smoothing as the whole-clip pass on the tuning set, and faster
+# end to end); the runner holds 59 frames. Uncovered borders keep the previous frame's
+# content, as vid.stab does. `stabflow run` without a
 # pipeline uses this chain.
 analysis:
   width: 240   # SIFT doubles its input internally; 240 measured as accurate as 320, and faster
@@ -13,7 +14,7 @@ stages:
   smoother:
     name: kalman
     mode: rts
-    window: 60
+    window: 48
     model_x: constant-velocity
     model_y: constant-velocity
     model_theta: constant-velocity

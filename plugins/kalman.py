@@ -42,10 +42,14 @@ class KalmanSmoother(Smoother):
 
     ``mode: causal`` answers every push at once (lookahead 0); ``mode: rts`` adds filterpy's
     Rauch-Tung-Striebel backward pass, over the whole path (``window: null``, lookahead None:
-    ``finish`` returns everything) or, as a fixed-lag smoother, over the next ``window`` frames
-    (lookahead ``window``: one pass, the runner holds that many frames). At q = 0.01 a 30-frame
-    window lands within 0.13 px of the whole-path result and 60 frames within 0.005; at the
-    default q = 0.001, 60 frames score the same as the whole path on the tuning set. An unreliable pose has its measurement noise multiplied by
+    ``finish`` returns everything) or, as a fixed-lag smoother, in one pass: every frame is
+    smoothed with at least ``window`` future frames. The backward pass runs once per
+    ``window // 4`` frames (one pass per frame cost 6 ms at 1080p, in filterpy's Python loop)
+    and releases that many frames, so the lookahead is ``window + window // 4 - 1`` frames, which
+    the runner holds. At q = 0.01 a 30-frame window lands within 0.13 px of the whole-path result
+    and 60 frames within 0.005; at the default q = 0.001, 45 frames score the same as the whole
+    path on the tuning set (``bench/tune_kalman.py``). An unreliable pose has its measurement
+    noise multiplied by
     ``unreliable_scale``, so the filter coasts on its model through weak frames. θ is unwrapped
     against the previous sample so a roll through ±π does not jump.
     """
@@ -55,8 +59,9 @@ class KalmanSmoother(Smoother):
     properties = (
         Property("mode", str, "rts", "causal: one pass, live; rts: forward-backward, no lag",
                  choices=("causal", "rts")),
-        Property("window", int, None, "rts only: future frames the backward pass sees; null: "
-                 "the whole clip (analysed in a first pass)", minimum=1, nullable=True),
+        Property("window", int, None, "rts only: fewest future frames each frame's backward "
+                 "pass sees; null: the whole clip (analysed in a first pass)", minimum=1,
+                 nullable=True),
         Property("model_x", str, "constant-velocity", "state model of x", choices=MODELS),
         Property("model_y", str, "constant-velocity", "state model of y", choices=MODELS),
         Property("model_theta", str, "constant-velocity", "state model of θ", choices=MODELS),
@@ -94,7 +99,9 @@ class KalmanSmoother(Smoother):
         # ``zero`` axes are not filtered at all: their desired value is exactly 0.
         self._axes = [i for i, axis in enumerate(AXES) if self.props[f"model_{axis}"] != "zero"]
         causal = self.props["mode"] == "causal" or not self._axes
-        self.lookahead = 0 if causal else self.props["window"]
+        window = self.props["window"]
+        self._release = 1 if causal or window is None else max(1, window // 4)
+        self.lookahead = 0 if causal else None if window is None else window + self._release - 1
         self._filter = None
         if self._axes:
             blocks = [_axis_model(self.props[f"model_{AXES[i]}"], self.props[f"q_{AXES[i]}"],
@@ -130,10 +137,11 @@ class KalmanSmoother(Smoother):
         self._covariances.append(kf.P.copy())
         if self.lookahead is None or len(self._means) <= self.lookahead:
             return []
-        oldest = self._smoothed()[0]
-        self._means.popleft()
-        self._covariances.popleft()
-        return [self._desired(oldest)]
+        oldest = self._smoothed()[: self._release]  # the newest of them has `window` after it
+        for _ in oldest:
+            self._means.popleft()
+            self._covariances.popleft()
+        return [self._desired(mean) for mean in oldest]
 
     def finish(self) -> list[np.ndarray]:
         if self.lookahead == 0 or not self._means:

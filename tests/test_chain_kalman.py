@@ -89,13 +89,20 @@ def test_roll_through_pi_does_not_jump():
 
 def test_windowed_rts_is_one_pass_and_matches_the_whole_path_pass():
     intended, shaken = shaken_pan(seed=3)
-    windowed_smoother = KalmanSmoother(mode="rts", window=60)
-    assert windowed_smoother.lookahead == 60
-    released = [len(windowed_smoother.push(pose)) for pose in shaken]
-    assert released == [0] * 60 + [1] * (len(shaken) - 60)  # each pose 60 frames late
-    windowed = run(KalmanSmoother(mode="rts", window=60), shaken)
+    windowed_smoother = KalmanSmoother(mode="rts", window=48)
+    assert windowed_smoother.lookahead == 48 + 12 - 1  # the backward pass runs every 12 frames
+    released, held = 0, []
+    for pushed, pose in enumerate(shaken, start=1):
+        now = len(windowed_smoother.push(pose))
+        assert now in (0, 12)
+        # every released frame has at least 48 frames after it; no more than 59 are held
+        assert released + now <= pushed - 48 or now == 0
+        released += now
+        held.append(pushed - released)
+    assert max(held) == 59 and released + len(windowed_smoother.finish()) == len(shaken)
+    windowed = run(KalmanSmoother(mode="rts", window=48), shaken)
     whole = run(KalmanSmoother(mode="rts"), shaken)
-    assert np.abs(windowed - whole).max() < 0.05  # px (and rad): the same smoothing
+    assert np.abs(windowed - whole).max() < 0.1  # px (and rad); measured 0.08: the same smoothing
     assert rms(windowed[:, :2], intended[:, :2]) < 0.5 * rms(shaken[:, :2], intended[:, :2])
 
 
