@@ -16,10 +16,12 @@ import tempfile
 import threading
 import time
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 from threadpoolctl import threadpool_limits
 
@@ -153,10 +155,8 @@ class _Run:
                             {k: s.name for k, s in self.stages.items()}, smoother.lookahead is None)
         collect = lambda message: self.warnings.append(message.text)  # noqa: E731
         self.bus.subscribe(collect, messages.Warning)
-        # Stages multiply small matrices: a multi-threaded BLAS gains nothing there, and its idle
-        # workers spin (sched_yield) on the core the encoder needs.
         try:
-            with threadpool_limits(limits=1, user_api="blas"):
+            with _one_thread_per_library_call():
                 return self._execute(info)
         finally:
             self.bus.unsubscribe(collect)
@@ -343,6 +343,22 @@ class _Run:
 
     def _who(self, kind: str) -> str:
         return f"{kind} stage '{self.stages[kind].name}' (plugin '{self.plugin_of[kind]}')"
+
+
+@contextmanager
+def _one_thread_per_library_call():
+    """Run with BLAS and OpenCV single-threaded. The run already keeps a thread per step busy
+    and the encoder takes every core; stages multiply small matrices and detect on small
+    proxies, where extra workers only wake and spin on the encoder's cores (BLAS: 6.7 CPU-s
+    over a 164-frame 1080p clip; OpenCV: SIFT on the 240 px proxy takes 20% more CPU on two
+    threads than on one, k-means 2.7 times as much, and the 1080p warp gains no CPU time)."""
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield
+    finally:
+        cv2.setNumThreads(threads)
 
 
 def _temporary_path(target: Path) -> Path:
