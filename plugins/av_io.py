@@ -277,6 +277,10 @@ class AvWriter:
         stream.pix_fmt = props["pix_fmt"] or _best_pix_fmt(info.pix_fmt, codec)
         stream.time_base = info.time_base
         stream.codec_context.time_base = info.time_base
+        # FFmpeg's own default (frame and slice threading). PyAV's default, slice threading
+        # alone, makes libx264 cut every frame into slices on sliced threads: a different,
+        # slower encode than ffmpeg's with the same settings.
+        stream.thread_type = "AUTO"
         options = _encoder_options(stream.codec_context, props)
         stream.options = options
         if self.container.format.name in _NO_PTS_FORMATS and "bf" not in props["options"]:

@@ -102,6 +102,14 @@ def test_raw_options_reach_the_encoder(tmp_path, clip, stabilize):
     assert keyframes == 4  # 24 frames, a keyframe every 6
 
 
+def test_x264_threads_like_ffmpeg_by_frames_not_slices(tmp_path, clip, stabilize):
+    stabilize(clip, tmp_path / "out.mp4", codec="libx264")
+    with av.open(str(tmp_path / "out.mp4")) as container:
+        first = bytes(next(p for p in container.demux(video=0) if p.size))
+    settings = re.search(rb"x264 - core .*? - (.*?)\x00", first, re.S).group(1)
+    assert b"sliced_threads=0" in settings  # ffmpeg's default; PyAV's would be 1
+
+
 def test_bitrate_replaces_crf(tmp_path, clip, stabilize):
     stabilize(clip, tmp_path / "out.mp4", bitrate="200k")
     with av.open(str(tmp_path / "out.mp4")) as container:
