@@ -3,7 +3,8 @@
 Decode and encode run in their own threads behind bounded queues, so both cores work and memory
 is bounded by the queues and the smoother's lookahead, never by the video's length. A third
 thread makes each frame's proxy and runs the feature backend's frame-local ``detect``, so that
-work overlaps decoding and the sequential analysis of the frames before it. A smoother
+work overlaps decoding and the sequential analysis of the frames before it; it runs at a lower
+priority, so that it takes the encoder's idle moments rather than its cores. A smoother
 with ``lookahead = None`` needs the whole camera path: the runner then analyses the clip in a
 first pass, keeping only the path (three floats a frame), and renders in a second pass.
 """
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import os
 import queue
+import sys
 import tempfile
 import threading
 import time
@@ -286,7 +288,7 @@ class _Run:
         """The reader's items, each frame as :class:`_Detected`: decoding and detection run on
         threads of their own, each a queue ahead of the next."""
         size = self.config.analysis["queue"]
-        return _Pump(_Pump(reader, size, "decode"), size, "detect", self._detect)
+        return _Pump(_Pump(reader, size, "decode"), size, "detect", self._detect, yielding=True)
 
     def _detect(self, frame: Frame) -> _Detected:
         """The frame-local part of the analysis; the detect thread runs it ahead of _analyse."""
@@ -345,6 +347,18 @@ class _Run:
         return f"{kind} stage '{self.stages[kind].name}' (plugin '{self.plugin_of[kind]}')"
 
 
+def _yield_to_the_encoder() -> None:
+    """Lower the calling thread's priority (Linux: setpriority on a thread id nices that thread
+    alone). Detection runs queues ahead of the encoder, so it can wait: while the encoder keeps
+    every core busy, it works in the encoder's idle moments instead of taking turns with it."""
+    if sys.platform.startswith("linux"):
+        thread = threading.get_native_id()
+        try:
+            os.setpriority(os.PRIO_PROCESS, thread, os.getpriority(os.PRIO_PROCESS, thread) + 10)
+        except OSError:
+            pass  # not permitted: run at the usual priority
+
+
 @contextmanager
 def _one_thread_per_library_call():
     """Run with BLAS and OpenCV single-threaded. The run already keeps a thread per step busy
@@ -397,8 +411,9 @@ class _Pump:
     """Iterates ``items`` on a thread of its own, a bounded queue ahead of the consumer;
     ``prepare``, if given, turns each :class:`Frame` into what is queued (other items pass)."""
 
-    def __init__(self, items, size: int, name: str, prepare=None):
+    def __init__(self, items, size: int, name: str, prepare=None, yielding: bool = False):
         self.queue: queue.Queue = queue.Queue(maxsize=size)
+        self.yielding = yielding
         self.stop = threading.Event()
         self.error: BaseException | None = None
         self.prepare = prepare
@@ -407,6 +422,8 @@ class _Pump:
         self.thread.start()
 
     def _work(self, items) -> None:
+        if self.yielding:
+            _yield_to_the_encoder()
         iterator = iter(items)
         try:
             for item in iterator:

@@ -1,6 +1,7 @@
 """The runner: streaming with bounded memory, the bus, two-pass smoothing, the Python API."""
 
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -11,13 +12,14 @@ from stabflow import Picture, Pipeline, Proxy, bus
 from stabflow.errors import MediaError, StageError
 
 WINDOW_PROBE = '''
+import os
 import threading
 import numpy as np
 import stabflow
 from stabflow import hookimpl
 
 in_flight = {"analysed": 0, "compensated": 0, "most": 0, "order": [], "detected": [],
-             "matched": []}
+             "matched": [], "nice": set()}
 
 class CountingFeatures(stabflow.FeatureBackend):
     name = "counting"
@@ -28,6 +30,7 @@ class CountingFeatures(stabflow.FeatureBackend):
         if proxy.index == self.props["fail_at"]:
             raise ValueError(f"no keypoints at {proxy.index}")
         in_flight["detected"].append((proxy.index, threading.current_thread().name))
+        in_flight["nice"].add(os.getpriority(os.PRIO_PROCESS, threading.get_native_id()))
         return ("found", proxy.index)
     def match(self, proxy, detected):
         in_flight["matched"].append((proxy.index, detected))
@@ -99,11 +102,15 @@ def test_detect_runs_on_its_own_thread_in_frame_order_and_feeds_match(
     path = write_pipeline(plugins=[str(TEST_STAGES), str(window_probe)],
                           stages={"features": "counting", "smoother": smoother})
     pipeline = Pipeline.from_yaml(path)
+    niceness = os.getpriority(os.PRIO_PROCESS, 0)
     pipeline.run(clip, tmp_path / "out.mp4")
     state = probe_state(pipeline)
     assert [index for index, _ in state["detected"]] == list(range(24))
     assert {thread for _, thread in state["detected"]} == {"stabflow-detect"}
     assert state["matched"] == [(index, ("found", index)) for index in range(24)]
+    if sys.platform.startswith("linux"):  # detection yields to the encoder; the caller doesn't
+        assert state["nice"] == {min(niceness + 10, 19)}
+        assert os.getpriority(os.PRIO_PROCESS, 0) == niceness
 
 
 def test_a_failing_detect_is_reported_naming_the_stage_and_frame(write_pipeline, window_probe,
