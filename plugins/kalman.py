@@ -49,9 +49,8 @@ class KalmanSmoother(Smoother):
     the runner holds. At q = 0.01 a 30-frame window lands within 0.13 px of the whole-path result
     and 60 frames within 0.005; at the default q = 0.001, 45 frames score the same as the whole
     path on the tuning set (``bench/tune_kalman.py``). An unreliable pose has its measurement
-    noise multiplied by
-    ``unreliable_scale``, so the filter coasts on its model through weak frames. θ is unwrapped
-    against the previous sample so a roll through ±π does not jump.
+    noise multiplied by ``unreliable_scale``, so the filter coasts on its model through weak
+    frames. θ is unwrapped against the previous sample so a roll through ±π does not jump.
     """
 
     name = "kalman"

@@ -33,8 +33,8 @@ DEFAULT_STAGES = {
 ANALYSIS_PROPERTIES = (
     Property("width", int, 240, "width in pixels of the grey proxy frames motion is measured on "
              "(never upscaled; motion is scaled back to full resolution)", minimum=32),
-    Property("queue", int, 8, "frames buffered between the decode, process and encode threads",
-             minimum=1, maximum=256),
+    Property("queue", int, 8, "frames buffered between the decode, detect, process and encode "
+             "threads", minimum=1, maximum=256),
 )
 
 TOP_LEVEL_KEYS = {
