@@ -195,7 +195,7 @@ def read_vidstab_motions(path: Path) -> np.ndarray | None:
             dx, dy, alpha = (float(v) for v in fields[1:4])
         except ValueError:
             continue
-        motions.append(RigidTransform(alpha, -dx, -dy))
+        motions.append(RigidTransform(rotation=alpha, translation=(-dx, -dy)))
     if not motions:
         return None
     pose = RigidTransform()

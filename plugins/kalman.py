@@ -55,6 +55,7 @@ class KalmanSmoother(Smoother):
 
     name = "kalman"
     description = "Kalman filter (causal) or RTS smoother on the accumulated camera path."
+    components = AXES
     properties = (
         Property("mode", str, "rts", "causal: one pass, live; rts: forward-backward, no lag",
                  choices=("causal", "rts")),
@@ -109,13 +110,21 @@ class KalmanSmoother(Smoother):
             self._filter = KalmanFilter(dim_x=len(F), dim_z=len(self._axes))
             self._filter.F, self._filter.Q, self._filter.H, self._filter.P = F, Q, H, P0
             self._R = np.diag([self.props[f"r_{AXES[i]}"] for i in self._axes])
+        self._slots = list(range(len(AXES)))  # where the path's components sit in AXES
         self._started = False
         self._previous_theta = 0.0
         self._means: deque[np.ndarray] = deque()
         self._covariances: deque[np.ndarray] = deque()
 
+    def start(self, caps) -> None:
+        """A translation path has no θ: its x and y fill their axes, θ stays 0."""
+        super().start(caps)
+        self._slots = [AXES.index(component) for component in caps.transform.components]
+
     def push(self, pose: np.ndarray, reliable: bool = True) -> list[np.ndarray]:
-        pose = np.asarray(pose, dtype=np.float64).reshape(3).copy()
+        given = np.asarray(pose, dtype=np.float64).reshape(len(self._slots))
+        pose = np.zeros(len(AXES))
+        pose[self._slots] = given
         pose[2] = self._previous_theta + wrap_angle(pose[2] - self._previous_theta)
         self._previous_theta = pose[2]
         kf = self._filter
@@ -161,7 +170,7 @@ class KalmanSmoother(Smoother):
         if state is not None:
             desired[self._axes] = (self._filter.H @ state).reshape(-1)
         desired[2] = wrap_angle(desired[2])
-        return desired
+        return desired[self._slots]
 
 
 @hookimpl

@@ -84,7 +84,7 @@ class RigidMotion(MotionModel):
         if self.props["refine"]:
             transform, used = self._refine(prev, curr, trust, members, theta, offsets)
         else:
-            transform = RigidTransform(theta, *offsets.mean(axis=0))
+            transform = RigidTransform(rotation=theta, translation=offsets.mean(axis=0))
             used = np.zeros(n, bool)
             used[members] = True
         if np.count_nonzero(used) < min_matches:
@@ -96,7 +96,7 @@ class RigidMotion(MotionModel):
     def _refine(self, prev, curr, trust, members, theta, offsets):
         """Least-trimmed-squares concentration steps on the members (robust while most of them
         are background), then one trust-weighted fit on every match within the residual bound."""
-        transform = RigidTransform(theta, *np.median(offsets, axis=0))
+        transform = RigidTransform(rotation=theta, translation=np.median(offsets, axis=0))
         for _ in range(3):
             residuals = transform.residuals(prev[members], curr[members])
             core = members[residuals <= np.median(residuals)]
@@ -123,7 +123,7 @@ def _fit_rigid(src: np.ndarray, dst: np.ndarray, weight: np.ndarray) -> RigidTra
     a, b = (src - src_mean) * weight, dst - dst_mean
     theta = np.arctan2((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum(), (a * b).sum())
     dx, dy = dst_mean - _rotate(src_mean[None], theta)[0]
-    return RigidTransform(theta, dx, dy)
+    return RigidTransform(rotation=theta, translation=(dx, dy))
 
 
 @hookimpl

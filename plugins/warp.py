@@ -1,4 +1,5 @@
-"""Compensator ``warp``: equation (9) at full resolution, one ``cv2.warpAffine`` per plane."""
+"""Compensator ``warp``: equation (9) at full resolution, one warp per plane (``cv2.warpAffine``,
+or ``cv2.warpPerspective`` for a projective camera path)."""
 
 from __future__ import annotations
 
@@ -44,13 +45,15 @@ class WarpCompensator(Compensator):
         if zoom != 1.0:
             warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
         flags = INTERPOLATIONS[self.props["interpolation"]] | cv2.WARP_INVERSE_MAP
+        affine = warp.is_affine
         planes = []
         for index, (plane, (sx, sy), level) in enumerate(
                 zip(picture.planes, picture.scales, picture.black)):
             matrix = warp.to_pixels(picture.width, picture.height, sx, sy)
             fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
-            out = cv2.warpAffine(plane, matrix, (plane.shape[1], plane.shape[0]), flags=flags,
-                                 borderMode=BORDERS[self.props["border"]], borderValue=fill)
+            resample = cv2.warpAffine if affine else cv2.warpPerspective
+            out = resample(plane, matrix[:2] if affine else matrix, (plane.shape[1], plane.shape[0]),
+                           flags=flags, borderMode=BORDERS[self.props["border"]], borderValue=fill)
             if self.props["border"] == "keep" and self._previous is not None:
                 _keep_uncovered(out, self._previous.planes[index], matrix)
             planes.append(out)
@@ -61,14 +64,14 @@ class WarpCompensator(Compensator):
 
 
 def _keep_uncovered(out: np.ndarray, previous: np.ndarray, matrix: np.ndarray) -> None:
-    """Give the pixels of ``out`` whose source point (``matrix``, output -> input pixels) lies
+    """Give the pixels of ``out`` whose source point (``matrix``, 3x3 output -> input pixels) lies
     outside the input the values of ``previous``. Faster than ``BORDER_TRANSPARENT`` (which
     halves warpAffine's speed) because only the strips along the edges that the input's outline
     leaves bare are masked, with the outline filled as a polygon."""
     height, width = out.shape[:2]
     corners = np.array([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], float)
-    forward = cv2.invertAffineTransform(matrix)
-    outline = corners @ forward[:, :2].T + forward[:, 2]  # the input's corners in the output
+    forward = np.linalg.inv(matrix)
+    outline = cv2.perspectiveTransform(corners[None], forward)[0]  # the input's corners, in out
     (tlx, tly), (trx, try_), (brx, bry), (blx, bly) = outline
     top, bottom = np.clip([np.ceil(max(tly, try_)), np.floor(min(bly, bry))], 0, height)
     left, right = np.clip([np.ceil(max(tlx, blx)), np.floor(min(trx, brx))], 0, width)

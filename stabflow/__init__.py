@@ -6,9 +6,20 @@ __version__ = "0.1.0"
 
 hookimpl = pluggy.HookimplMarker("stabflow")
 
-from .geometry import RigidTransform, Transform  # noqa: E402
+from .geometry import (  # noqa: E402
+    AffineTransform,
+    RigidTransform,
+    SimilarityTransform,
+    Transform,
+    TranslationTransform,
+)
 from .properties import Property  # noqa: E402
 from .stage import (  # noqa: E402
+    Caps,
+    Colour,
+    InputStreams,
+    PassthroughStream,
+    VideoStream,
     Clusterer,
     Clustering,
     Compensator,
@@ -26,9 +37,11 @@ from .stage import (  # noqa: E402
 )
 
 __all__ = [
-    "__version__", "hookimpl", "Property", "Transform", "RigidTransform", "Stage", "Source",
-    "Sink", "FeatureBackend", "Clusterer", "MotionModel", "Smoother", "Compensator", "Picture",
-    "Frame", "Proxy", "Matches", "Clustering", "MotionEstimate", "Pipeline",
+    "__version__", "hookimpl", "Property", "Transform", "TranslationTransform", "RigidTransform",
+    "SimilarityTransform", "AffineTransform", "Stage", "Source", "Sink", "FeatureBackend",
+    "Clusterer", "MotionModel", "Smoother", "Compensator", "Picture", "Frame", "Proxy", "Matches",
+    "Clustering", "MotionEstimate", "Caps", "VideoStream", "Colour", "InputStreams",
+    "PassthroughStream", "Analysis", "AnalysisStep", "Pipeline",
 ]
 
 
@@ -37,4 +50,8 @@ def __getattr__(name):
         from .runner import Pipeline
 
         return Pipeline
+    if name in ("Analysis", "AnalysisStep"):
+        from . import analysis
+
+        return getattr(analysis, name)
     raise AttributeError(name)

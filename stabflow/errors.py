@@ -7,8 +7,16 @@ class StabflowError(Exception):
     exit_code = 1
 
 
+class UsageError(StabflowError):
+    """The command or call is incomplete or contradictory (no input given, say)."""
+
+    exit_code = 2
+
+
 class ConfigError(StabflowError):
     """A pipeline file or override is wrong; the message starts with its YAML path."""
+
+    exit_code = 2
 
     def __init__(self, path: str, message: str, source: str | None = None):
         super().__init__(message)
@@ -23,6 +31,8 @@ class ConfigError(StabflowError):
 
 class PluginError(StabflowError):
     """A plugin failed to load, registered badly, or one of its hooks or stages raised."""
+
+    exit_code = 2
 
 
 class MediaError(StabflowError):

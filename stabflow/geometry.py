@@ -1,23 +1,85 @@
 """Planar transforms, in the style of scikit-image: ``params`` (3x3), ``inverse``, ``__call__``,
-``residuals``.
+``residuals``, keyword-only constructors.
 
 Convention, stated once for the whole project: points are ``(x, y)`` rows of an ``(N, 2)`` array,
 in pixels of the full-resolution frame, x to the right, y down, **origin at the frame centre**.
 Angles are radians; a positive angle turns +x towards +y (clockwise on screen). A frame-to-frame
 transform maps a point of the previous frame to where it is seen in the current frame.
 Centring the origin keeps a pure roll a pure rotation, so the smoother sees roll only in θ.
+
+The five kinds nest: translation ⊂ rigid ⊂ similarity ⊂ affine ⊂ projective (:class:`Transform`).
+Each kind is closed under composition and inversion, and names the **components** a camera path
+of that kind has: the numbers smoothers work on, one vector per frame (``vector`` and
+``from_vector``). They are, in order::
+
+    x, y      translation (px)
+    theta     rotation (rad)
+    scale     overall scale factor
+    aspect    x/y stretch (sqrt of the ratio of the axes' scales), shear: x shear per unit y
+    px, py    perspective terms (the bottom row of the matrix, h33 = 1)
+
+so that ``A = scale · R(theta) · [[aspect, shear], [0, 1/aspect]]`` is the linear part.
 """
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
+
+COMPONENTS = ("x", "y", "theta", "scale", "aspect", "shear", "px", "py")
 
 
 class Transform:
-    """A projective transform of the plane given by its 3x3 matrix (points are column vectors)."""
+    """A projective transform (homography) of the plane: its 3x3 matrix acts on column vectors
+    ``(x, y, 1)``. The base of every kind, and the kind of any matrix."""
+
+    kind: ClassVar[str] = "homography"
+    components: ClassVar[tuple[str, ...]] = COMPONENTS
+    # Where a kind sits in the nesting; composing two kinds gives the more general one.
+    generality: ClassVar[int] = 4
 
     def __init__(self, params: np.ndarray | None = None):
         self.params = np.eye(3) if params is None else np.asarray(params, dtype=np.float64)
+
+    # -- constructing ---------------------------------------------------------------------------
+
+    @classmethod
+    def from_params(cls, params: np.ndarray) -> "Transform":
+        """The transform of this kind nearest to the 3x3 matrix ``params`` (exactly ``params``
+        when it is of this kind): a kind drops the components it does not have."""
+        vector = _decompose(np.asarray(params, dtype=np.float64))
+        return cls.from_vector(vector[[COMPONENTS.index(c) for c in cls.components]])
+
+    @classmethod
+    def from_vector(cls, vector) -> "Transform":
+        """From a camera-path sample: values of :attr:`components`, in order."""
+        full = dict(zip(COMPONENTS, (0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0)))
+        full.update(zip(cls.components, np.asarray(vector, dtype=np.float64).reshape(-1)))
+        transform = cls.__new__(cls)
+        transform.params = _compose(full)
+        return transform
+
+    @classmethod
+    def contains(cls, params: np.ndarray, tolerance: float = 1e-9) -> bool:
+        """Whether the matrix ``params`` is of this kind (up to ``tolerance``)."""
+        params = np.asarray(params, dtype=np.float64)
+        if not np.all(np.isfinite(params)) or params[2, 2] == 0:
+            return False
+        params = params / params[2, 2]
+        nearest = cls.from_params(params).params
+        return bool(np.allclose(nearest, params, rtol=tolerance, atol=tolerance))
+
+    # -- using ----------------------------------------------------------------------------------
+
+    @property
+    def vector(self) -> np.ndarray:
+        """The values of :attr:`components`: what a smoother smooths."""
+        return _decompose(self.params)[[COMPONENTS.index(c) for c in self.components]]
+
+    @property
+    def is_affine(self) -> bool:
+        return bool(np.allclose(self.params[2], [0.0, 0.0, self.params[2, 2]], atol=1e-12))
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -27,45 +89,72 @@ class Transform:
 
     @property
     def inverse(self) -> "Transform":
-        return Transform(np.linalg.inv(self.params))
+        return type(self).from_params(np.linalg.inv(self.params))
 
     def residuals(self, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
         """Distance from ``self(src)`` to ``dst`` for each point pair."""
         return np.linalg.norm(self(src) - np.asarray(dst, dtype=np.float64).reshape(-1, 2), axis=1)
 
     def __matmul__(self, other: "Transform") -> "Transform":
-        """``a @ b`` applies ``b`` first, then ``a``."""
-        return Transform(self.params @ other.params)
+        """``a @ b`` applies ``b`` first, then ``a``; the result is of the more general kind."""
+        kind = type(self) if self.generality >= other.generality else type(other)
+        return kind.from_params(self.params @ other.params)
 
-    def to_pixels(self, width: int, height: int, scale_x: float = 1.0, scale_y: float = 1.0):
-        """The 2x3 matrix acting on top-left-origin pixel coordinates of a plane ``scale_x`` by
-        ``scale_y`` times the frame size (0.5 for 4:2:0 chroma), for ``cv2.warpAffine``."""
+    def to_pixels(self, width: int, height: int, scale_x: float = 1.0,
+                  scale_y: float = 1.0) -> np.ndarray:
+        """The 3x3 matrix acting on top-left-origin pixel coordinates of a plane ``scale_x`` by
+        ``scale_y`` times the frame size (0.5 for 4:2:0 chroma): for ``cv2.warpPerspective``, or
+        its top two rows for ``cv2.warpAffine`` when :attr:`is_affine`."""
         cx, cy = (width - 1) / 2.0, (height - 1) / 2.0
         to_centre = np.array([[1 / scale_x, 0, -cx], [0, 1 / scale_y, -cy], [0, 0, 1]])
         back = np.array([[scale_x, 0, cx * scale_x], [0, scale_y, cy * scale_y], [0, 0, 1]])
         # Chroma samples sit at (i + 0.5) / scale - 0.5 luma positions; the half-pixel terms cancel
         # for scale 1 and are below a chroma sample's precision otherwise.
-        return (back @ self.params @ to_centre)[:2]
+        return back @ self.params @ to_centre
+
+    def __repr__(self) -> str:
+        values = ", ".join(f"{c}={v:.6g}" for c, v in zip(self.components, self.vector))
+        return f"{type(self).__name__}({values})"
+
+
+class AffineTransform(Transform):
+    """Linear map plus translation: ``AffineTransform(params=...)`` or by components."""
+
+    kind = "affine"
+    components = COMPONENTS[:6]
+    generality = 3
+
+    def __init__(self, *, scale: float = 1.0, rotation: float = 0.0, aspect: float = 1.0,
+                 shear: float = 0.0, translation=(0.0, 0.0)):
+        self.params = _compose({"x": translation[0], "y": translation[1], "theta": rotation,
+                                "scale": scale, "aspect": aspect, "shear": shear})
+
+
+class SimilarityTransform(Transform):
+    """Uniform scale, rotation, translation: a zoom on top of rigid motion."""
+
+    kind = "similarity"
+    components = COMPONENTS[:4]
+    generality = 2
+
+    def __init__(self, *, scale: float = 1.0, rotation: float = 0.0, translation=(0.0, 0.0)):
+        self.params = _compose({"x": translation[0], "y": translation[1], "theta": rotation,
+                                "scale": scale})
+
+    @property
+    def scale(self) -> float:
+        return float(np.sqrt(abs(np.linalg.det(self.params[:2, :2]))))
 
 
 class RigidTransform(Transform):
-    """Rotation by ``theta`` about the origin followed by translation ``(dx, dy)``: eq. (7)."""
+    """Rotation about the origin followed by translation: eq. (7) of the paper."""
 
-    def __init__(self, theta: float = 0.0, dx: float = 0.0, dy: float = 0.0):
-        c, s = np.cos(theta), np.sin(theta)
-        super().__init__(np.array([[c, -s, dx], [s, c, dy], [0.0, 0.0, 1.0]]))
+    kind = "rigid"
+    components = COMPONENTS[:3]
+    generality = 1
 
-    @classmethod
-    def from_params(cls, params: np.ndarray) -> "RigidTransform":
-        """The rigid transform nearest to a 3x3 matrix's linear part (its rotation angle)."""
-        params = np.asarray(params, dtype=np.float64)
-        theta = np.arctan2(params[1, 0] - params[0, 1], params[0, 0] + params[1, 1])
-        return cls(theta, params[0, 2], params[1, 2])
-
-    @classmethod
-    def from_vector(cls, pose: np.ndarray) -> "RigidTransform":
-        """From a camera-path sample ``(x, y, theta)``."""
-        return cls(pose[2], pose[0], pose[1])
+    def __init__(self, *, rotation: float = 0.0, translation=(0.0, 0.0)):
+        self.params = _compose({"x": translation[0], "y": translation[1], "theta": rotation})
 
     @property
     def theta(self) -> float:
@@ -75,20 +164,51 @@ class RigidTransform(Transform):
     def translation(self) -> np.ndarray:
         return self.params[:2, 2].copy()
 
-    @property
-    def vector(self) -> np.ndarray:
-        """``(x, y, theta)``: the camera-path representation smoothers work on."""
-        return np.array([self.params[0, 2], self.params[1, 2], self.theta])
+
+class TranslationTransform(Transform):
+    """A shift: the cheapest model, for cameras that do not roll."""
+
+    kind = "translation"
+    components = COMPONENTS[:2]
+    generality = 0
+
+    def __init__(self, *, translation=(0.0, 0.0)):
+        self.params = _compose({"x": translation[0], "y": translation[1]})
 
     @property
-    def inverse(self) -> "RigidTransform":
-        return RigidTransform.from_params(np.linalg.inv(self.params))
+    def translation(self) -> np.ndarray:
+        return self.params[:2, 2].copy()
 
-    def __matmul__(self, other: Transform) -> Transform:
-        product = self.params @ other.params
-        if isinstance(other, RigidTransform):
-            return RigidTransform.from_params(product)
-        return Transform(product)
+
+KINDS = {cls.kind: cls for cls in (TranslationTransform, RigidTransform, SimilarityTransform,
+                                   AffineTransform, Transform)}
+
+
+def _compose(values: dict) -> np.ndarray:
+    """The 3x3 matrix of component values (missing ones take their identity value)."""
+    get = lambda name, default: float(values.get(name, default))  # noqa: E731
+    theta, scale, aspect, shear = get("theta", 0), get("scale", 1), get("aspect", 1), get("shear", 0)
+    c, s = np.cos(theta), np.sin(theta)
+    linear = scale * np.array([[c, -s], [s, c]]) @ np.array([[aspect, shear], [0.0, 1 / aspect]])
+    return np.array([[linear[0, 0], linear[0, 1], get("x", 0)],
+                     [linear[1, 0], linear[1, 1], get("y", 0)],
+                     [get("px", 0), get("py", 0), 1.0]])
+
+
+def _decompose(params: np.ndarray) -> np.ndarray:
+    """Every component's value of a 3x3 matrix (normalised to h33 = 1), in COMPONENTS order:
+    the linear part is split as a rotation times an upper-triangular factor (QR)."""
+    params = params / params[2, 2]
+    linear = params[:2, :2]
+    theta = float(np.arctan2(linear[1, 0], linear[0, 0]))
+    c, s = np.cos(theta), np.sin(theta)
+    upper = np.array([[c, s], [-s, c]]) @ linear  # R(θ)ᵀ A: upper triangular for the QR angle
+    u11, u12, u22 = upper[0, 0], upper[0, 1], upper[1, 1]
+    scale = float(np.sqrt(abs(u11 * u22)))
+    aspect = float(np.sqrt(abs(u11 / u22))) if u22 else 1.0
+    shear = float(u12 / scale) if scale else 0.0
+    return np.array([params[0, 2], params[1, 2], theta, scale, aspect, shear,
+                     params[2, 0], params[2, 1]])
 
 
 def wrap_angle(angle):

@@ -21,39 +21,66 @@ from .registry import StageRegistry
 
 ENTRY_POINT_GROUP = "stabflow"
 DISABLE_AUTOLOAD = "STABFLOW_DISABLE_PLUGIN_AUTOLOAD"
+DISTRIBUTION = "stabflow"  # whose entry points are the built-in stages, loaded whatever the switch
 
 
 class PluginSet:
-    """A plugin manager with its plugins loaded and their stages registered."""
+    """A plugin manager with its plugins loaded and their stages registered.
+
+    Hooks are called through pluggy (``manager.hook.NAME(...)``), so call order, ``tryfirst``,
+    ``trylast``, ``wrapper=True`` and ``firstresult`` behave as pluggy documents. An exception
+    from a hook implementation is re-raised as a :class:`PluginError` naming its plugin.
+    """
 
     def __init__(self, extra=()):
         self.manager = pluggy.PluginManager("stabflow")
         self.manager.add_hookspecs(hookspecs)
-        if os.environ.get(DISABLE_AUTOLOAD, "") in ("", "0"):
-            self._load_entry_points()
+        self._load_entry_points(third_party=os.environ.get(DISABLE_AUTOLOAD, "") in ("", "0"))
         for spec in extra:
             self.add(spec)
-        self.registry = StageRegistry()
-        self._register_stages()
+        self.registry = StageRegistry(self._calling_plugin)
+        self.call("stabflow_register_stages", registry=self.registry)
 
     def add(self, spec: str) -> None:
         """Load a plugin given as a module name or a path to a ``.py`` file."""
         module = _import_plugin(spec)
-        name = spec
         if self.manager.is_registered(module):
             return
+        self._register(module, spec)
+        if not self.manager.get_hookcallers(module):
+            self.manager.unregister(module)
+            raise PluginError(f"plugin '{spec}': implements no stabflow hook (mark functions "
+                              "with @stabflow.hookimpl; the hooks are in stabflow/hookspecs.py)")
+
+    def call(self, hook_name: str, **kwargs):
+        """Call a hook through pluggy; an implementation's exception names its plugin."""
+        hook = getattr(self.manager.hook, hook_name)
         try:
-            self.manager.register(module, name=name)
-        except ValueError as error:
-            raise PluginError(f"plugin '{name}': {error}") from error
-        except pluggy.PluginValidationError as error:
+            return hook(**kwargs)
+        except StabflowError:
+            raise
+        except Exception as error:
+            plugin = _plugin_in_traceback(error.__traceback__, hook) or "<unknown>"
+            raise PluginError(f"plugin '{plugin}': {hook_name} raised "
+                              f"{type(error).__name__}: {error}") from error
+
+    def _register(self, plugin, name: str) -> None:
+        try:
+            self.manager.register(plugin, name=name)
+            self.manager.check_pending()  # a hookimpl whose name no hookspec has: a typo
+        except (ValueError, pluggy.PluginValidationError) as error:
+            if self.manager.is_registered(plugin):
+                self.manager.unregister(plugin)
             raise PluginError(f"plugin '{name}': {error}") from error
 
-    def _load_entry_points(self) -> None:
+    def _load_entry_points(self, third_party: bool) -> None:
         from importlib.metadata import entry_points
 
         loaded: dict[str, str] = {}
         for entry_point in entry_points(group=ENTRY_POINT_GROUP):
+            dist = getattr(entry_point, "dist", None)
+            if not third_party and (dist is None or dist.name != DISTRIBUTION):
+                continue
             if entry_point.name in loaded:
                 if loaded[entry_point.name] == entry_point.value:
                     continue  # the same distribution seen twice (e.g. a stale egg-info)
@@ -68,36 +95,31 @@ class PluginSet:
                     f"plugin '{entry_point.name}' ({entry_point.value}) failed to import: "
                     f"{type(error).__name__}: {error}"
                 ) from error
-            try:
-                self.manager.register(plugin, name=entry_point.name)
-            except (ValueError, pluggy.PluginValidationError) as error:
-                raise PluginError(f"plugin '{entry_point.name}': {error}") from error
+            self._register(plugin, entry_point.name)
 
-    def _register_stages(self) -> None:
-        # Call each plugin's hook on its own so registrations and errors are attributed to it.
-        for impl in self.manager.hook.stabflow_register_stages.get_hookimpls():
-            self.registry.current_plugin = impl.plugin_name
-            try:
-                impl.function(**{arg: self.registry for arg in impl.argnames})
-            except StabflowError:
-                raise
-            except Exception as error:
-                raise PluginError(
-                    f"plugin '{impl.plugin_name}': stabflow_register_stages raised "
-                    f"{type(error).__name__}: {error}"
-                ) from error
-        self.registry.current_plugin = "<unknown>"
+    def _calling_plugin(self) -> str:
+        """The plugin whose ``stabflow_register_stages`` is on the stack (for the registry)."""
+        frame = sys._getframe(1)
+        codes = _impl_codes(self.manager.hook.stabflow_register_stages)
+        while frame is not None:
+            if frame.f_code in codes:
+                return codes[frame.f_code]
+            frame = frame.f_back
+        return "<unknown>"
 
-    def notify(self, hook_name: str, **kwargs) -> None:
-        """Call a notification hook, attributing any exception to the plugin that raised it."""
-        for impl in getattr(self.manager.hook, hook_name).get_hookimpls():
-            try:
-                impl.function(**{arg: kwargs[arg] for arg in impl.argnames})
-            except Exception as error:
-                raise PluginError(
-                    f"plugin '{impl.plugin_name}': {hook_name} raised "
-                    f"{type(error).__name__}: {error}"
-                ) from error
+
+def _impl_codes(hook) -> dict:
+    return {getattr(impl.function, "__code__", None): impl.plugin_name
+            for impl in hook.get_hookimpls()}
+
+
+def _plugin_in_traceback(traceback, hook) -> str | None:
+    """The plugin of the innermost hook implementation a traceback passes through."""
+    codes, found = _impl_codes(hook), None
+    while traceback is not None:
+        found = codes.get(traceback.tb_frame.f_code, found)
+        traceback = traceback.tb_next
+    return found
 
 
 def is_file_spec(spec: str) -> bool:

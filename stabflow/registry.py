@@ -10,12 +10,13 @@ from .suggest import did_you_mean
 class StageRegistry:
     """Stage classes by kind and name, each remembering the plugin that registered it."""
 
-    def __init__(self):
+    def __init__(self, calling_plugin=lambda: "<unknown>"):
         self._stages: dict[str, dict[str, StageInfo]] = {kind: {} for kind in KINDS}
-        self.current_plugin = "<unknown>"
+        self._calling_plugin = calling_plugin  # names the plugin whose hook is registering
 
     def register(self, stage_class: type[Stage]) -> None:
-        plugin = self.current_plugin
+        """Add a stage class, attributed to the plugin whose registration hook calls this."""
+        plugin = self._calling_plugin()
         for attribute in ("name", "kind", "description"):
             if not isinstance(getattr(stage_class, attribute, None), str):
                 raise PluginError(

@@ -29,9 +29,10 @@ from threadpoolctl import threadpool_limits
 
 from . import bus as messages
 from .config import PipelineConfig, build_config, load_pipeline
-from .errors import MediaError, StabflowError, StageError
-from .geometry import RigidTransform
-from .stage import Frame, Proxy, Stage
+from .analysis import Analysis
+from .errors import MediaError, StabflowError, StageError, UsageError
+from .geometry import Transform
+from .stage import Caps, Frame, Picture, Proxy, Stage, call_stage
 
 _END = object()
 
@@ -66,8 +67,9 @@ class RunSummary:
     weak_frames: int
     cuts: int
     warnings: list[str] = field(default_factory=list)
-    path: np.ndarray | None = field(default=None, repr=False)  # (N, 3) accumulated (x, y, θ)
-    desired: np.ndarray | None = field(default=None, repr=False)  # (N, 3) smoothed path
+    components: tuple[str, ...] = ("x", "y", "theta")  # what a row of path and desired holds
+    path: np.ndarray | None = field(default=None, repr=False)  # (N, C) accumulated camera path
+    desired: np.ndarray | None = field(default=None, repr=False)  # (N, C) smoothed path
 
     def as_dict(self) -> dict:
         data = asdict(self)
@@ -108,9 +110,9 @@ class Pipeline:
         source = Path(input) if input is not None else config.input
         target = Path(output) if output is not None else config.output
         if source is None:
-            raise StabflowError("no input: give -i/--input or 'input:' in the pipeline")
+            raise UsageError("no input: give -i/--input or 'input:' in the pipeline")
         if target is None:
-            raise StabflowError("no output: give -o/--output or 'output:' in the pipeline")
+            raise UsageError("no output: give -o/--output or 'output:' in the pipeline")
         check_paths(source, target, overwrite)
         return _Run(config, source, target, bus or messages.Bus()).execute()
 
@@ -138,15 +140,19 @@ class _Run:
         self.config = config
         self.source_path, self.target = source, target
         self.bus = bus
-        self.plugin_of = {kind: stage.info.plugin for kind, stage in config.stages.items()}
-        self.stages = {kind: self._call_stage(kind, "construction", stage.build)
-                       for kind, stage in config.stages.items()}
-        for stage in self.stages.values():
-            stage.bus = bus
+        self.stages: dict[str, Stage] = {}
+        for kind, stage_config in config.stages.items():
+            self.stages[kind] = _build(kind, stage_config)
+            self.stages[kind].bus = bus
+        refused = self.stages["smoother"].refuses(self.stages["motion"].transform)
+        if refused:
+            raise StageError(f"{self.stages['smoother']} cannot smooth {', '.join(refused)} of "
+                             f"the {self.stages['motion'].transform.kind} path that "
+                             f"{self.stages['motion']} measures")
+        self.analysis = Analysis(*(self.stages[k] for k in ("features", "clusterer", "motion")),
+                                 bus)
         self.warnings: list[str] = []
-        self.weak = self.cuts = 0
-        self._pose = RigidTransform()
-        self._reliable = True
+        self._started = False
         self._detect_seconds = 0.0  # spent in _detect, on the detect thread
 
     # -- the two shapes of a run ------------------------------------------------------------
@@ -164,7 +170,7 @@ class _Run:
             self.bus.unsubscribe(collect)
 
     def _execute(self, info: PipelineInfo) -> RunSummary:
-        self.config.plugins.notify("stabflow_start_pipeline", info=info)
+        self.config.plugins.call("stabflow_start_pipeline", info=info)
         started = time.perf_counter()
         temporary = _temporary_path(self.target)
         try:
@@ -184,18 +190,19 @@ class _Run:
         summary = RunSummary(str(self.source_path), str(self.target), frames, seconds,
                              frames / seconds if seconds else 0.0,
                              len(path) / analysis_seconds if analysis_seconds else 0.0,
-                             self.weak, self.cuts, list(self.warnings), path, desired)
-        self.config.plugins.notify("stabflow_finish_pipeline", info=info, summary=summary)
+                             self.analysis.weak, self.analysis.cuts, list(self.warnings),
+                             self.analysis.kind.components, path, desired)
+        self.config.plugins.call("stabflow_finish_pipeline", info=info, summary=summary)
         return summary
 
     def _single_pass(self, temporary: Path):
         smoother = self.stages["smoother"]
         analysis_seconds = 0.0
         path, desired = [], []
-        pending: deque[tuple[Frame, RigidTransform]] = deque()
+        pending: deque[tuple[Frame, Transform]] = deque()
         with self._open_source() as reader:
             with _Encoder(self, reader, temporary) as encoder:
-                progress = _Progress(self.bus, reader.info.frames, "render")
+                progress = _Progress(self.bus, reader.streams.video.frames, "render")
 
                 def render(released) -> None:
                     self._check_release(released, len(pending))
@@ -210,20 +217,20 @@ class _Run:
                         encoder.put(item)
                         continue
                     tick = time.perf_counter()
-                    pose = self._analyse(item)
-                    path.append(pose.vector)
-                    pending.append((item.frame, pose))
+                    step = self.analysis.step(item.proxy, item.features)
+                    path.append(step.pose.vector)
+                    pending.append((item.frame, step.pose))
                     released = self._call("smoother", smoother.push, item.frame.index,
-                                          pose.vector, self._reliable)
+                                          path[-1], step.reliable)
                     analysis_seconds += time.perf_counter() - tick
                     render(released)
                     if len(pending) > smoother.lookahead:
-                        raise StageError(f"{self._who('smoother')}: holds {len(pending)} frames, "
-                                         f"more than its lookahead of {smoother.lookahead}")
+                        raise StageError(f"{smoother}: holds {len(pending)} frames, more than "
+                                         f"its lookahead of {smoother.lookahead}")
                 render(self._call("smoother", smoother.finish, len(path)))
                 if pending:
-                    raise StageError(f"{self._who('smoother')}: released {len(desired)} poses "
-                                     f"for {len(path)} frames")
+                    raise StageError(f"{smoother}: released {len(desired)} poses for "
+                                     f"{len(path)} frames")
         return (np.array(path), np.array(desired), len(desired),
                 analysis_seconds + self._detect_seconds)
 
@@ -232,23 +239,23 @@ class _Run:
         started = time.perf_counter()
         path = []
         with self._open_source(video_only=True) as reader:
-            progress = _Progress(self.bus, reader.info.frames, "analyse")
+            progress = _Progress(self.bus, reader.streams.video.frames, "analyse")
             for item in self._detected(reader):
-                pose = self._analyse(item)
-                path.append(pose.vector)
-                self._check_release(
-                    self._call("smoother", smoother.push, item.frame.index, pose.vector,
-                               self._reliable), 0)
+                step = self.analysis.step(item.proxy, item.features)
+                path.append(step.pose.vector)
+                self._check_release(self._call("smoother", smoother.push, item.frame.index,
+                                               path[-1], step.reliable), 0)
                 progress.step()
         desired = self._call("smoother", smoother.finish, len(path))
         if not isinstance(desired, list) or len(desired) != len(path):
             count = len(desired) if isinstance(desired, list) else repr(desired)
-            raise StageError(f"{self._who('smoother')}: returned {count} poses for "
-                             f"{len(path)} frames")
+            raise StageError(f"{smoother}: returned {count} poses for {len(path)} frames")
+        self._check_release(desired, len(path))
         return np.array(path), np.array(desired), time.perf_counter() - started
 
     def _render(self, temporary: Path, path: np.ndarray, desired: np.ndarray) -> int:
         written = 0
+        kind = self.analysis.kind
         # The analysis pass already reported what the source found; decode quietly this time.
         with self._open_source(quiet=True) as reader:
             with _Encoder(self, reader, temporary) as encoder:
@@ -260,7 +267,7 @@ class _Run:
                     if item.index >= len(path):
                         raise MediaError(f"{self.source_path}: decoded more frames the second "
                                          f"time ({item.index + 1}) than the first ({len(path)})")
-                    pose = RigidTransform.from_vector(path[item.index])
+                    pose = kind.from_vector(path[item.index])
                     encoder.put(self._compensate(item, pose, desired[item.index]))
                     written += 1
                     progress.step()
@@ -272,15 +279,29 @@ class _Run:
     def _open_source(self, video_only: bool = False, quiet: bool = False):
         source = self.stages["source"]
         source.bus = None if quiet else self.bus
-        return self._call_stage("source", f"opening {self.source_path}", source.open,
-                                self.source_path, video_only=video_only)
+        reader = call_stage(source, f"opening {self.source_path}", source.open, self.source_path,
+                            video_only=video_only)
+        if not self._started:  # the stages learn the stream once, before its first frame
+            self._started = True
+            caps = Caps(reader.streams.video, self.analysis.kind)
+            for stage in self.stages.values():
+                call_stage(stage, "start", stage.start, caps)
+        return reader
 
     def _check_release(self, released, holding: int) -> None:
-        """A smoother releases a list of poses, never more than the frames it was given."""
+        """A smoother releases a list of finite poses of the path's size, never more than the
+        frames it was given."""
+        smoother = self.stages["smoother"]
         if not isinstance(released, list) or len(released) > holding:
             got = f"{len(released)} poses" if isinstance(released, list) else repr(released)
-            raise StageError(f"{self._who('smoother')}: push returned {got} with "
-                             f"{holding} frames waiting")
+            raise StageError(f"{smoother}: push returned {got} with {holding} frames waiting")
+        size = len(self.analysis.kind.components)
+        for pose in released:
+            pose = np.asarray(pose, dtype=np.float64)
+            if pose.shape != (size,) or not np.all(np.isfinite(pose)):
+                raise StageError(f"{smoother}: released the pose {pose.tolist()}; expected "
+                                 f"{size} finite values "
+                                 f"({', '.join(self.analysis.kind.components)})")
 
     # -- per-frame work ----------------------------------------------------------------------
 
@@ -291,60 +312,56 @@ class _Run:
         return _Pump(_Pump(reader, size, "decode"), size, "detect", self._detect, yielding=True)
 
     def _detect(self, frame: Frame) -> _Detected:
-        """The frame-local part of the analysis; the detect thread runs it ahead of _analyse."""
+        """The frame-local part of the analysis; the detect thread runs it ahead of the step."""
         started = time.perf_counter()
         proxy = Proxy.from_picture(frame.picture, self.config.analysis["width"], frame.index)
-        found = self._call("features", self.stages["features"].detect, frame.index, proxy)
+        found = self.analysis.detect(proxy)
         self._detect_seconds += time.perf_counter() - started
         return _Detected(frame, proxy, found)
 
-    def _analyse(self, item: _Detected) -> RigidTransform:
-        """Measure frame-to-frame motion and return the accumulated camera pose of the frame."""
-        features, motion, clusterer = (self.stages[k] for k in ("features", "motion", "clusterer"))
-        frame = item.frame
-        matches = self._call("features", features.match, frame.index, item.proxy, item.features)
-        if frame.index == 0:
-            return self._pose
-        estimate = self._call("motion", motion.estimate, frame.index, matches, clusterer)
-        self._reliable = estimate.reliable
-        if estimate.status == "cut":
-            self.cuts += 1
-            self._call("features", features.reset, frame.index)
-        elif not estimate.reliable:
-            self.weak += 1
-        if estimate.status != "ok":
-            self.bus.post(messages.Warning("motion", f"frame {frame.index}: {estimate.status} "
-                                           f"estimate ({estimate.reason})", frame.index))
-        if estimate.n_used:
-            self._call("features", features.reward, frame.index, matches.ids[estimate.used],
-                       clusterer.trust_increment)
-        self._pose = RigidTransform.from_params(estimate.transform.params @ self._pose.params)
-        self.bus.post(messages.StageData("motion", frame.index, {
-            "status": estimate.status, "matches": len(matches), "used": estimate.n_used,
-            "pose": self._pose.vector.tolist()}))
-        return self._pose
-
-    def _compensate(self, frame: Frame, pose: RigidTransform, wanted: np.ndarray) -> Frame:
-        warp = pose @ RigidTransform.from_vector(wanted).inverse
-        picture = self._call("compensator", self.stages["compensator"].compensate, frame.index,
-                             frame.picture, warp)
-        return Frame(frame.index, frame.pts, frame.time_base, picture, frame.native)
+    def _compensate(self, frame: Frame, pose: Transform, wanted: np.ndarray) -> Frame:
+        warp = pose @ self.analysis.kind.from_vector(wanted).inverse
+        compensator = self.stages["compensator"]
+        picture = self._call("compensator", compensator.compensate, frame.index, frame.picture,
+                             warp)
+        _check_picture(compensator, frame, picture)
+        return Frame(frame.index, frame.pts, frame.time_base, picture)
 
     def _call(self, kind: str, method, index: int, *args):
-        return self._call_stage(kind, f"frame {index}", method, *args)
+        return call_stage(self.stages[kind], f"frame {index}", method, *args)
 
-    def _call_stage(self, kind: str, when: str, method, *args, **kwargs):
-        """Call into a stage; anything but a stabflow error is re-raised naming the stage."""
-        try:
-            return method(*args, **kwargs)
-        except StabflowError:
-            raise
-        except Exception as error:
-            raise StageError(f"{self._who(kind)} failed at {when}: "
-                             f"{type(error).__name__}: {error}") from error
 
-    def _who(self, kind: str) -> str:
-        return f"{kind} stage '{self.stages[kind].name}' (plugin '{self.plugin_of[kind]}')"
+def _build(kind: str, stage_config) -> Stage:
+    """A fresh instance of a validated stage, told which plugin it comes from."""
+    try:
+        stage = stage_config.build()
+    except StabflowError:
+        raise
+    except Exception as error:
+        raise StageError(f"{kind} stage '{stage_config.info.name}' (plugin "
+                         f"'{stage_config.info.plugin}') failed to start: "
+                         f"{type(error).__name__}: {error}") from error
+    stage.plugin = stage_config.info.plugin
+    return stage
+
+
+def _check_picture(compensator: Stage, frame: Frame, picture) -> None:
+    """The compensator's output must be a picture the sink can encode: the input's size,
+    planes, shapes and sample types (blamed on the compensator, not on the encoder)."""
+    given = frame.picture
+    if not isinstance(picture, Picture):
+        raise StageError(f"{compensator}: returned {type(picture).__name__} at frame "
+                         f"{frame.index}, not a Picture")
+    same = (picture.width, picture.height, len(picture.planes)) == \
+        (given.width, given.height, len(given.planes)) and all(
+            isinstance(out, np.ndarray) and out.shape == plane.shape and out.dtype == plane.dtype
+            for out, plane in zip(picture.planes, given.planes))
+    if not same:
+        describe = lambda p: ", ".join(  # noqa: E731
+            f"{getattr(a, 'shape', '?')} {getattr(a, 'dtype', type(a).__name__)}" for a in p.planes)
+        raise StageError(f"{compensator}: returned a {picture.width}x{picture.height} picture "
+                         f"with planes [{describe(picture)}] at frame {frame.index} for a "
+                         f"{given.width}x{given.height} input with planes [{describe(given)}]")
 
 
 def _yield_to_the_encoder() -> None:
@@ -390,8 +407,12 @@ def _publish(temporary: Path, target: Path) -> None:
     """Give the finished file the mode a new file gets (mkstemp's is 0600) and its final name."""
     umask = os.umask(0)
     os.umask(umask)
-    os.chmod(temporary, 0o666 & ~umask)
-    os.replace(temporary, target)
+    try:
+        os.chmod(temporary, 0o666 & ~umask)
+        os.replace(temporary, target)
+    except OSError as error:
+        raise MediaError(f"{target}: cannot be written or replaced ({error.strerror}); "
+                         "nothing was changed") from None
 
 
 class _Progress:
@@ -466,8 +487,9 @@ class _Encoder:
     """Feeds the sink on a thread of its own behind a bounded queue."""
 
     def __init__(self, run: _Run, reader, temporary: Path):
-        self.writer = run._call_stage("sink", f"opening {temporary}", run.stages["sink"].open,
-                                      temporary, reader)
+        sink = run.stages["sink"]
+        self.writer = call_stage(sink, f"opening {run.target}", sink.open, temporary,
+                                 reader.streams)
         self.run = run
         self.queue: queue.Queue = queue.Queue(maxsize=run.config.analysis["queue"])
         self.error: BaseException | None = None
@@ -521,5 +543,5 @@ class _Encoder:
 def _as_sink_error(run: _Run, error: BaseException) -> BaseException:
     if isinstance(error, (StabflowError, KeyboardInterrupt)):
         return error
-    return MediaError(f"{run._who('sink')} failed writing {run.target}: "
+    return MediaError(f"{run.stages['sink']} failed writing {run.target}: "
                       f"{type(error).__name__}: {error}")

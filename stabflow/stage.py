@@ -5,23 +5,35 @@ declaration validates YAML, parses ``--set`` overrides, and feeds ``stabflow ins
 Geometry follows :mod:`stabflow.geometry`: ``(x, y)`` points, full-resolution pixels, origin at
 the frame centre.
 
-Per frame t the runner does::
+Before the first frame every stage's ``start(caps)`` is called with the stream's
+:class:`Caps` (size, rate, time base, pixel aspect, frame count, the camera path's transform kind).
+Per frame, :meth:`stabflow.Analysis.step` does (the runner, the tests and the bench all call it)::
 
     proxy    = grey analysis frame (width ``analysis.width``), see :class:`Proxy`
     detected = features.detect(proxy)                   # on its own thread, ahead of match
     matches  = features.match(proxy, detected)          # Matches against frame t-1
     estimate = motion.estimate(matches, clusterer)      # MotionEstimate: frame t-1 -> t
+    features.reset()                                    # at a cut: tracks restart
     features.reward(matches.ids[estimate.used], clusterer.trust_increment)
-    path[t]  = estimate.transform @ path[t-1]           # accumulated camera motion, (x, y, θ)
-    desired  = smoother.push(path[t])                   # delayed by smoother.lookahead frames
+    path[t]  = estimate.transform @ path[t-1]           # accumulated camera motion
+
+and the runner then smooths and renders::
+
+    desired  = smoother.push(path[t].vector)            # delayed by smoother.lookahead frames
     frame    = compensator.compensate(picture, warp)    # warp = path[t] @ inverse(desired[t])
+
+The camera path is of the motion model's transform kind (``motion.transform``: translation,
+rigid, similarity, affine or homography, see :mod:`stabflow.geometry`) from end to end: a motion
+model returning a transform outside its kind is an error, and a smoother must smooth every
+component of that kind (``smoother.components``), which validation checks.
 
 Kinds and their contracts:
 
-``source``      ``open(path, video_only=False) -> reader``: a context manager with ``info``
-                (``frames``: expected count or None) that yields :class:`Frame` (decoded
-                video) and, unless ``video_only``, opaque passthrough items (packets of other
-                streams) in demux order.
+``source``      ``open(path, video_only=False) -> reader``: a context manager with ``streams``
+                (:class:`InputStreams`: the video stream's :class:`VideoStream` and the
+                passthrough streams) that yields :class:`Frame` (decoded video) and, unless
+                ``video_only``, opaque passthrough items (packets of other streams, each with
+                ``stream_index`` naming its :class:`PassthroughStream`) in demux order.
 ``features``    ``detect(proxy) -> detected``: the work that needs no other frame (keypoints,
                 descriptors); the runner calls it on a thread of its own, in frame order and up to
                 ``analysis.queue`` frames ahead of ``match``, so it overlaps the sequential
@@ -33,28 +45,33 @@ Kinds and their contracts:
 ``clusterer``   ``cluster(values (N, D), trust (N,)) -> Clustering``: picks the most trusted group.
                 Stateless apart from its seed; ``trust_increment`` says what a use is worth.
 ``motion``      ``estimate(matches, clusterer) -> MotionEstimate``: the frame-to-frame transform
-                (previous -> current), the features it used, and whether it can be trusted.
-``smoother``    ``push(pose (3,), reliable) -> list of desired poses``, ``finish() -> rest``: poses
-                are accumulated ``(x, y, θ)``; desired poses come out in order, ``lookahead`` frames
-                late (0: causal; ``None``: needs the whole path, so the runner analyses the clip
-                first and renders it in a second pass).
+                (previous -> current) of kind ``transform``, the features it used, and whether it
+                can be trusted.
+``smoother``    ``push(pose (C,), reliable) -> list of desired poses``, ``finish() -> rest``: poses
+                are the accumulated path's ``vector`` (its components, ``caps.transform
+                .components``, e.g. ``(x, y, θ)`` for rigid); desired poses come out in order,
+                ``lookahead`` frames late (0: causal; ``None``: needs the whole path, so the runner
+                analyses the clip first and renders it in a second pass). ``components`` says which
+                components it can smooth (None: any).
 ``compensator`` ``compensate(picture, warp) -> Picture``: resamples every plane so the output at
-                point p shows the input at ``warp(p)``.
-``sink``        ``open(path, reader) -> writer`` with ``write(frame)``, ``passthrough(item)`` and
-                ``close(complete)``: encodes :class:`Frame` s and remuxes the reader's
-                passthrough items into ``path`` (a temporary name the runner renames; a sink
-                may rely on the reader of its own plugin's source, as ``av`` does).
+                point p shows the input at ``warp(p)``; the picture returned has the input's
+                size, planes, dtypes and depth.
+``sink``        ``open(path, streams) -> writer`` with ``write(frame)``, ``passthrough(item)`` and
+                ``close(complete)``: encodes :class:`Frame` s and remuxes the passthrough items
+                into ``path`` (a temporary name the runner renames). ``streams`` is the
+                source's :class:`InputStreams`, the only thing a sink learns of the input.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Any, ClassVar
 
 import cv2
 import numpy as np
 
+from .errors import StabflowError, StageError
 from .geometry import RigidTransform, Transform, wrap_angle
 from .properties import Property, validate_properties
 
@@ -82,11 +99,18 @@ class Stage:
     description: ClassVar[str]
     properties: ClassVar[tuple[Property, ...]] = ()
     example: ClassVar[str | None] = None
+    plugin: str | None = None  # the plugin that provides it, set by the runner for messages
 
     def __init__(self, **props: Any):
         self.props = validate_properties(self.properties, props, self.name, f"stage '{self.name}'")
         self.check(self.props, frozenset(props))
         self.bus = None
+        self.caps: Caps | None = None
+
+    def start(self, caps: "Caps") -> None:
+        """Called once per run before the first frame; stages that reason in pixels or seconds
+        read ``caps`` (kept in ``self.caps``). Override to prepare, calling ``super().start``."""
+        self.caps = caps
 
     @classmethod
     def check(cls, props: dict, given: frozenset) -> None:
@@ -101,6 +125,22 @@ class Stage:
 
     def __repr__(self) -> str:
         return f"<{self.kind} {self.name} {self.props}>"
+
+    def __str__(self) -> str:
+        """How messages name the stage: ``motion stage 'rigid' (plugin 'rigid')``."""
+        plugin = f" (plugin '{self.plugin}')" if self.plugin else ""
+        return f"{self.kind} stage '{self.name}'{plugin}"
+
+
+def call_stage(stage: Stage, when: str, method, *args, **kwargs):
+    """Call into ``stage``; anything but a stabflow error is re-raised as a :class:`StageError`
+    naming the stage, its plugin and ``when`` (``frame 12``, ``opening in.mp4``)."""
+    try:
+        return method(*args, **kwargs)
+    except StabflowError:
+        raise
+    except Exception as error:
+        raise StageError(f"{stage} failed at {when}: {type(error).__name__}: {error}") from error
 
 
 @dataclass
@@ -129,7 +169,75 @@ class Frame:
     pts: int | None
     time_base: Fraction | None
     picture: Picture
-    native: Any = None  # the source's own frame object (colour tags etc. for the sink)
+
+
+@dataclass(frozen=True)
+class Colour:
+    """How the samples are to be shown: FFmpeg's names (``"tv"``, ``"bt709"``, ...); None where
+    the input does not say. Carried to the encoder so players show the colours of the input."""
+
+    range: str | None = None  # "tv" (limited) or "pc" (full)
+    matrix: str | None = None  # colorspace: "bt709", "bt470bg", "smpte170m", "bt2020nc", ...
+    primaries: str | None = None
+    transfer: str | None = None  # color_trc
+    chroma_location: str | None = None  # "left", "center", "topleft", ...
+
+
+@dataclass(frozen=True)
+class VideoStream:
+    """What a stream's stages learn before its first frame (GStreamer's caps): the video's size,
+    timing and sample format. ``frames`` and ``duration`` are None where the container does not
+    say; ``fps`` is None for a stream with no nominal rate. ``pixel_aspect`` is the sample
+    aspect ratio (1 for square pixels); ``rotation`` the display rotation in degrees
+    counter-clockwise; ``field_order`` FFmpeg's name ("progressive", "tt", "bb", ...) or None."""
+
+    width: int
+    height: int
+    fps: Fraction | None
+    time_base: Fraction
+    pix_fmt: str
+    frames: int | None = None
+    duration: float | None = None
+    pixel_aspect: Fraction = Fraction(1)
+    rotation: int = 0
+    field_order: str | None = None
+    colour: Colour = Colour()
+
+    @property
+    def seconds_per_frame(self) -> float:
+        """1 / fps, or 1/25 for a stream without a nominal rate (to turn seconds into frames)."""
+        return 1.0 / float(self.fps) if self.fps else 1.0 / 25
+
+
+@dataclass(frozen=True)
+class Caps:
+    """What every stage learns before the first frame: the video stream and the kind of
+    transform the camera path is made of (the motion model's)."""
+
+    video: VideoStream
+    transform: type[Transform] = RigidTransform
+
+
+@dataclass(frozen=True)
+class PassthroughStream:
+    """A stream that is not stabilized (audio, subtitles): the sink copies or transcodes its
+    items. ``template`` is the source's own handle for it, meaningful to a sink of the same
+    plugin (the ``av`` sink copies PyAV streams); other sinks may drop what they cannot hold."""
+
+    index: int
+    type: str  # "audio", "subtitle", ...
+    codec: str
+    template: Any = None
+
+
+@dataclass(frozen=True)
+class InputStreams:
+    """Everything a sink needs to know about the input, given explicitly (never the source's
+    reader): the video stream, the passthrough streams and the container's metadata."""
+
+    video: VideoStream
+    others: tuple[PassthroughStream, ...] = ()
+    metadata: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -233,7 +341,8 @@ class MotionEstimate:
 
     @classmethod
     def fallback(cls, n: int, status: str, reason: str) -> "MotionEstimate":
-        return cls(RigidTransform(), np.zeros(n, bool), status, reason)
+        """No motion (the identity, which belongs to every kind), carried by no feature."""
+        return cls(Transform(), np.zeros(n, bool), status, reason)
 
 
 # Kind base classes: they carry ``kind`` and document the API; stages subclass exactly one.
@@ -249,7 +358,7 @@ class Source(Stage):
 class Sink(Stage):
     kind = "sink"
 
-    def open(self, path, reader):
+    def open(self, path, streams: "InputStreams"):
         raise NotImplementedError
 
 
@@ -281,6 +390,7 @@ class Clusterer(Stage):
 
 class MotionModel(Stage):
     kind = "motion"
+    transform: ClassVar[type[Transform]] = RigidTransform  # the kind of every estimate
 
     def estimate(self, matches: Matches, clusterer: Clusterer) -> MotionEstimate:
         raise NotImplementedError
@@ -289,6 +399,14 @@ class MotionModel(Stage):
 class Smoother(Stage):
     kind = "smoother"
     lookahead: int | None = 0
+    components: ClassVar[tuple[str, ...] | None] = None  # what it can smooth; None: any
+
+    @classmethod
+    def refuses(cls, transform: type[Transform]) -> tuple[str, ...]:
+        """The components of ``transform`` this smoother cannot smooth."""
+        if cls.components is None:
+            return ()
+        return tuple(c for c in transform.components if c not in cls.components)
 
     def push(self, pose: np.ndarray, reliable: bool = True) -> list[np.ndarray]:
         raise NotImplementedError

@@ -50,7 +50,7 @@ class SyntheticClip:
         """Frame ``index`` as (H, W, 3) BGR uint8."""
         pose = RigidTransform.from_vector(self.poses[index])
         # Output pixel p shows the background at pose⁻¹(p); the background's centre is frame 0's.
-        to_frame0 = pose.inverse.to_pixels(self.width, self.height)
+        to_frame0 = pose.inverse.to_pixels(self.width, self.height)[:2]
         bh, bw = self.background.shape[:2]
         to_frame0[:, 2] += [(bw - self.width) / 2.0, (bh - self.height) / 2.0]
         image = cv2.warpAffine(self.background, to_frame0, (self.width, self.height),

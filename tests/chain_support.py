@@ -1,10 +1,10 @@
-"""Shared by the ``test_chain_*`` tests: the runner's analysis loop, run on stages standalone."""
+"""Shared by the ``test_chain_*`` tests: the product's own analysis step on synthetic frames."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from stabflow.geometry import RigidTransform
+from stabflow import Analysis
 from stabflow.synthetic import SyntheticClip, make_proxy
 from stabflow_plugins.fuzzy import FuzzyClusterer
 from stabflow_plugins.rigid import RigidMotion
@@ -12,25 +12,25 @@ from stabflow_plugins.sift import SiftFeatures
 
 
 def track(features, proxy):
-    """One frame through a feature backend, as the runner does: detect, then match."""
+    """One frame through a feature backend on its own: detect, then match."""
     return features.match(proxy, features.detect(proxy))
+
+
+def default_analysis(seed: int = 0) -> Analysis:
+    """The default chain's analysis stages, built on their own."""
+    return Analysis(SiftFeatures(), FuzzyClusterer(seed=seed), RigidMotion())
 
 
 def analyse(clip: SyntheticClip, proxy_width: int | None = None, frames=None, seed: int = 0):
     """Per frame after the first: (Matches, MotionEstimate); and the accumulated path, (N, 3)."""
-    features, clusterer, motion = SiftFeatures(), FuzzyClusterer(seed=seed), RigidMotion()
+    analysis = default_analysis(seed)
     frames = clip.frames() if frames is None else frames
-    results, path, pose = [], [], RigidTransform()
+    results, path = [], []
     for index, frame in enumerate(frames):
-        matches = track(features, make_proxy(frame, proxy_width or clip.width, index))
-        if index:
-            estimate = motion.estimate(matches, clusterer)
-            features.reward(matches.ids[estimate.used], clusterer.trust_increment)
-            if estimate.status == "cut":
-                features.reset()
-            pose = estimate.transform @ pose
-            results.append((matches, estimate))
-        path.append(pose.vector)
+        step = analysis.step(make_proxy(frame, proxy_width or clip.width, index))
+        if step.estimate is not None:
+            results.append((step.matches, step.estimate))
+        path.append(step.pose.vector)
     return results, np.array(path)
 
 

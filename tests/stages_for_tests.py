@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 import stabflow
-from stabflow import Clustering, MotionEstimate, Property, RigidTransform
+from stabflow import Clustering, MotionEstimate, Property, TranslationTransform
 
 
 class LucasKanade(stabflow.FeatureBackend):
@@ -48,6 +48,7 @@ class Everyone(stabflow.Clusterer):
 class Translation(stabflow.MotionModel):
     name = "translation"
     description = "Median displacement of the clustered matches."
+    transform = TranslationTransform
 
     def estimate(self, matches, clusterer):
         if len(matches) < 3:
@@ -55,7 +56,7 @@ class Translation(stabflow.MotionModel):
         delta = matches.curr_xy - matches.prev_xy
         members = clusterer.cluster(delta, matches.trust).members
         dx, dy = np.median(delta[members], axis=0)
-        return MotionEstimate(RigidTransform(0.0, dx, dy), members)
+        return MotionEstimate(TranslationTransform(translation=(dx, dy)), members)
 
 
 class Identity(stabflow.Smoother):
@@ -71,7 +72,7 @@ class Still(stabflow.Smoother):
     description = "Desired path = no motion: lock the first frame's view."
 
     def push(self, pose, reliable=True):
-        return [np.zeros(3)]
+        return [np.zeros_like(pose)]
 
 
 class Shift(stabflow.Compensator):

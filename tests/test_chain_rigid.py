@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from chain_support import analyse, on_objects, track
+from chain_support import analyse, on_objects
 from stabflow import Matches
 from stabflow.synthetic import make_clip, make_proxy, motion_error, trajectory_error
 from stabflow_plugins.fuzzy import FuzzyClusterer
@@ -55,16 +55,8 @@ def test_same_input_and_seed_give_the_same_output():
 
 
 def hard_frame_estimates(frames):
-    features, clusterer, motion = SiftFeatures(), FuzzyClusterer(), RigidMotion()
-    estimates = []
-    for index, frame in enumerate(frames):
-        matches = track(features, make_proxy(frame, 160, index))
-        if index:
-            estimates.append(motion.estimate(matches, clusterer))
-            features.reward(matches.ids[estimates[-1].used], clusterer.trust_increment)
-            if estimates[-1].status == "cut":
-                features.reset()
-    return estimates
+    results, _ = analyse(None, 160, frames)
+    return [estimate for _, estimate in results]
 
 
 def test_black_and_flat_frames_are_weak_with_identity():

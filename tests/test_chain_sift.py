@@ -11,7 +11,7 @@ from stabflow_plugins.sift import SiftFeatures
 def rotated(frame: np.ndarray, transform: RigidTransform) -> np.ndarray:
     """``frame`` as seen after the camera motion ``transform`` (previous -> current)."""
     height, width = frame.shape[:2]
-    return cv2.warpAffine(frame, transform.inverse.to_pixels(width, height), (width, height),
+    return cv2.warpAffine(frame, transform.inverse.to_pixels(width, height)[:2], (width, height),
                           flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_REFLECT)
 
@@ -19,7 +19,7 @@ def rotated(frame: np.ndarray, transform: RigidTransform) -> np.ndarray:
 @pytest.mark.parametrize("degrees", [-20.0, -3.0, 4.0, 25.0])
 def test_sift_me_beta_is_the_frame_rotation(degrees):
     frame = make_clip(320, 240, n_frames=1, seed=2).frame(0)
-    motion = RigidTransform(np.radians(degrees), 3.0, -2.0)
+    motion = RigidTransform(rotation=np.radians(degrees), translation=(3.0, -2.0))
     features = SiftFeatures()
     track(features, make_proxy(frame, 320, 0))
     matches = track(features, make_proxy(rotated(frame, motion), 320, 1))

@@ -33,7 +33,7 @@ def test_warp_undoes_a_known_motion():
 @pytest.mark.parametrize("interpolation", ["nearest", "linear", "cubic", "lanczos"])
 def test_planes_keep_dtype_shape_and_black_level(dtype, interpolation):
     picture = yuv420_picture(dtype=dtype)
-    shift = RigidTransform(0.0, 20.0, 0.0)  # output x shows input x + 20: the right edge is bare
+    shift = RigidTransform(translation=(20.0, 0.0))  # output x shows input x + 20: the right edge is bare
     out = WarpCompensator(interpolation=interpolation).compensate(picture, shift)
     for plane, original, black in zip(out.planes, picture.planes, picture.black):
         assert plane.dtype == dtype and plane.shape == original.shape
@@ -47,13 +47,13 @@ def test_chroma_planes_move_half_as_far():
     picture.planes[0][:, 32:] = 200
     picture.planes[1][:, 16:] = 200
     out = WarpCompensator(interpolation="nearest").compensate(picture,
-                                                              RigidTransform(0.0, 8.0, 0.0))
+                                                              RigidTransform(translation=(8.0, 0.0)))
     assert np.argmax(out.planes[0][0] == 200) == 24 and np.argmax(out.planes[1][0] == 200) == 12
 
 
 def test_borders_and_zoom():
     frame = make_clip(160, 120, n_frames=1).frame(0)
-    shift = RigidTransform(0.0, 30.0, 0.0)
+    shift = RigidTransform(translation=(30.0, 0.0))
     black = WarpCompensator().compensate(bgr_picture(frame), shift).planes[0]
     replicated = WarpCompensator(border="replicate").compensate(bgr_picture(frame), shift).planes[0]
     reflected = WarpCompensator(border="reflect").compensate(bgr_picture(frame), shift).planes[0]
@@ -86,7 +86,7 @@ def test_keep_border_fills_uncovered_areas_from_the_previous_output():
     compensator = WarpCompensator(border="keep")
     still = compensator.compensate(first, RigidTransform())
     assert still.planes[0].min() == 100  # nothing uncovered, nothing kept
-    moved = compensator.compensate(second, RigidTransform(0.0, 20.0, 0.0))
+    moved = compensator.compensate(second, RigidTransform(translation=(20.0, 0.0)))
     luma, chroma = moved.planes[0], moved.planes[1]
     assert (luma[:, :40] == 150).all() and (luma[:, -20:] == 100).all()  # right edge: kept
     assert (chroma[:, :20] == 60).all() and (chroma[:, -10:] == 90).all()
@@ -111,7 +111,7 @@ def test_keep_border_shows_the_previous_output_exactly_where_the_input_is_missin
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
     for plane, kept, result, (sx, sy) in zip(second.planes, previous.planes, out.planes,
                                              second.scales):
-        matrix = warp.to_pixels(160, 120, sx, sy)
+        matrix = warp.to_pixels(160, 120, sx, sy)[:2]
         h, w = plane.shape
         # OpenCV's transparent border is the reference (it only differs in rounding, by 1 level).
         reference = cv2.warpAffine(plane, matrix, (w, h), dst=kept.copy(), flags=flags,

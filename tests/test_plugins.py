@@ -26,19 +26,24 @@ def test_builtin_stages_come_from_the_stabflow_entry_point_group():
     assert registered(PluginSet()) == BUILTINS
 
 
-def test_autoload_can_be_turned_off(monkeypatch):
+def test_autoload_switch_keeps_the_builtins_and_drops_third_party_entry_points(monkeypatch):
+    real = list(importlib.metadata.entry_points(group="stabflow"))
+    broken = importlib.metadata.EntryPoint("shiny", "shiny_missing_module", "stabflow")
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: real + [broken])
+    with pytest.raises(PluginError, match="plugin 'shiny'"):
+        PluginSet()
     monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "1")
-    assert registered(PluginSet()) == {}
-    assert set(registered(PluginSet([str(TEST_STAGES)]))) == {
+    assert registered(PluginSet()) == BUILTINS
+    with_file = registered(PluginSet([str(TEST_STAGES)]))
+    assert set(with_file) - set(BUILTINS) == {
         ("features", "lk"), ("clusterer", "everyone"), ("motion", "translation"),
         ("smoother", "identity"), ("smoother", "still"), ("compensator", "shift")}
 
 
-def test_plugins_load_from_module_names(monkeypatch):
-    monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "1")
-    plugins = PluginSet(["stabflow_plugins.av_io"])
-    assert registered(plugins) == {("source", "av"): "stabflow_plugins.av_io",
-                                   ("sink", "av"): "stabflow_plugins.av_io"}
+def test_plugins_load_from_module_names():
+    plugins = PluginSet(["stages_for_tests"])  # tests/ is on sys.path
+    assert registered(plugins)[("smoother", "still")] == "stages_for_tests"
+    assert registered(plugins)[("smoother", "kalman")] == "kalman"
 
 
 def write_plugin(tmp_path, name, body):
@@ -58,8 +63,9 @@ def stabflow_register_stages(registry):
 """)
     with pytest.raises(PluginError) as caught:
         PluginSet([clash])
-    assert str(caught.value) == (f"plugin '{clash}': smoother stage 'kalman' is already "
-                                 "provided by plugin 'kalman'")
+    # pluggy calls the plugin registered last first: the file plugin registered before 'kalman'.
+    assert str(caught.value) == ("plugin 'kalman': smoother stage 'kalman' is already "
+                                 f"provided by plugin '{clash}'")
 
 
 def test_plugin_that_fails_to_import_is_named(tmp_path):
@@ -152,3 +158,60 @@ def test_two_packages_declaring_one_entry_point_name_are_refused(monkeypatch):
     with pytest.raises(PluginError, match=r"plugin 'kalman' is declared twice: "
                                           r"stabflow_plugins.kalman and their_package.kalman"):
         PluginSet()
+
+
+def test_hooks_are_called_through_pluggy_order_wrappers_and_all(tmp_path):
+    """tryfirst/trylast order registrations, and a wrapper sees the whole call, as pluggy says."""
+    log = tmp_path / "log.txt"
+    early = write_plugin(tmp_path, "early", f"""
+class A(stabflow.Smoother):
+    name = "a-smoother"
+    description = "a"
+@hookimpl(trylast=True)
+def stabflow_register_stages(registry):
+    open({str(log)!r}, "a").write("last ")
+    registry.register(A)
+""")
+    late = write_plugin(tmp_path, "late", f"""
+@hookimpl(tryfirst=True)
+def stabflow_register_stages(registry):
+    open({str(log)!r}, "a").write("first ")
+@hookimpl(wrapper=True)
+def stabflow_start_pipeline(info):
+    open({str(log)!r}, "a").write("before ")
+    result = yield
+    open({str(log)!r}, "a").write("after")
+    return result
+""")
+    plugins = PluginSet([early, late])
+    assert log.read_text() == "first last "
+    assert registered(plugins)[("smoother", "a-smoother")] == early
+    plugins.call("stabflow_start_pipeline", info=None)
+    assert log.read_text() == "first last before after"
+
+
+def test_a_plugin_implementing_no_hook_or_a_misspelt_one_is_refused(tmp_path):
+    empty = write_plugin(tmp_path, "empty", "def stabflow_register_stages(registry):\n    pass\n")
+    with pytest.raises(PluginError, match=r"empty.py': implements no stabflow hook"):
+        PluginSet([empty])
+    typo = write_plugin(tmp_path, "typo", "@hookimpl\ndef stabflow_register_stage(registry):\n"
+                                          "    pass\n")
+    with pytest.raises(PluginError, match=r"typo.py': .*stabflow_register_stage"):
+        PluginSet([typo])
+
+
+def test_every_hookspec_is_typed_documented_and_in_the_plugin_guide():
+    import inspect
+
+    from stabflow import hookspecs
+
+    guide = (EXAMPLES.parent / "docs" / "plugins.md").read_text()
+    specs = [name for name, _ in inspect.getmembers(hookspecs, inspect.isfunction)
+             if name.startswith("stabflow_")]
+    assert len(specs) >= 3
+    for name in specs:
+        function = getattr(hookspecs, name)
+        assert function.__doc__ and len(function.__doc__) > 40, name
+        assert all(p.annotation is not p.empty
+                   for p in inspect.signature(function).parameters.values()), name
+        assert f"`{name}" in guide, f"{name} is not documented in docs/plugins.md"
