@@ -283,7 +283,7 @@ class _Run:
                             video_only=video_only)
         if not self._started:  # the stages learn the stream once, before its first frame
             self._started = True
-            caps = Caps(reader.streams.video, self.analysis.kind)
+            caps = Caps(reader.streams.video, self.analysis.kind, self.stages["smoother"].crop)
             for stage in self.stages.values():
                 call_stage(stage, "start", stage.start, caps)
         return reader

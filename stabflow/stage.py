@@ -211,11 +211,13 @@ class VideoStream:
 
 @dataclass(frozen=True)
 class Caps:
-    """What every stage learns before the first frame: the video stream and the kind of
-    transform the camera path is made of (the motion model's)."""
+    """What every stage learns before the first frame: the video stream, the kind of transform
+    the camera path is made of (the motion model's) and, when the smoother keeps its
+    corrections inside a crop window, that window's crop (the smoother's ``crop``)."""
 
     video: VideoStream
     transform: type[Transform] = RigidTransform
+    crop: float | None = None
 
 
 @dataclass(frozen=True)
@@ -400,6 +402,10 @@ class Smoother(Stage):
     kind = "smoother"
     lookahead: int | None = 0
     components: ClassVar[tuple[str, ...] | None] = None  # what it can smooth; None: any
+    # A crop-aware smoother keeps every correction inside the centred window of (1 - crop) times
+    # the frame's width and height: the compensator can then zoom by 1 / (1 - crop) and show no
+    # border. None: corrections are not limited.
+    crop: float | None = None
 
     @classmethod
     def refuses(cls, transform: type[Transform]) -> tuple[str, ...]:
