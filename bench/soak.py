@@ -1,0 +1,224 @@
+"""Soak benchmark: a long generated stream through the default pipeline; does memory stay flat?
+
+A 160x120 h264 clip of ``--frames`` frames (default 100,000) of a textured scene under camera
+shake is generated once into ``<out>/`` and reused. The default pipeline then runs on it in this
+process, and a subscriber to the bus's ``Progress`` messages samples this process's memory at
+frame 1,000, every 10,000 frames and at the end: VmRSS (resident now) and VmHWM (the peak so
+far) from ``/proc/self/status``. The target is the end's peak within 5 % of the peak at 1,000
+frames. The peak can only grow, so RSS is reported beside it: a leak shows as RSS that keeps
+rising, a one-off spike as a peak above a flat RSS.
+
+Run: ``.venv/bin/python bench/soak.py [--frames N] [--out bench-out/soak] [--json FILE]``.
+Prints a table; exits 0 on PASS, 1 on FAIL. Linux only (``/proc``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shlex
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import asdict, dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import av
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # the working tree's stabflow, as bench/run.py sees it
+
+import stabflow  # noqa: E402
+from stabflow import bus as messages  # noqa: E402
+from stabflow.runner import RunSummary  # noqa: E402
+from stabflow.synthetic import make_clip  # noqa: E402
+
+#: The generated input. The shake repeats every ``period`` frames, so the generator's memory
+#: (make_clip precomputes poses and a background covering all of them) does not grow with the
+#: clip, and every period is the same work for the pipeline: memory should be flat.
+CLIP = {"width": 160, "height": 120, "fps": 30, "period": 1000, "shake_px": 4.0,
+        "shake_deg": 1.0, "objects": 2, "seed": 7, "crf": 23, "preset": "veryfast"}
+REFERENCE = 1000  # the frame whose peak the end is compared with
+EVERY = 10000  # and memory is sampled every this many frames
+TOLERANCE = 1.05  # end peak / reference peak must stay at or below this
+
+
+def parse_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--frames", type=int, default=100_000,
+                        help="length of the generated stream (default 100000)")
+    parser.add_argument("--out", type=Path, default=ROOT / "bench-out" / "soak",
+                        help="cache of the generated input, and the output (default "
+                             "bench-out/soak)")
+    parser.add_argument("--json", type=Path, metavar="FILE", help="also write the figures here")
+    args = parser.parse_args(argv)
+    if args.frames < REFERENCE:
+        parser.error(f"--frames must be at least {REFERENCE} (the reference point)")
+    return args
+
+
+def log(text: str) -> None:
+    """Progress on stderr, so stdout holds only the report."""
+    print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
+
+
+# -- the input -----------------------------------------------------------------------------
+
+
+def input_path(folder: Path, frames: int) -> Path:
+    """Where the clip of ``frames`` frames is cached: named by every setting that shapes it."""
+    key = hashlib.sha1(repr(sorted(CLIP.items())).encode()).hexdigest()[:8]
+    return folder / f"input-{CLIP['width']}x{CLIP['height']}-{frames}f-{key}.mp4"
+
+
+def generate(path: Path, frames: int) -> None:
+    """Render and encode the clip frame by frame (never holding it), then give it its name; a
+    half-written file never takes the final name, so a cached clip is always complete."""
+    scene = make_clip(CLIP["width"], CLIP["height"], CLIP["period"], CLIP["shake_px"],
+                      CLIP["shake_deg"], objects=CLIP["objects"], seed=CLIP["seed"],
+                      fps=CLIP["fps"])
+    partial = path.with_suffix(".partial.mp4")
+    with av.open(str(partial), "w") as container:
+        stream = container.add_stream("libx264", rate=Fraction(CLIP["fps"]))
+        stream.width, stream.height, stream.pix_fmt = scene.width, scene.height, "yuv420p"
+        stream.options = {"crf": str(CLIP["crf"]), "preset": CLIP["preset"]}
+        for index in range(frames):
+            picture = av.VideoFrame.from_ndarray(scene.frame(index % len(scene)), format="bgr24")
+            container.mux(stream.encode(picture))
+            if (index + 1) % EVERY == 0:
+                log(f"generated {index + 1} / {frames} frames")
+        container.mux(stream.encode(None))
+    partial.rename(path)
+
+
+# -- memory sampling -----------------------------------------------------------------------
+
+
+@dataclass
+class Sample:
+    """This process's memory after ``frame`` frames of ``phase``, ``seconds`` into the run."""
+
+    phase: str
+    frame: int
+    seconds: float
+    rss_mib: float  # VmRSS: resident now
+    peak_mib: float  # VmHWM: the most ever resident
+
+
+def memory_mib() -> tuple[float, float]:
+    """(VmRSS, VmHWM) of this process in MiB, from /proc/self/status."""
+    fields = {}
+    with open("/proc/self/status") as status:
+        for line in status:
+            if line.startswith(("VmRSS:", "VmHWM:")):
+                name, value = line.split(":", 1)
+                fields[name] = int(value.split()[0]) / 1024.0  # kB
+    return fields["VmRSS"], fields["VmHWM"]
+
+
+class Sampler:
+    """Bus subscriber: reads /proc only at the checkpoints (frame 1,000, every 10,000 and the
+    last, when the container gives the count), so the per-frame cost on the posting thread is
+    a few comparisons."""
+
+    def __init__(self):
+        self.started = time.perf_counter()
+        self.samples: list[Sample] = []
+        self.lock = threading.Lock()
+
+    def __call__(self, message: messages.Progress) -> None:
+        if message.frame == REFERENCE or message.frame % EVERY == 0 or \
+                message.frame == message.total:
+            self.take(message.phase, message.frame)
+            log(f"{message.phase} {message.frame} frames, {message.fps:.0f} fps, "
+                f"RSS {self.samples[-1].rss_mib:.1f} MiB")
+
+    def take(self, phase: str, frame: int) -> None:
+        rss, peak = memory_mib()
+        with self.lock:
+            self.samples.append(Sample(phase, frame, time.perf_counter() - self.started, rss,
+                                       peak))
+
+
+# -- the run and its report ----------------------------------------------------------------
+
+
+def soak(source: Path, target: Path) -> tuple[RunSummary, list[Sample]]:
+    """Run the default pipeline on ``source`` with a sampler on the bus; sample once more after
+    the run returns (its summary, holding the camera path, still alive)."""
+    bus = messages.Bus()
+    sampler = Sampler()
+    bus.subscribe(sampler, messages.Progress)
+    summary = stabflow.Pipeline.from_yaml(None).run(source, target, overwrite=True, bus=bus)
+    sampler.take("end", summary.frames)
+    return summary, sampler.samples
+
+
+def figures(summary: RunSummary, samples: list[Sample]) -> dict:
+    """The report's numbers: the reference is the first pass's sample at frame 1,000."""
+    reference = next(s for s in samples if s.frame == REFERENCE)
+    end = samples[-1]
+    ratio = end.peak_mib / reference.peak_mib
+    return {"frames": summary.frames, "seconds": summary.seconds, "fps": summary.fps,
+            "reference_frame": REFERENCE, "peak_ratio": ratio,
+            "rss_ratio": end.rss_mib / reference.rss_mib, "tolerance": TOLERANCE,
+            "verdict": "PASS" if ratio <= TOLERANCE else "FAIL",
+            "samples": [asdict(s) for s in samples]}
+
+
+def table(result: dict) -> str:
+    """Markdown table: one row per sample, with RSS and peak relative to frame 1,000's."""
+    samples = result["samples"]
+    reference = next(s for s in samples if s["frame"] == REFERENCE)
+    lines = ["| phase | frame | s | RSS MiB | RSS / @1000 | peak MiB | peak / @1000 |",
+             "|---|---|---|---|---|---|---|"]
+    for s in samples:
+        lines.append(f"| {s['phase']} | {s['frame']} | {s['seconds']:.1f} | {s['rss_mib']:.1f} | "
+                     f"{s['rss_mib'] / reference['rss_mib']:.3f} | {s['peak_mib']:.1f} | "
+                     f"{s['peak_mib'] / reference['peak_mib']:.3f} |")
+    return "\n".join(lines)
+
+
+def print_report(result: dict) -> None:
+    print("## stabflow soak\n")
+    print(f"Command: `{result['command']}`  \nCommit: {result['git']}; input: "
+          f"{result['input']}\n")
+    print(f"{result['frames']} frames in {result['seconds']:.1f} s ({result['fps']:.1f} fps)\n")
+    print(table(result))
+    print(f"\nEnd peak / peak at frame {REFERENCE}: {result['peak_ratio']:.3f} "
+          f"(target <= {TOLERANCE:.2f}): {result['verdict']}; end RSS / RSS at frame "
+          f"{REFERENCE}: {result['rss_ratio']:.3f}")
+
+
+def git_revision() -> str | None:
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
+                              text=True, cwd=ROOT, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    source = input_path(args.out, args.frames)
+    if not source.exists():
+        log(f"generating {source} ({args.frames} frames)")
+        generate(source, args.frames)
+    log(f"running the default pipeline on {source}")
+    summary, samples = soak(source, args.out / "output.mp4")
+    result = {"command": shlex.join([".venv/bin/python", "bench/soak.py", *argv]),
+              "git": git_revision(), "input": str(source), **figures(summary, samples)}
+    print_report(result)
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2))
+        log(f"wrote {args.json}")
+    return 0 if result["verdict"] == "PASS" else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
