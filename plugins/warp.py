@@ -1,5 +1,6 @@
 """Compensator ``warp``: equation (9) at full resolution, one warp per plane (``cv2.warpAffine``,
-or ``cv2.warpPerspective`` for a projective camera path)."""
+or ``cv2.warpPerspective`` for a projective camera path), with framing that hides the borders.
+"""
 
 from __future__ import annotations
 
@@ -9,63 +10,198 @@ import cv2
 import numpy as np
 
 from stabflow import Compensator, Picture, Property, Transform, hookimpl
+from stabflow.bus import StageData, Warning as BusWarning
+from stabflow.errors import ConfigError
 
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
                   "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
-# ``keep`` warps like ``replicate`` (so interpolation at the edge sees no black), then shows the
-# previous output wherever the source point lies outside the input; the first frame has none.
+# ``keep`` and ``blur`` warp like ``replicate`` (so interpolation at the edge sees no black), then
+# fill the pixels whose source lies outside the input: ``keep`` from the previous output (the
+# first frame has none), ``blur`` from a blurred copy of the stretched edge.
 BORDERS = {"black": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE,
-           "reflect": cv2.BORDER_REFLECT, "keep": cv2.BORDER_REPLICATE}
+           "reflect": cv2.BORDER_REFLECT, "keep": cv2.BORDER_REPLICATE,
+           "blur": cv2.BORDER_REPLICATE}
+FRAMINGS = ("none", "zoom", "auto", "adaptive")
 
 
 class WarpCompensator(Compensator):
     """Resamples each plane in its own format (no colour conversion): the output at p shows the
     input at ``warp(p / zoom)``, so a zoom above 1 magnifies about the centre and hides borders.
-    ``black`` borders use each plane's black level (``Picture.black``, e.g. 16/128 for
-    limited-range YUV); ``keep`` fills them from the previous output frame, as vid.stab's
-    ``crop=keep`` does, so a still scene stays still up to the frame's edge."""
+
+    Framing chooses the zoom: ``none`` (1), ``zoom`` (fixed), ``auto`` (the smallest static zoom
+    that shows no border on any frame, at most ``max_crop``; with a crop-aware smoother, the zoom
+    of its crop window, in one pass) and ``adaptive`` (per frame, the smallest zoom that shows no
+    border, changed by at most ``zoom_rate`` per second so it is not seen breathing). ``auto``
+    without a crop-aware smoother and ``adaptive`` need every warp first (two passes). Where the
+    budget is not enough, ``border`` fills what the input does not reach: black (each plane's
+    black level), replicate, reflect, keep (the previous output, vid.stab's ``crop=keep``) or
+    blur (a blurred, stretched edge). Each frame's crop and border share go on the bus.
+    """
 
     name = "warp"
-    description = "Rigid warp of every plane (eq. 9) with a choice of interpolation and border."
+    description = ("Warp of every plane (eq. 9) with framing (none, fixed, auto or adaptive "
+                   "zoom) and a fill for what remains uncovered.")
     properties = (
         Property("interpolation", str, "linear", "resampling filter",
                  choices=tuple(INTERPOLATIONS)),
         Property("border", str, "black", "what fills uncovered areas (keep: the previous output "
-                 "frame)", choices=tuple(BORDERS)),
-        Property("zoom", float, 1.0, "fixed zoom about the centre", minimum=1.0),
+                 "frame; blur: a blurred, stretched edge)", choices=tuple(BORDERS)),
+        Property("framing", str, "none", "none: no zoom; zoom: the fixed `zoom`; auto: the "
+                 "smallest static zoom with no border (or the smoother's crop window); "
+                 "adaptive: per-frame zoom, rate-limited", choices=FRAMINGS),
+        Property("zoom", float, 1.0, "framing: zoom only: fixed zoom about the centre",
+                 minimum=1.0),
+        Property("max_crop", float, 0.15, "auto and adaptive: the largest share of each dimension "
+                 "the zoom may cut", minimum=0.0, maximum=0.5, exclusive_minimum=True),
+        Property("zoom_rate", float, 0.05, "adaptive: the largest zoom change per second "
+                 "(a share of the zoom)", minimum=0.0, exclusive_minimum=True),
     )
-    example = "stages:\n  compensator: {name: warp, interpolation: cubic, zoom: 1.05}"
+    example = ("stages:\n  compensator: {name: warp, framing: auto, max_crop: 0.1, "
+               "border: blur}")
+
+    @classmethod
+    def check(cls, props: dict, given: frozenset) -> None:
+        path = f"stages.{cls.kind}"
+        needs = {"zoom": ("zoom",), "max_crop": ("auto", "adaptive"), "zoom_rate": ("adaptive",)}
+        for key, framings in needs.items():
+            if key in given and props["framing"] not in framings:
+                raise ConfigError(f"{path}.{key}", f"only applies to framing: "
+                                  f"{' or '.join(framings)} (framing is {props['framing']})")
 
     def __init__(self, **props):
         super().__init__(**props)
         self._previous: Picture | None = None  # the last output, for border: keep
+        self._zooms: np.ndarray | None = None  # per-frame zoom once planned
+        self._zoom = self.props["zoom"] if self.props["framing"] == "zoom" else 1.0
+        self._index = 0
+
+    def start(self, caps) -> None:
+        """``auto`` with a crop-aware smoother zooms into its crop window at once; ``auto``
+        without one and ``adaptive`` ask for the whole clip's warps."""
+        super().start(caps)
+        framing = self.props["framing"]
+        if framing == "auto" and caps.crop is not None:
+            self._zoom = 1.0 / (1.0 - caps.crop)
+        elif framing in ("auto", "adaptive"):
+            self.lookahead = None
+
+    def plan(self, warps: list[Transform]) -> None:
+        video = self.caps.video
+        needed = needed_zoom(warps, video.width, video.height)
+        budget = 1.0 / (1.0 - self.props["max_crop"])
+        within = np.minimum(needed, budget)
+        if self.props["framing"] == "auto":
+            self._zooms = np.full(len(warps), within.max() if len(warps) else 1.0)
+        else:
+            self._zooms = _rate_limited(within, self.props["zoom_rate"] * video.seconds_per_frame)
+        over = np.count_nonzero(needed > budget * (1 + 1e-9))
+        if over:
+            self.post(BusWarning("compensator", f"{over} of {len(warps)} frames need more than "
+                                 f"max_crop {self.props['max_crop']:g} (up to "
+                                 f"{1 - 1 / needed.max():.3f}); their borders are filled with "
+                                 f"'{self.props['border']}'"))
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
-        zoom = self.props["zoom"]
+        zoom = self._zooms[self._index] if self._zooms is not None else self._zoom
         if zoom != 1.0:
             warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
+        border = self.props["border"]
         flags = INTERPOLATIONS[self.props["interpolation"]] | cv2.WARP_INVERSE_MAP
         affine = warp.is_affine
+        bare = border_share(warp, picture.width, picture.height)
         planes = []
         for index, (plane, (sx, sy), level) in enumerate(
                 zip(picture.planes, picture.scales, picture.black)):
             matrix = warp.to_pixels(picture.width, picture.height, sx, sy)
             fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
             resample = cv2.warpAffine if affine else cv2.warpPerspective
-            out = resample(plane, matrix[:2] if affine else matrix, (plane.shape[1], plane.shape[0]),
-                           flags=flags, borderMode=BORDERS[self.props["border"]], borderValue=fill)
-            if self.props["border"] == "keep" and self._previous is not None:
-                _keep_uncovered(out, self._previous.planes[index], matrix)
+            out = resample(plane, matrix[:2] if affine else matrix,
+                           (plane.shape[1], plane.shape[0]), flags=flags,
+                           borderMode=BORDERS[border], borderValue=fill)
+            if bare and border == "keep" and self._previous is not None:
+                _fill_uncovered(out, self._previous.planes[index], matrix)
+            elif bare and border == "blur":
+                _fill_uncovered(out, _blurred(out), matrix)
             planes.append(out)
         output = dataclasses.replace(picture, planes=planes)
-        if self.props["border"] == "keep":
+        if border == "keep":
             self._previous = output
+        self.post(StageData("compensator", self._index, {
+            "zoom": float(zoom), "crop": float(1.0 - 1.0 / zoom), "border": bare}))
+        self._index += 1
         return output
 
 
-def _keep_uncovered(out: np.ndarray, previous: np.ndarray, matrix: np.ndarray) -> None:
+def needed_zoom(warps: list[Transform], width: int, height: int, iterations: int = 40):
+    """(N,) the smallest zoom at which each warp shows no border: the output at p samples the
+    input at ``warp(p / zoom)``, so every output corner must land inside the input. The points
+    whose image lies inside the frame form a convex set around 0 (where the warp maps a point
+    inside), so bisection on the zoom finds the least one; a warp that sends the centre outside
+    the frame needs an infinite zoom."""
+    if not warps:
+        return np.ones(0)
+    half = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+    corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
+    matrices = np.stack([w.params for w in warps])
+
+    def inside(zoom: np.ndarray) -> np.ndarray:
+        points = np.concatenate([corners[None] / zoom[:, None, None],
+                                 np.ones((len(zoom), 4, 1))], axis=2)
+        mapped = np.einsum("nij,nkj->nki", matrices, points)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = mapped[..., :2] / mapped[..., 2:]
+        ok = (mapped[..., 2] > 0) & np.all(np.abs(xy) <= half + 1e-6, axis=2)
+        return ok.all(axis=1)
+
+    low, high = np.ones(len(warps)), np.full(len(warps), 64.0)
+    done = inside(low)
+    reachable = inside(high)
+    for _ in range(iterations):
+        middle = (low + high) / 2
+        fits = inside(middle)
+        high = np.where(fits, middle, high)
+        low = np.where(fits, low, middle)
+    return np.where(done, 1.0, np.where(reachable, high, np.inf))
+
+
+def border_share(warp: Transform, width: int, height: int) -> float:
+    """The share of the output frame that shows no input: the frame minus the input's outline
+    (its corners mapped to the output), intersected with the frame."""
+    frame = np.array([[0, 0], [width, 0], [width, height], [0, height]], np.float32)
+    to_input = warp.to_pixels(width, height)
+    outline = cv2.perspectiveTransform(frame[None].astype(np.float64),
+                                       np.linalg.inv(to_input))[0].astype(np.float32)
+    if cv2.contourArea(outline, oriented=True) < 0:
+        outline = outline[::-1].copy()
+    covered, _ = cv2.intersectConvexConvex(frame, outline)
+    return float(max(0.0, 1.0 - covered / (width * height)))
+
+
+def _rate_limited(needed: np.ndarray, rate: float) -> np.ndarray:
+    """The smallest zoom sequence at or above ``needed`` whose relative change between frames
+    is at most ``rate``: a forward and a backward pass of ``z[t] = max(z[t], z[t∓1] (1 - rate))``
+    on the log of the zoom (an exact envelope; it starts changing ahead of the need)."""
+    step = -np.log1p(-min(rate, 0.999))
+    log = np.log(needed)
+    for order in (range(1, len(log)), range(len(log) - 2, -1, -1)):
+        for t in order:
+            neighbour = t - 1 if order.step == 1 else t + 1
+            log[t] = max(log[t], log[neighbour] - step)
+    return np.exp(log)
+
+
+def _blurred(plane: np.ndarray) -> np.ndarray:
+    """A strongly blurred copy (on an eighth-size copy: cheap at any resolution)."""
+    height, width = plane.shape[:2]
+    small = cv2.resize(plane, (max(1, width // 8), max(1, height // 8)),
+                       interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), 3)
+    return cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+def _fill_uncovered(out: np.ndarray, fill: np.ndarray, matrix: np.ndarray) -> None:
     """Give the pixels of ``out`` whose source point (``matrix``, 3x3 output -> input pixels) lies
-    outside the input the values of ``previous``. Faster than ``BORDER_TRANSPARENT`` (which
+    outside the input the values of ``fill``. Faster than ``BORDER_TRANSPARENT`` (which
     halves warpAffine's speed) because only the strips along the edges that the input's outline
     leaves bare are masked, with the outline filled as a polygon."""
     height, width = out.shape[:2]
@@ -91,7 +227,7 @@ def _keep_uncovered(out: np.ndarray, previous: np.ndarray, matrix: np.ndarray) -
         vertices = np.round((outline - [x0, y0]) * 16).astype(np.int32)  # 4 fractional bits
         cv2.fillConvexPoly(covered, vertices, 1, lineType=cv2.LINE_8, shift=4)
         bare = covered == 0
-        np.copyto(out[y0:y1, x0:x1], previous[y0:y1, x0:x1],
+        np.copyto(out[y0:y1, x0:x1], fill[y0:y1, x0:x1],
                   where=bare[..., None] if out.ndim == 3 else bare)
 
 

@@ -67,6 +67,8 @@ class RunSummary:
     weak_frames: int
     cuts: int
     warnings: list[str] = field(default_factory=list)
+    crop: dict | None = None  # the compensator's crop: min, mean, max share of each dimension
+    border: dict | None = None  # share of output pixels not showing the frame: mean, max
     components: tuple[str, ...] = ("x", "y", "theta")  # what a row of path and desired holds
     path: np.ndarray | None = field(default=None, repr=False)  # (N, C) accumulated camera path
     desired: np.ndarray | None = field(default=None, repr=False)  # (N, C) smoothed path
@@ -152,33 +154,37 @@ class _Run:
         self.analysis = Analysis(*(self.stages[k] for k in ("features", "clusterer", "motion")),
                                  bus)
         self.warnings: list[str] = []
+        self._framing = _Framing()
         self._started = False
         self._detect_seconds = 0.0  # spent in _detect, on the detect thread
 
     # -- the two shapes of a run ------------------------------------------------------------
 
     def execute(self) -> RunSummary:
-        smoother = self.stages["smoother"]
-        info = PipelineInfo(self.source_path, self.target,
-                            {k: s.name for k, s in self.stages.items()}, smoother.lookahead is None)
         collect = lambda message: self.warnings.append(message.text)  # noqa: E731
         self.bus.subscribe(collect, messages.Warning)
+        self.bus.subscribe(self._framing.collect, messages.StageData)
         try:
             with _one_thread_per_library_call():
-                return self._execute(info)
+                return self._execute()
         finally:
             self.bus.unsubscribe(collect)
+            self.bus.unsubscribe(self._framing.collect)
 
-    def _execute(self, info: PipelineInfo) -> RunSummary:
-        self.config.plugins.call("stabflow_start_pipeline", info=info)
+    def _execute(self) -> RunSummary:
         started = time.perf_counter()
         temporary = _temporary_path(self.target)
         try:
-            if info.two_pass:
-                path, desired, analysis_seconds = self._analyse_only()
+            with self._open_source() as reader:
+                info = PipelineInfo(self.source_path, self.target,
+                                    {k: s.name for k, s in self.stages.items()}, self._two_pass)
+                self.config.plugins.call("stabflow_start_pipeline", info=info)
+                if self._two_pass:
+                    path, desired, analysis_seconds = self._analyse_only(reader)
+                else:
+                    path, desired, frames, analysis_seconds = self._single_pass(reader, temporary)
+            if self._two_pass:
                 frames = self._render(temporary, path, desired)
-            else:
-                path, desired, frames, analysis_seconds = self._single_pass(temporary)
             _publish(temporary, self.target)
         except BaseException as error:
             temporary.unlink(missing_ok=True)
@@ -191,71 +197,87 @@ class _Run:
                              frames / seconds if seconds else 0.0,
                              len(path) / analysis_seconds if analysis_seconds else 0.0,
                              self.analysis.weak, self.analysis.cuts, list(self.warnings),
-                             self.analysis.kind.components, path, desired)
+                             *self._framing.summary(), self.analysis.kind.components, path,
+                             desired)
         self.config.plugins.call("stabflow_finish_pipeline", info=info, summary=summary)
         return summary
 
-    def _single_pass(self, temporary: Path):
+    @property
+    def _two_pass(self) -> bool:
+        """Whether the whole path must be known before the first frame is rendered (read
+        after the stages have started: a stage may decide from the stream's caps)."""
+        return self.stages["smoother"].lookahead is None or \
+            self.stages["compensator"].lookahead is None
+
+    def _single_pass(self, reader, temporary: Path):
         smoother = self.stages["smoother"]
         analysis_seconds = 0.0
         path, desired = [], []
         pending: deque[tuple[Frame, Transform]] = deque()
-        with self._open_source() as reader:
-            with _Encoder(self, reader, temporary) as encoder:
-                progress = _Progress(self.bus, reader.streams.video.frames, "render")
+        with _Encoder(self, reader, temporary) as encoder:
+            progress = _Progress(self.bus, reader.streams.video.frames, "render")
 
-                def render(released) -> None:
-                    self._check_release(released, len(pending))
-                    for wanted in released:
-                        frame, pose_then = pending.popleft()
-                        desired.append(wanted)
-                        encoder.put(self._compensate(frame, pose_then, wanted))
-                        progress.step()
+            def render(released) -> None:
+                self._check_release(released, len(pending))
+                for wanted in released:
+                    frame, pose_then = pending.popleft()
+                    desired.append(wanted)
+                    encoder.put(self._compensate(frame, pose_then, wanted))
+                    progress.step()
 
-                for item in self._detected(reader):
-                    if not isinstance(item, _Detected):
-                        encoder.put(item)
-                        continue
-                    tick = time.perf_counter()
-                    step = self.analysis.step(item.proxy, item.features)
-                    path.append(step.pose.vector)
-                    pending.append((item.frame, step.pose))
-                    released = self._call("smoother", smoother.push, item.frame.index,
-                                          path[-1], step.reliable)
-                    analysis_seconds += time.perf_counter() - tick
-                    render(released)
-                    if len(pending) > smoother.lookahead:
-                        raise StageError(f"{smoother}: holds {len(pending)} frames, more than "
-                                         f"its lookahead of {smoother.lookahead}")
-                render(self._call("smoother", smoother.finish, len(path)))
-                if pending:
-                    raise StageError(f"{smoother}: released {len(desired)} poses for "
-                                     f"{len(path)} frames")
+            for item in self._detected(reader):
+                if not isinstance(item, _Detected):
+                    encoder.put(item)
+                    continue
+                tick = time.perf_counter()
+                step = self.analysis.step(item.proxy, item.features)
+                path.append(step.pose.vector)
+                pending.append((item.frame, step.pose))
+                released = self._call("smoother", smoother.push, item.frame.index, path[-1],
+                                      step.reliable)
+                analysis_seconds += time.perf_counter() - tick
+                render(released)
+                if len(pending) > smoother.lookahead:
+                    raise StageError(f"{smoother}: holds {len(pending)} frames, more than its "
+                                     f"lookahead of {smoother.lookahead}")
+            render(self._call("smoother", smoother.finish, len(path)))
+            if pending:
+                raise StageError(f"{smoother}: released {len(desired)} poses for "
+                                 f"{len(path)} frames")
         return (np.array(path), np.array(desired), len(desired),
                 analysis_seconds + self._detect_seconds)
 
-    def _analyse_only(self):
+    def _analyse_only(self, reader):
+        """The first pass of a two-pass run: the camera path and the desired one, no output.
+        A smoother with a lookahead releases as it goes; one without releases at the end."""
         smoother = self.stages["smoother"]
         started = time.perf_counter()
-        path = []
-        with self._open_source(video_only=True) as reader:
-            progress = _Progress(self.bus, reader.streams.video.frames, "analyse")
-            for item in self._detected(reader):
-                step = self.analysis.step(item.proxy, item.features)
-                path.append(step.pose.vector)
-                self._check_release(self._call("smoother", smoother.push, item.frame.index,
-                                               path[-1], step.reliable), 0)
-                progress.step()
-        desired = self._call("smoother", smoother.finish, len(path))
-        if not isinstance(desired, list) or len(desired) != len(path):
-            count = len(desired) if isinstance(desired, list) else repr(desired)
-            raise StageError(f"{smoother}: returned {count} poses for {len(path)} frames")
-        self._check_release(desired, len(path))
+        path, desired = [], []
+        progress = _Progress(self.bus, reader.streams.video.frames, "analyse")
+        for item in self._detected(reader):
+            if not isinstance(item, _Detected):
+                continue  # passthrough packets are copied in the second pass
+            step = self.analysis.step(item.proxy, item.features)
+            path.append(step.pose.vector)
+            released = self._call("smoother", smoother.push, item.frame.index, path[-1],
+                                  step.reliable)
+            self._check_release(released, len(path) - len(desired))
+            desired += released
+            progress.step()
+        released = self._call("smoother", smoother.finish, len(path))
+        self._check_release(released, len(path) - len(desired))
+        desired += released
+        if len(desired) != len(path):
+            raise StageError(f"{smoother}: returned {len(desired)} poses for {len(path)} frames")
         return np.array(path), np.array(desired), time.perf_counter() - started
 
     def _render(self, temporary: Path, path: np.ndarray, desired: np.ndarray) -> int:
+        kind, compensator = self.analysis.kind, self.stages["compensator"]
+        poses = [kind.from_vector(pose) for pose in path]
+        warps = [pose @ kind.from_vector(wanted).inverse for pose, wanted in zip(poses, desired)]
+        if compensator.lookahead is None:
+            call_stage(compensator, "planning", compensator.plan, warps)
         written = 0
-        kind = self.analysis.kind
         # The analysis pass already reported what the source found; decode quietly this time.
         with self._open_source(quiet=True) as reader:
             with _Encoder(self, reader, temporary) as encoder:
@@ -267,8 +289,7 @@ class _Run:
                     if item.index >= len(path):
                         raise MediaError(f"{self.source_path}: decoded more frames the second "
                                          f"time ({item.index + 1}) than the first ({len(path)})")
-                    pose = kind.from_vector(path[item.index])
-                    encoder.put(self._compensate(item, pose, desired[item.index]))
+                    encoder.put(self._warp(item, warps[item.index]))
                     written += 1
                     progress.step()
         if written != len(path):
@@ -276,11 +297,10 @@ class _Run:
                              f"{len(path)} the first")
         return written
 
-    def _open_source(self, video_only: bool = False, quiet: bool = False):
+    def _open_source(self, quiet: bool = False):
         source = self.stages["source"]
         source.bus = None if quiet else self.bus
-        reader = call_stage(source, f"opening {self.source_path}", source.open, self.source_path,
-                            video_only=video_only)
+        reader = call_stage(source, f"opening {self.source_path}", source.open, self.source_path)
         if not self._started:  # the stages learn the stream once, before its first frame
             self._started = True
             caps = Caps(reader.streams.video, self.analysis.kind, self.stages["smoother"].crop)
@@ -320,7 +340,9 @@ class _Run:
         return _Detected(frame, proxy, found)
 
     def _compensate(self, frame: Frame, pose: Transform, wanted: np.ndarray) -> Frame:
-        warp = pose @ self.analysis.kind.from_vector(wanted).inverse
+        return self._warp(frame, pose @ self.analysis.kind.from_vector(wanted).inverse)
+
+    def _warp(self, frame: Frame, warp: Transform) -> Frame:
         compensator = self.stages["compensator"]
         picture = self._call("compensator", compensator.compensate, frame.index, frame.picture,
                              warp)
@@ -413,6 +435,24 @@ def _publish(temporary: Path, target: Path) -> None:
     except OSError as error:
         raise MediaError(f"{target}: cannot be written or replaced ({error.strerror}); "
                          "nothing was changed") from None
+
+
+class _Framing:
+    """Collects the compensator's per-frame ``crop`` and ``border`` (StageData) for the summary."""
+
+    def __init__(self):
+        self.values: dict[str, list[float]] = {"crop": [], "border": []}
+
+    def collect(self, message: messages.StageData) -> None:
+        if message.source == "compensator":
+            for key, values in self.values.items():
+                if key in message.data:
+                    values.append(float(message.data[key]))
+
+    def summary(self) -> tuple[dict | None, dict | None]:
+        crop, border = (np.array(v) for v in self.values.values())
+        return ({"min": crop.min(), "mean": crop.mean(), "max": crop.max()} if len(crop) else None,
+                {"mean": border.mean(), "max": border.max()} if len(border) else None)
 
 
 class _Progress:

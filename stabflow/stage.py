@@ -55,7 +55,12 @@ Kinds and their contracts:
                 components it can smooth (None: any).
 ``compensator`` ``compensate(picture, warp) -> Picture``: resamples every plane so the output at
                 point p shows the input at ``warp(p)``; the picture returned has the input's
-                size, planes, dtypes and depth.
+                size, planes, dtypes and depth. ``lookahead`` ``None`` (read after ``start``)
+                asks for every frame's warp before the first frame: the runner then analyses
+                the clip in a first pass and calls ``plan(warps)`` before rendering (framing
+                that depends on the whole clip). It may post ``StageData`` with ``crop`` (share
+                of each dimension cut by its zoom) and ``border`` (share of the output showing
+                no input), which the run's summary aggregates.
 ``sink``        ``open(path, streams) -> writer`` with ``write(frame)``, ``passthrough(item)`` and
                 ``close(complete)``: encodes :class:`Frame` s and remuxes the passthrough items
                 into ``path`` (a temporary name the runner renames). ``streams`` is the
@@ -423,6 +428,10 @@ class Smoother(Stage):
 
 class Compensator(Stage):
     kind = "compensator"
+    lookahead: int | None = 0
+
+    def plan(self, warps: list[Transform]) -> None:
+        """Every frame's warp, before the first frame (only when ``lookahead`` is None)."""
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
         raise NotImplementedError

@@ -60,7 +60,7 @@ def test_borders_and_zoom():
     assert not black[:, -10:].any()
     np.testing.assert_array_equal(replicated[:, -1], frame[:, -1])
     np.testing.assert_array_equal(reflected[:, -1], frame[:, -30])
-    zoomed = WarpCompensator(zoom=2.0, interpolation="nearest").compensate(
+    zoomed = WarpCompensator(framing="zoom", zoom=2.0, interpolation="nearest").compensate(
         bgr_picture(frame), RigidTransform()).planes[0]
     # Zoom 2 about the centre: output pixel (x, y) shows input (x/2 + w/4, y/2 + h/4).
     np.testing.assert_array_equal(zoomed[60, 80], frame[60, 80])
@@ -126,3 +126,84 @@ def test_keep_border_shows_the_previous_output_exactly_where_the_input_is_missin
         away = ~near_outline
         assert np.abs(result.astype(int) - reference)[away].max() <= 1
         assert (result[away & ~inside] == kept[away & ~inside]).all()
+
+
+def started(compensator, width=160, height=120, fps=25, crop=None):
+    """``compensator`` told the stream's caps, as the runner does before the first frame."""
+    from fractions import Fraction
+
+    from stabflow import Caps, VideoStream
+
+    compensator.start(Caps(VideoStream(width, height, Fraction(fps), Fraction(1, 1000),
+                                       "yuv420p"), RigidTransform, crop))
+    return compensator
+
+
+def test_needed_zoom_is_the_least_zoom_hiding_the_border():
+    from stabflow_plugins.warp import border_share, needed_zoom
+
+    warps = [RigidTransform(), RigidTransform(translation=(20.0, 0.0)),
+             RigidTransform(rotation=np.radians(3))]
+    zooms = needed_zoom(warps, 160, 120)
+    assert zooms[0] == 1.0
+    assert zooms[1] == pytest.approx(79.5 / 59.5, rel=1e-6)  # the right edge moves in by 20 px
+    for warp, zoom in zip(warps, zooms):
+        inside = warp(np.array([[-79.5, -59.5], [79.5, -59.5], [79.5, 59.5], [-79.5, 59.5]])
+                      / zoom)
+        assert np.all(np.abs(inside) <= [79.5 + 1e-6, 59.5 + 1e-6])
+        assert border_share(warp, 160, 120) >= 0.0
+    assert border_share(warps[0], 160, 120) == 0.0
+    assert border_share(warps[1], 160, 120) == pytest.approx(20 / 160, abs=0.01)
+
+
+def test_auto_framing_zooms_once_for_the_whole_clip_and_shows_no_border():
+    frame = make_clip(160, 120, n_frames=1).frame(0)
+    compensator = started(WarpCompensator(framing="auto", max_crop=0.3))
+    assert compensator.lookahead is None  # it needs every warp first
+    warps = [RigidTransform(translation=(dx, 0.0)) for dx in (0.0, 5.0, -12.0, 3.0)]
+    posted = []
+    compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
+    compensator.plan(warps)
+    for warp in warps:
+        out = compensator.compensate(bgr_picture(frame), warp).planes[0]
+        assert out[:, :3].any() and out[:, -3:].any()  # no black border on either side
+    zooms = {m.data["zoom"] for m in posted}
+    assert len(zooms) == 1 and zooms.pop() == pytest.approx(79.5 / 67.5, rel=1e-6)
+    assert max(m.data["border"] for m in posted) < 1e-3
+
+
+def test_auto_framing_with_a_crop_aware_smoother_uses_its_window_in_one_pass():
+    compensator = started(WarpCompensator(framing="auto"), crop=0.1)
+    assert compensator.lookahead == 0 and compensator._zoom == pytest.approx(1 / 0.9)
+
+
+def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns():
+    compensator = started(WarpCompensator(framing="adaptive", zoom_rate=0.25, max_crop=0.2),
+                          fps=25)
+    warps = [RigidTransform()] * 20 + [RigidTransform(translation=(10.0, 0.0))] + \
+        [RigidTransform()] * 20 + [RigidTransform(translation=(60.0, 0.0))]
+    posted = []
+    compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
+    compensator.plan(warps)
+    zooms = compensator._zooms
+    from stabflow_plugins.warp import needed_zoom
+    needed = needed_zoom(warps, 160, 120)
+    budget = 1 / 0.8
+    assert np.all(zooms >= np.minimum(needed, budget) - 1e-9)
+    assert np.all(np.abs(np.diff(np.log(zooms))) <= -np.log(1 - 0.25 / 25) + 1e-9)
+    assert zooms[0] == pytest.approx(1.0) and zooms.max() == pytest.approx(budget)
+    (warning,) = [m for m in posted if hasattr(m, "text")]
+    assert "1 of 42 frames need more than max_crop 0.2" in warning.text
+
+
+def test_blur_fills_the_uncovered_edge_with_picture_not_black():
+    frame = make_clip(160, 120, n_frames=1).frame(0)
+    shift = RigidTransform(translation=(30.0, 0.0))
+    blurred = WarpCompensator(border="blur").compensate(bgr_picture(frame), shift).planes[0]
+    replicated = WarpCompensator(border="replicate").compensate(bgr_picture(frame), shift).planes[0]
+    np.testing.assert_array_equal(blurred[:, :120], replicated[:, :120])  # covered: untouched
+    edge = blurred[:, -25:].astype(float)
+    assert edge.min(axis=(0, 1)).max() > 0  # filled with picture, not black
+    # smoother than the stretched streaks it replaces
+    assert np.abs(np.diff(edge, axis=0)).mean() < np.abs(
+        np.diff(replicated[:, -25:].astype(float), axis=0)).mean()

@@ -1,8 +1,7 @@
 """The framework's contracts end to end: one analysis step, caps before the first frame, camera
 paths of every transform kind, and misbehaving stages blamed by name."""
 
-from fractions import Fraction
-from pathlib import Path
+import av
 
 import numpy as np
 import pytest
@@ -12,11 +11,11 @@ from media import probe
 from stabflow import Analysis, Pipeline, Proxy, RigidTransform, Transform
 from stabflow.errors import StabflowError
 
-STAGES = Path(framework_stages.__file__)
 
 
 def pipeline(**stages) -> Pipeline:
-    return Pipeline.from_dict({"plugins": [str(STAGES)], "stages": stages})
+    # by module name (tests/ is on sys.path), so SEEN_CAPS is this module's
+    return Pipeline.from_dict({"plugins": ["framework_stages"], "stages": stages})
 
 
 def test_the_runner_and_analysis_step_measure_the_same_path(clip, tmp_path):
@@ -40,7 +39,10 @@ def test_stages_learn_the_stream_before_the_first_frame(clip, tmp_path):
     (caps,) = framework_stages.SEEN_CAPS
     video = caps.video
     assert (video.width, video.height, video.frames) == (160, 120, 24)
-    assert video.time_base == Fraction(1, 1000) and video.pixel_aspect == 1
+    with av.open(str(clip)) as container:
+        stream = container.streams.video[0]
+        assert video.time_base == stream.time_base and video.fps == stream.average_rate
+    assert video.pixel_aspect == 1
     assert video.fps and video.duration == pytest.approx(probe(clip)["duration"], abs=0.06)
     assert caps.transform is RigidTransform
 
@@ -57,8 +59,8 @@ def test_a_homography_path_flows_through_smoother_and_warp(clip, tmp_path):
 
 
 def test_an_estimate_outside_its_declared_kind_fails_loudly(clip, tmp_path):
-    with pytest.raises(StabflowError, match=r"motion stage 'liar' \(plugin '.*framework_stages"
-                                            r"\.py'\) returned SimilarityTransform.* outside its "
+    with pytest.raises(StabflowError, match=r"motion stage 'liar' \(plugin 'framework_stages'\) "
+                                            r"returned SimilarityTransform.* outside its "
                                             r"declared kind 'rigid'"):
         pipeline(motion="liar").run(clip, tmp_path / "out.mp4")
     assert list(tmp_path.iterdir()) == []
@@ -86,3 +88,22 @@ def test_a_compensator_returning_a_bad_picture_is_blamed_not_the_sink(clip, tmp_
                                             r"a 80x60 picture .* at frame 0 for a 160x120 input"):
         pipeline(compensator="shrink").run(clip, tmp_path / "out.mp4")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_auto_framing_plans_over_the_whole_clip_and_reports_its_crop(clip, tmp_path):
+    from stabflow import bus
+
+    phases = []
+    events = bus.Bus()
+    events.subscribe(lambda m: phases.append(m.phase), bus.Progress)
+    default = Pipeline.from_dict({"stages": {
+        "smoother": {"name": "kalman", "model_x": "zero", "model_y": "zero",
+                     "model_theta": "zero"},
+        "compensator": {"name": "warp", "framing": "auto", "max_crop": 0.3}}})
+    summary = default.run(clip, tmp_path / "out.mp4", bus=events)
+    assert phases[0] == "analyse" and phases[-1] == "render"  # two passes: it needs every warp
+    # The test clip pans 23 px in x over the run and the tripod holds frame 0: auto crops once.
+    crop = summary.crop
+    assert crop["min"] == crop["max"] and 0.2 < crop["max"] < 0.3
+    assert summary.border["max"] < 1e-3
+    assert len(probe(tmp_path / "out.mp4")["pts"]) == 24

@@ -8,7 +8,7 @@ import pytest
 
 from conftest import TEST_STAGES
 from media import probe
-from stabflow import Picture, Pipeline, Proxy, bus
+from stabflow import Analysis, Picture, Pipeline, Proxy, bus
 from stabflow.errors import MediaError, StageError
 
 WINDOW_PROBE = '''
@@ -150,7 +150,9 @@ def test_bus_carries_progress_stage_data_and_end_of_stream(write_pipeline, clip,
 def test_api_runs_with_overrides_and_returns_the_camera_path(write_pipeline, clip, tmp_path):
     pipeline = Pipeline.from_yaml(write_pipeline())
     summary = pipeline.run(clip, tmp_path / "out.mkv", **{"sink.crf": 28, "features.step": 6})
-    assert summary.frames == 24 and summary.path.shape == (24, 3)
+    # The test chain's motion model measures translation: the path is (x, y) per frame.
+    assert summary.frames == 24 and summary.path.shape == (24, 2)
+    assert summary.components == ("x", "y")
     # The test clip pans +1 px/frame in x and +0.5 in y (see media.textured_frames).
     steps = np.diff(summary.path[:, :2], axis=0)
     np.testing.assert_allclose(np.median(steps, axis=0), [1.0, 0.5], atol=0.15)
@@ -162,16 +164,14 @@ def test_stages_work_on_numpy_frames_without_a_runner(write_pipeline):
 
     from media import textured_frames
 
-    pipeline = Pipeline.from_yaml(write_pipeline())
-    features, motion, clusterer = (pipeline.build(k) for k in ("features", "motion", "clusterer"))
+    analysis = Analysis.from_pipeline(Pipeline.from_yaml(write_pipeline()))
     estimates = []
     for index, bgr in enumerate(textured_frames(3, shift=(2.0, -1.0))):
         grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
         picture = Picture([grey], [(1.0, 1.0)], 160, 120, [0])
-        proxy = Proxy.from_picture(picture, 160, index)
-        matches = features.match(proxy, features.detect(proxy))
-        if index:
-            estimates.append(motion.estimate(matches, clusterer).transform.translation)
+        step = analysis.step(Proxy.from_picture(picture, 160, index))
+        if step.estimate is not None:
+            estimates.append(step.estimate.transform.translation)
     np.testing.assert_allclose(estimates, [[2.0, -1.0]] * 2, atol=0.1)
 
 
