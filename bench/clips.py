@@ -33,7 +33,7 @@ class BenchClip:
     fixed_camera: bool = False  # the camera is meant to be still (tripod pipeline applies)
     generated: bool = False
     true_poses: np.ndarray | None = field(default=None, repr=False)  # (N, 3), generated only
-    intended: str | None = None  # "still" or "pan": the ideal output motion, generated only
+    intended: str | None = None  # "still", "pan" or "sway": the ideal output motion (generated)
     role: str = ""  # what the clip is for in the report
 
 
@@ -71,13 +71,14 @@ class GeneratedSpec:
     """How to make one generated clip (arguments of :func:`stabflow.synthetic.make_clip`)."""
 
     name: str
-    intended: str  # "still" or "pan"
+    intended: str  # "still", "pan" or "sway"
     width: int = 640
     height: int = 360
     frames: int = 150
     shake_px: float = 4.0
     shake_deg: float = 1.0
     pan: tuple[float, float] = (0.0, 0.0)
+    sway_px: float = 0.0
     objects: int = 2
     seed: int = 0
     role: str = "ground truth"
@@ -90,6 +91,8 @@ def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
     specs = [
         GeneratedSpec("gen_static_objects", "still", frames=short, seed=1),
         GeneratedSpec("gen_pan_objects", "pan", frames=short, pan=(3.0, 1.0), seed=2),
+        GeneratedSpec("gen_sway_objects", "sway", frames=short, sway_px=60.0, seed=4,
+                      role="large slow intended sway"),
         GeneratedSpec("gen_static_objects_long", "still", frames=long, seed=1,
                       role="memory vs length"),
     ]
@@ -103,7 +106,7 @@ def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
 def generate(spec: GeneratedSpec, folder: Path) -> BenchClip:
     """Render ``spec`` to ``folder/<name>.mp4`` (reused if already there) with its ground truth."""
     synthetic = make_clip(spec.width, spec.height, spec.frames, spec.shake_px, spec.shake_deg,
-                          spec.pan, objects=spec.objects, seed=spec.seed)
+                          spec.pan, objects=spec.objects, seed=spec.seed, sway_px=spec.sway_px)
     path = folder / f"{spec.name}.mp4"
     if not path.exists():
         folder.mkdir(parents=True, exist_ok=True)

@@ -220,3 +220,91 @@ def step_error(estimated: np.ndarray | None, true: np.ndarray) -> float | None:
                  for p in (estimated, true)]
         errors.append(steps[0].translation - steps[1].translation)
     return float(np.sqrt(np.mean(np.sum(np.square(errors), axis=1))))
+
+
+@dataclass
+class Framing:
+    """How much of each output frame shows the current input frame, and how much of the input
+    it shows, from the input-to-output mapping the neutral tracker measures frame by frame."""
+
+    border_mean: float  # share of output pixels that show no part of the current input frame
+    border_max: float
+    fov_mean: float  # share of the input frame that the output shows
+    fov_min: float
+    lost: int = 0  # frames where no mapping was found (left out of the figures)
+
+
+def framing(source: Path, output: Path, every: int = 1) -> Framing | None:
+    """Track each output frame back into the input frame it came from (same index): the
+    similarity ``M`` with ``input = M(output)``. Output pixels whose ``M`` image lies outside
+    the input are border (black, replicated, kept from earlier frames or blurred: none shows
+    this frame); the input's area covered by ``M(output frame)`` is the field of view kept.
+    Frames whose mapping cannot be found are counted in ``lost`` and left out."""
+    borders, fovs, lost = [], [], 0
+    for index, (original, shown) in enumerate(zip(_luma_frames(source), _luma_frames(output))):
+        if index % every or original.shape != shown.shape:
+            continue
+        mapping = _output_to_input(shown, original)
+        if mapping is None:
+            lost += 1
+            continue
+        border, fov = _coverage(mapping, original.shape[1], original.shape[0])
+        borders.append(border)
+        fovs.append(fov)
+    if not borders:
+        return None
+    return Framing(float(np.mean(borders)), float(np.max(borders)), float(np.mean(fovs)),
+                   float(np.min(fovs)), lost)
+
+
+def _output_to_input(shown: np.ndarray, original: np.ndarray) -> np.ndarray | None:
+    """3x3 similarity taking output pixel coordinates to input pixel coordinates (top-left
+    origin), from corners of the output's centre tracked into the input; None if unreliable."""
+    scale = 1.0
+    if shown.shape[1] > TRACK_WIDTH:
+        scale = shown.shape[1] / TRACK_WIDTH
+        size = (TRACK_WIDTH, round(shown.shape[0] / scale))
+        shown, original = (cv2.resize(im, size, interpolation=cv2.INTER_AREA)
+                           for im in (shown, original))
+    h, w = shown.shape
+    mask = np.zeros_like(shown)
+    dy, dx = int(h * 0.2), int(w * 0.2)
+    mask[dy: h - dy, dx: w - dx] = 255  # the centre: always real picture, whatever the border
+    corners = cv2.goodFeaturesToTrack(shown, 300, 0.01, max(6, round(w / 80)), mask=mask,
+                                      blockSize=7)
+    if corners is None or len(corners) < 12:
+        return None
+    tracked, status, _ = cv2.calcOpticalFlowPyrLK(shown, original, corners, None,
+                                                  winSize=(21, 21), maxLevel=4)
+    back, back_status, _ = cv2.calcOpticalFlowPyrLK(original, shown, tracked, None,
+                                                    winSize=(21, 21), maxLevel=4)
+    good = (status[:, 0] == 1) & (back_status[:, 0] == 1) & \
+        (np.linalg.norm((back - corners)[:, 0], axis=1) < 0.5)
+    if np.count_nonzero(good) < 12:
+        return None
+    matrix, inliers = cv2.estimateAffinePartial2D(corners[good, 0], tracked[good, 0],
+                                                  method=cv2.RANSAC, ransacReprojThreshold=1.0)
+    if matrix is None or np.count_nonzero(inliers) < 12:
+        return None
+    to_full = np.diag([scale, scale, 1.0])
+    return to_full @ np.vstack([matrix, [0.0, 0.0, 1.0]]) @ np.linalg.inv(to_full)
+
+
+def _coverage(mapping: np.ndarray, width: int, height: int) -> tuple[float, float]:
+    """(border share of the output, share of the input shown) for ``input = mapping(output)``."""
+    frame = np.array([[0, 0], [width, 0], [width, height], [0, height]], np.float32)
+    shown_in_input = cv2.perspectiveTransform(frame[None].astype(np.float64), mapping)[0]
+    input_in_output = cv2.perspectiveTransform(frame[None].astype(np.float64),
+                                               np.linalg.inv(mapping))[0]
+    area = float(width * height)
+    inside = [_intersection(frame, polygon) / area for polygon in (input_in_output,
+                                                                   shown_in_input)]
+    return max(0.0, 1.0 - inside[0]), min(1.0, inside[1])
+
+
+def _intersection(frame: np.ndarray, polygon: np.ndarray) -> float:
+    polygon = polygon.astype(np.float32)
+    if cv2.contourArea(polygon, oriented=True) < 0:
+        polygon = polygon[::-1].copy()
+    covered, _ = cv2.intersectConvexConvex(frame, polygon)
+    return float(covered)

@@ -8,11 +8,11 @@ from dataclasses import dataclass, field
 from bench.clips import FIXED_CAMERA
 from bench.metrics import MARGIN
 
-ITF_TOOLS = ("stabflow default", "stabflow tripod", "vid.stab")
 TRANSCODE = "input / plain x264"
 MAX_ERROR_PX = 0.5
 MAX_RATIO_1080P = 1.4
 MAX_MEMORY_GROWTH = 1.10
+MAX_TRACKED_BORDER = 0.005
 
 
 @dataclass
@@ -40,6 +40,11 @@ class Row:
     e2e_seconds: float | None = None
     vs_transcode: float | None = None
     peak_mib: float | None = None
+    border_own_max: float | None = None  # the compensator's own geometry, worst frame
+    border_mean: float | None = None  # neutral tracker: share of output pixels not this frame
+    border_max: float | None = None
+    fov_mean: float | None = None  # neutral tracker: share of the input frame shown
+    fov_min: float | None = None
     identical_pairs: int = 0
     lost_pairs: int = 0
     commands: list[str] = field(default_factory=list)
@@ -68,8 +73,17 @@ def _pair(a, b, digits=2) -> str:
 
 
 COLUMNS = ("clip", "tool", "frames", "ITF in → out dB", "ITF gain dB", "gain crop dB",
-           "jitter in → out px", "GT path px / °", "GT step px", "out resid px / °",
-           "analysis fps", "e2e fps", "× transcode", "peak MiB")
+           "jitter in → out px", "border own max / tracked mean / max %", "FOV mean / min",
+           "GT path px / °", "GT step px", "out resid px / °", "analysis fps", "e2e fps",
+           "× transcode", "peak MiB")
+
+
+def _border(row: Row) -> str:
+    if row.border_mean is None:
+        return "—"
+    percent = lambda value: _f(None if value is None else 100 * value, 1)  # noqa: E731
+    return (f"{percent(row.border_own_max)} / {percent(row.border_mean)} / "
+            f"{percent(row.border_max)}")
 
 
 def table(rows: list[Row]) -> str:
@@ -81,8 +95,9 @@ def table(rows: list[Row]) -> str:
         jitter = _f(row.jitter_in_px) if is_transcode else \
             f"{_f(row.jitter_in_px)} → {_f(row.jitter_out_px)}"
         cells = [row.clip, row.tool, str(row.frames), itf, _f(row.itf_gain, signed=True),
-                 _f(row.itf_crop_gain, signed=True), jitter,
-                 _pair(row.gt_path_px, row.gt_path_deg), _f(row.gt_step_px),
+                 _f(row.itf_crop_gain, signed=True), jitter, _border(row),
+                 _pair(row.fov_mean, row.fov_min), _pair(row.gt_path_px, row.gt_path_deg),
+                 _f(row.gt_step_px),
                  _pair(row.residual_px, row.residual_deg), _f(row.analysis_fps, 1),
                  _f(row.e2e_fps, 1), _f(row.vs_transcode), _f(row.peak_mib, 0)]
         lines.append("| " + " | ".join(cells) + " |")
@@ -99,6 +114,12 @@ Legend (all figures from the same run; every output measured by the same neutral
   black fill) + pyramidal Lucas-Kanade with a forward-backward check + RANSAC similarity
   (estimateAffinePartial2D), frames > 960 px wide tracked downscaled; accumulated into a path
   (x, y, θ), centre origin. jitter = RMS over frames of |path − 1 s centred moving average| (px).
+- border: share of output pixels that do not show the current input frame (black, replicated,
+  kept from earlier frames or blurred), worst frame by the compensator's own geometry
+  (stabflow's RunSummary.border), then mean and worst frame by the neutral tracker, which maps
+  each output frame back into its input frame (corners of the output's centre tracked by
+  pyramidal Lucas-Kanade, RANSAC similarity). FOV: share of the input frame the output shows,
+  from the same mapping, mean and worst frame.
 - GT path: the tool's own camera-path estimate against the true accumulated poses of a
   generated clip, RMS px over both axes / RMS degrees (stabflow: RunSummary.path; vid.stab: its
   global_motions.trf, debug=1, accumulated). GT step: RMS px error of the frame-to-frame
@@ -124,7 +145,11 @@ def verdicts(rows: list[Row]) -> list[dict]:
     by = {(row.clip, row.tool): row for row in rows}
     clips = list(dict.fromkeys(row.clip for row in rows))
     return [_itf_fixed_camera(by, clips), _gt_error_bound(by, clips, rows),
-            _gt_error_vs_vidstab(by, clips, rows), _speed_1080p(by, rows), _memory_flat(by)]
+            _gt_error_vs_vidstab(by, clips, rows), _speed_1080p(by, rows), _memory_flat(by),
+            _border_free(by, clips),
+            _framing_against(by, clips, "stabflow default", "vid.stab"),
+            _framing_against(by, clips, "stabflow smooth", "vid.stab smoothing=30"),
+            _framing_against(by, clips, "stabflow tripod", "vid.stab tripod=1", strict=True)]
 
 
 def _verdict(target: str, checks: list[tuple[bool, str]]) -> dict:
@@ -176,6 +201,40 @@ def _gt_error_vs_vidstab(by, clips, rows) -> dict:
                        f"(output residual {_f(row.residual_px)} vs {_f(vs.residual_px)} px)"))
     return _verdict("default pipeline's ground-truth error below vid.stab's on every "
                     "generated clip", checks)
+
+
+def _border_free(by, clips) -> dict:
+    """The default pipeline shows no border in any frame: none by its own geometry, at most
+    MAX_TRACKED_BORDER by the neutral tracker (whose fit has its own error)."""
+    checks = []
+    for clip in clips:
+        row = by.get((clip, "stabflow default"))
+        if row is None or row.border_max is None:
+            continue
+        own = row.border_own_max if row.border_own_max is not None else float("nan")
+        checks.append((own <= 1e-6 and row.border_max <= MAX_TRACKED_BORDER,
+                       f"{clip}: own geometry {100 * own:.2f} %, tracked worst frame "
+                       f"{100 * row.border_max:.2f} % (limits 0 and "
+                       f"{100 * MAX_TRACKED_BORDER:.1f} %)"))
+    return _verdict("default pipeline: no border in any frame", checks)
+
+
+def _framing_against(by, clips, ours: str, theirs: str, strict: bool = False) -> dict:
+    """At least as much of the picture, and at most as much jitter (less, when ``strict``)."""
+    checks = []
+    for clip in clips:
+        row, other = by.get((clip, ours)), by.get((clip, theirs))
+        if row is None or other is None or None in (row.fov_mean, other.fov_mean,
+                                                      row.jitter_out_px, other.jitter_out_px):
+            continue
+        stiller = row.jitter_out_px < other.jitter_out_px if strict else \
+            row.jitter_out_px <= other.jitter_out_px
+        checks.append((stiller and row.fov_mean >= other.fov_mean,
+                       f"{clip}: jitter {row.jitter_out_px:.2f} vs {other.jitter_out_px:.2f} px, "
+                       f"field of view {row.fov_mean:.3f} vs {other.fov_mean:.3f}"))
+    relation = "less" if strict else "no more"
+    return _verdict(f"{ours}: {relation} jitter than {theirs} at no smaller field of view",
+                    checks)
 
 
 def _speed_1080p(by, rows) -> dict:

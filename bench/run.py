@@ -93,15 +93,18 @@ def bench_clip(clip: BenchClip, args, have_vidstab: bool) -> list[Row]:
     log(f"{clip.name}: plain transcode")
     plain = tools.plain_transcode(clip.path, work, args.repeat)
     rows = [transcode_row(clip, source, plain)]
-    pipelines = ["default"] + (["tripod"] if clip.fixed_camera and not clip.generated else [])
+    fixed = clip.fixed_camera and not clip.generated
+    pipelines = ["default", "smooth"] + (["tripod"] if fixed else [])
     runs = []
     for pipeline in pipelines:
         log(f"{clip.name}: stabflow {pipeline}")
         runs.append((f"stabflow {pipeline}", tools.stabflow(pipeline, clip.path, work,
                                                              args.repeat)))
     if have_vidstab:
-        log(f"{clip.name}: vid.stab")
-        runs.append(("vid.stab", tools.vidstab(clip.path, work, args.repeat)))
+        variants = ["vid.stab", "vid.stab smoothing=30"] + (["vid.stab tripod=1"] if fixed else [])
+        for variant in variants:
+            log(f"{clip.name}: {variant}")
+            runs.append((variant, tools.vidstab(clip.path, work, args.repeat, variant)))
     for tool, run in runs:
         log(f"{clip.name}: measuring {tool} output")
         rows.append(tool_row(clip, tool, run, source, plain))
@@ -136,14 +139,23 @@ def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.Vid
               vs_transcode=run.seconds / plain.seconds, peak_mib=run.peak_mib,
               identical_pairs=output.identical_pairs, lost_pairs=output.lost,
               commands=run.commands)
-    if tool.startswith("stabflow") and run.extra.get("summary", {}).get("analysis_fps"):
-        row.analysis_fps = run.extra["summary"]["analysis_fps"]
+    summary = run.extra.get("summary", {})
+    if tool.startswith("stabflow") and summary.get("analysis_fps"):
+        row.analysis_fps = summary["analysis_fps"]
+    if summary.get("border"):
+        row.border_own_max = summary["border"]["max"]
+    framing = metrics.framing(clip.path, run.output)
+    if framing is not None:
+        row.border_mean, row.border_max = framing.border_mean, framing.border_max
+        row.fov_mean, row.fov_min = framing.fov_mean, framing.fov_min
     if clip.true_poses is not None:
         error = metrics.path_error(run.path, clip.true_poses)
         if error is not None:
             row.gt_path_px, row.gt_path_deg = error
         row.gt_step_px = metrics.step_error(run.path, clip.true_poses)
-        row.residual_px, row.residual_deg = metrics.residual_motion(output.path, clip.intended)
+        if clip.intended in ("still", "pan"):
+            row.residual_px, row.residual_deg = metrics.residual_motion(output.path,
+                                                                        clip.intended)
     return row
 
 

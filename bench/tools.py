@@ -79,15 +79,26 @@ def plain_transcode(source: Path, work: Path, repeat: int) -> ToolRun:
     return ToolRun(output, seconds, None, peak, [shlex.join(command)])
 
 
-def vidstab(source: Path, work: Path, repeat: int) -> ToolRun:
-    """ffmpeg vid.stab with its defaults: vidstabdetect, then vidstabtransform (``debug=1``
-    makes it write ``global_motions.trf``, its per-frame global motion, in the cwd)."""
-    output = work / "vidstab.mp4"
+#: The vid.stab variants compared against: its defaults, stronger smoothing, and a still camera
+#: (tripod=1 holds frame 1; detect and transform both take it).
+VIDSTAB_VARIANTS = {"vid.stab": "", "vid.stab smoothing=30": "smoothing=30",
+                    "vid.stab tripod=1": "tripod=1"}
+
+
+def vidstab(source: Path, work: Path, repeat: int, variant: str = "vid.stab") -> ToolRun:
+    """ffmpeg vid.stab: vidstabdetect, then vidstabtransform (``debug=1`` makes it write
+    ``global_motions.trf``, its per-frame global motion, in the cwd), with the options of
+    ``VIDSTAB_VARIANTS[variant]``."""
+    options = VIDSTAB_VARIANTS[variant]
+    stem = "vidstab" + (f"_{options.replace('=', '')}" if options else "")
+    output = work / f"{stem}.mp4"
+    detect_options = ":tripod=1" if "tripod" in options else ""
+    transform_options = f":{options}" if options else ""
     detect = ["ffmpeg", "-v", "error", "-y", "-i", str(source), "-vf",
-              "vidstabdetect=result=transforms.trf", "-f", "null", "-"]
+              f"vidstabdetect=result=transforms.trf{detect_options}", "-f", "null", "-"]
     transform = ["ffmpeg", "-v", "error", "-y", "-i", str(source), "-vf",
-                 "vidstabtransform=input=transforms.trf:debug=1", *X264, "-c:a", "copy",
-                 str(output)]
+                 f"vidstabtransform=input=transforms.trf:debug=1{transform_options}", *X264,
+                 "-c:a", "copy", str(output)]
     log = work / "log.txt"
     runs, seconds, peak = repeated(lambda: [run_process(detect, work, log),
                                             run_process(transform, work, log)], repeat)

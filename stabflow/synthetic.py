@@ -93,14 +93,18 @@ class SyntheticClip:
 def make_clip(width: int = 160, height: int = 120, n_frames: int = 60, shake_px: float = 4.0,
               shake_deg: float = 1.0, pan_px_per_frame: tuple[float, float] = (0.0, 0.0),
               objects: int = 0, object_area: float = 0.2, seed: int = 0,
-              fps: float = 30) -> SyntheticClip:
-    """A shaky clip: shake is i.i.d. Gaussian around the pan (std ``shake_px`` per axis and
-    ``shake_deg``), relative to frame 0; ``objects`` discs/rectangles together cover
-    ``object_area`` of the frame and cross it during the clip."""
+              fps: float = 30, sway_px: float = 0.0, sway_seconds: float = 4.0) -> SyntheticClip:
+    """A shaky clip: shake is i.i.d. Gaussian around the intended motion (std ``shake_px`` per
+    axis and ``shake_deg``), relative to frame 0. The intended motion is a linear pan plus,
+    with ``sway_px``, a slow sway: x swings by ±``sway_px`` (y by half) over ``sway_seconds``.
+    ``objects`` discs/rectangles together cover ``object_area`` of the frame and cross it."""
     rng = np.random.default_rng(seed)
     steps = np.arange(n_frames)[:, None]
     intended = np.zeros((n_frames, 3))
     intended[:, :2] = steps * np.asarray(pan_px_per_frame, dtype=np.float64)
+    phase = 2 * np.pi * steps[:, 0] / (sway_seconds * fps)
+    intended[:, 0] += sway_px * np.sin(phase)
+    intended[:, 1] += 0.5 * sway_px * (1 - np.cos(phase))
     shake = rng.normal(size=(n_frames, 3)) * [shake_px, shake_px, np.radians(shake_deg)]
     shake -= shake[0]
     poses = intended + shake
