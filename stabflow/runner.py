@@ -82,7 +82,19 @@ class RunSummary:
         flagged = f", {self.weak_frames} weak" if self.weak_frames else ""
         cuts = f", {self.cuts} cuts" if self.cuts else ""
         return (f"{self.frames} frames in {self.seconds:.1f} s ({self.fps:.1f} fps{flagged}{cuts}"
-                f"{', %d warnings' % len(self.warnings) if self.warnings else ''}) -> {self.output}")
+                f"{', %d warnings' % len(self.warnings) if self.warnings else ''}"
+                f"{self._framing_text()}) -> {self.output}")
+
+    def _framing_text(self) -> str:
+        """``, crop 8.0 %`` (static) or ``, crop 2.1-8.0 % (mean 5.2 %)``, and the border."""
+        if not self.crop:
+            return ""
+        low, mean, high = (100 * self.crop[k] for k in ("min", "mean", "max"))
+        text = f", crop {high:.1f} %" if high - low < 0.05 else \
+            f", crop {low:.1f}-{high:.1f} % (mean {mean:.1f} %)"
+        if self.border and self.border["max"] > 0:
+            text += f", border up to {100 * self.border['max']:.1f} %"
+        return text
 
 
 class Pipeline:

@@ -106,4 +106,5 @@ def test_auto_framing_plans_over_the_whole_clip_and_reports_its_crop(clip, tmp_p
     crop = summary.crop
     assert crop["min"] == crop["max"] and 0.2 < crop["max"] < 0.3
     assert summary.border["max"] < 1e-3
+    assert f"crop {100 * crop['max']:.1f} %" in summary.line()
     assert len(probe(tmp_path / "out.mp4")["pts"]) == 24
