@@ -4,20 +4,28 @@ are one line and a non-zero exit code (a traceback only with ``--debug``)."""
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import click
 
 from . import __version__
 from . import bus as messages
-from .config import ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, load_pipeline
-from .errors import ConfigError, PluginError, StabflowError
-from .plugins import PluginSet, resolve_spec
+from .config import (ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, file_plugins_allowed, load_pipeline,
+                     resolve_plugin)
+from .errors import StabflowError, UsageError
+from .plugins import PluginSet
 from .stage import KIND_TITLES
+from .suggest import did_you_mean, exception_line, one_line
 
 EXIT_INTERRUPTED = 130
+#: Signals that end a command as Ctrl-C does (cleanup runs, one line, exit 128 + the signal).
+TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP")
+                    if hasattr(signal, name))
 
 
 class _Reporter:
@@ -71,32 +79,102 @@ class _Reporter:
             self.line_open = False
 
 
-def _fail(error: BaseException, debug: bool) -> None:
-    if debug:
-        raise error
+class Terminated(BaseException):
+    """SIGTERM or SIGHUP, raised in the main thread as SIGINT raises KeyboardInterrupt, so the
+    runner's cleanup (it catches BaseException) removes the temporary output."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.name = signal.Signals(signum).name
+        self.exit_code = 128 + signum
+
+
+@contextmanager
+def _terminating_signals_raise():
+    """While a command runs, SIGTERM and SIGHUP raise :class:`Terminated` (once: a second
+    signal does not interrupt the cleanup); the previous handlers are restored afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # handlers can only be installed from the main thread
+        return
+    raised = []
+
+    def handler(signum, frame):
+        if not raised:
+            raised.append(signum)
+            raise Terminated(signum)
+
+    previous = {signum: signal.signal(signum, handler) for signum in TERMINATING}
+    try:
+        yield
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
+
+
+def _guarded(work, debug: bool, as_json: bool = False, before_failing=None):
+    """Return ``work()``; any failure of it (Ctrl-C, SIGTERM and SIGHUP included) ends the
+    command with one line on stderr (and with ``--json`` a JSON object on stdout) and its exit
+    code, after ``before_failing()``."""
+    with _terminating_signals_raise():
+        try:
+            return work()
+        except BaseException as error:  # noqa: BLE001 - every failure becomes one line
+            if before_failing is not None:
+                before_failing()
+            _fail(error, debug, as_json)
+
+
+def _failure(error: BaseException) -> tuple[str, int]:
+    """What the user is told of ``error`` (for a StabflowError, its own message) and the exit
+    code: the error's ``exit_code``, 128 + the signal for a signal, 1 for an internal error."""
     if isinstance(error, KeyboardInterrupt):
-        click.echo("stabflow: interrupted; no output written", err=True)
-        sys.exit(EXIT_INTERRUPTED)
+        return "interrupted; no output written", EXIT_INTERRUPTED
+    if isinstance(error, Terminated):
+        return f"terminated ({error.name}); no output written", error.exit_code
     if isinstance(error, StabflowError):
-        click.echo(f"stabflow: error: {error}", err=True)
-        sys.exit(2 if isinstance(error, (ConfigError, PluginError)) else 1)
-    click.echo(f"stabflow: internal error: {type(error).__name__}: {error} "
-               "(run with --debug for a traceback)", err=True)
-    sys.exit(1)
+        return one_line(str(error)), error.exit_code
+    return f"internal error: {exception_line(error)} (run with --debug for a traceback)", 1
+
+
+def _fail(error: BaseException, debug: bool, as_json: bool) -> None:
+    if debug or isinstance(error, SystemExit):
+        raise error
+    message, code = _failure(error)
+    prefix = "error: " if isinstance(error, StabflowError) else ""
+    click.echo(f"stabflow: {prefix}{message}", err=True)
+    if as_json:
+        click.echo(json.dumps({"error": message, "exit_code": code}))
+    sys.exit(code)
+
+
+def _note(text: str) -> None:
+    click.echo(f"note: {text}", err=True)
 
 
 @click.group(context_settings={"help_option_names": ["-h", "--help"]})
 @click.version_option(__version__, prog_name="stabflow")
 def main() -> None:
-    """Stabilize shaky video with swappable, plugin-provided stages."""
+    """Stabilize shaky video with swappable, plugin-provided stages.
+
+    Errors are one line on stderr. Exit codes: 0 done; 1 media or run-time error (or an
+    internal error); 2 pipeline, plugin or usage error, found before any media is opened;
+    130 after Ctrl-C, 143 after SIGTERM, 129 after SIGHUP (the partial output is removed).
+    """
 
 
 _plugin_option = click.option("-p", "--plugin", "plugins", multiple=True, metavar="PLUGIN",
                               help="Load a plugin module or .py file (repeatable).")
-_set_option = click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE",
-                           help="Override a pipeline key, e.g. smoother.q_x=0.5 or "
-                                "sink.crf=20 (repeatable).")
+_no_file_plugins_option = click.option(
+    "--no-file-plugins", "file_plugins", is_flag=True, flag_value=False, default=None,
+    help="Refuse plugins given as .py files (in plugins: or -p): they run as Python code. "
+         "STABFLOW_NO_FILE_PLUGINS=1 does the same.")
+_set_option = click.option(
+    "--set", "overrides", multiple=True, metavar="KEY=VALUE",
+    help="Override a pipeline key, e.g. smoother.q_x=0.5 or sink.crf=20 (repeatable, applied "
+         "in order). smoother=NAME or smoother.name=NAME switches the stage, dropping the "
+         "properties set for the previous one.")
 _debug_option = click.option("--debug", is_flag=True, help="Show tracebacks.")
+_JSON_ERRORS = 'On failure: {"error": MESSAGE, "exit_code": N}, besides the line on stderr.'
 
 
 @main.command()
@@ -107,26 +185,27 @@ _debug_option = click.option("--debug", is_flag=True, help="Show tracebacks.")
               help="Output video (overrides the pipeline's output).")
 @_set_option
 @_plugin_option
+@_no_file_plugins_option
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
-@click.option("-q", "--quiet", is_flag=True, help="No progress bar or warnings.")
-@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar, warnings or notes.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the summary as JSON. " + _JSON_ERRORS)
 @_debug_option
-def run(pipeline, input_path, output_path, overrides, plugins, overwrite, quiet, as_json, debug):
+def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, overwrite, quiet,
+        as_json, debug):
     """Run PIPELINE (default: the built-in default pipeline) on a video."""
     from .runner import Pipeline
 
     reporter = _Reporter(quiet)
-    try:
-        stabilizer = Pipeline(load_pipeline(pipeline, overrides, plugins))
+
+    def work():
+        config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
+                               note=None if quiet else _note)
         bus = messages.Bus()
         reporter.attach(bus)
-        summary = stabilizer.run(input_path, output_path, overwrite=overwrite, bus=bus)
-    except BaseException as error:  # noqa: BLE001 - every failure becomes one line
-        reporter.end_line()
-        if isinstance(error, SystemExit):
-            raise
-        _fail(error, debug)
-        return
+        return Pipeline(config).run(input_path, output_path, overwrite=overwrite, bus=bus)
+
+    summary = _guarded(work, debug, as_json, reporter.end_line)
     reporter.end_line()
     if as_json:
         click.echo(json.dumps(summary.as_dict(), indent=2))
@@ -138,44 +217,43 @@ def run(pipeline, input_path, output_path, overrides, plugins, overwrite, quiet,
 @click.argument("pipeline", type=click.Path(dir_okay=False, path_type=Path))
 @_set_option
 @_plugin_option
+@_no_file_plugins_option
 @_debug_option
-def validate(pipeline, overrides, plugins, debug):
-    """Check PIPELINE without opening any media."""
-    try:
-        config = load_pipeline(pipeline, overrides, plugins)
-    except BaseException as error:  # noqa: BLE001 - Ctrl-C too: one line, exit 130
-        _fail(error, debug)
-        return
+def validate(pipeline, overrides, plugins, file_plugins, debug):
+    """Check PIPELINE without opening any media (every stage is constructed once)."""
+    config = _guarded(lambda: load_pipeline(pipeline, overrides, plugins,
+                                            file_plugins=file_plugins, note=_note), debug)
     chain = ", ".join(f"{kind}={stage.info.name}" for kind, stage in config.stages.items())
     click.echo(f"{pipeline}: ok ({chain})")
 
 
 @main.command()
 @click.argument("name", required=False)
-@click.option("--json", "as_json", is_flag=True, help="Machine-readable output.")
+@click.option("--json", "as_json", is_flag=True, help="Machine-readable output. " + _JSON_ERRORS)
 @click.option("--markdown", is_flag=True, help="The stage reference as Markdown (docs).")
 @_plugin_option
+@_no_file_plugins_option
 @_debug_option
-def inspect(name, as_json, markdown, plugins, debug):
+def inspect(name, as_json, markdown, plugins, file_plugins, debug):
     """List every stage by kind, or describe stage NAME."""
-    try:
-        registry = PluginSet([resolve_spec(p, Path.cwd()) for p in plugins]).registry
-        if name is None:
-            _list_stages(registry, as_json, markdown)
-            return
-        found = registry.find(name)
-        if not found:
-            from .suggest import did_you_mean
+    _guarded(lambda: _inspect(name, as_json, markdown, plugins, file_plugins), debug, as_json)
 
-            raise StabflowError(f"no stage named '{name}'{did_you_mean(name, registry.names())}")
-        if as_json:
-            described = [info.describe() for info in found]
-            click.echo(json.dumps(described[0] if len(described) == 1 else described, indent=2))
-            return
-        for info in found:
-            click.echo(_describe_stage(info))
-    except BaseException as error:  # noqa: BLE001
-        _fail(error, debug)
+
+def _inspect(name, as_json: bool, markdown: bool, plugins, file_plugins) -> None:
+    allowed = file_plugins_allowed(file_plugins)
+    registry = PluginSet([resolve_plugin(p, Path.cwd(), "-p", allowed) for p in plugins]).registry
+    if name is None:
+        _list_stages(registry, as_json, markdown)
+        return
+    found = registry.find(name)
+    if not found:
+        raise UsageError(f"no stage named '{name}'{did_you_mean(name, registry.names())}")
+    if as_json:
+        described = [info.describe() for info in found]
+        click.echo(json.dumps(described[0] if len(described) == 1 else described, indent=2))
+        return
+    for info in found:
+        click.echo(_describe_stage(info))
 
 
 def _list_stages(registry, as_json: bool, markdown: bool) -> None:
@@ -212,6 +290,10 @@ def reference_markdown(by_kind) -> str:
     """The pipeline key and stage reference, generated from the declarations (docs/reference.md)."""
     out = ["# Pipeline reference", "",
            "Generated by `stabflow inspect --markdown` from the stage declarations; do not edit.",
+           "", "Any key can be set from the command line with `--set KEY=VALUE` (repeatable, "
+           "applied in order; `stages.` may be left out, as in `--set smoother.q_x=0.01`). "
+           "`--set smoother=NAME` or `--set smoother.name=NAME` switches a stage: the "
+           "properties set for the previous stage are dropped, and a note on stderr names them.",
            "", "## Top-level keys", "", "| key | meaning |", "|---|---|"]
     out += [f"| `{key}` | {doc} |" for key, doc in TOP_LEVEL_KEYS.items()]
     out += ["", "## `analysis`", "", "| key | type | default | range | doc |", "|---|---|---|---|---|"]

@@ -1,12 +1,14 @@
 """Pipeline files: loading, ``--set`` overrides and validation, all before any media is opened.
 
 Every error is a :class:`ConfigError` naming its YAML path, e.g.
-``stages.smoother.q_x: must be > 0, got -1``.
+``stages.smoother.q_x: must be > 0, got -1``, after the file or the override it comes from.
 """
 
 from __future__ import annotations
 
 import copy
+import os
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -15,10 +17,12 @@ from typing import Any
 import yaml
 
 from .errors import ConfigError
-from .plugins import PluginSet, resolve_spec
+from .plugins import PluginSet, is_file_spec, resolve_spec
 from .properties import Property, YamlLoader, parse_cli_value, validate_properties
 from .stage import KINDS, StageInfo
-from .suggest import did_you_mean
+from .suggest import did_you_mean, exception_line, key_text, one_line, shown
+
+NO_FILE_PLUGINS = "STABFLOW_NO_FILE_PLUGINS"
 
 DEFAULT_STAGES = {
     "source": "av",
@@ -55,6 +59,11 @@ class StageConfig:
     def build(self):
         return self.info.cls(**{key: self.props[key] for key in self.given})
 
+    @property
+    def who(self) -> str:
+        """How messages name the stage: ``features stage 'sift' (plugin 'sift')``."""
+        return f"{self.info.kind} stage '{self.info.name}' (plugin '{self.info.plugin}')"
+
 
 @dataclass
 class PipelineConfig:
@@ -69,11 +78,26 @@ class PipelineConfig:
     raw: dict = field(default_factory=dict)
     base_dir: Path | None = None
     extra_plugins: tuple = ()
+    file_plugins: bool = True  # whether plugins given as .py files may load
 
     def with_overrides(self, overrides) -> "PipelineConfig":
         """This pipeline with ``{yaml.path: value}`` or ``["key=value"]`` overrides applied."""
-        raw = apply_overrides(self.raw, overrides)
-        return build_config(raw, self.source, self.base_dir, self.extra_plugins)
+        return build_config(self.raw, self.source, self.base_dir, self.extra_plugins, overrides,
+                            file_plugins=self.file_plugins)
+
+
+@dataclass
+class Override:
+    """One override: the YAML path it sets, its value, and how messages name it (as typed,
+    ``--set smoother.q_x=-1``, or ``override smoother.q_x=-1`` for the API's mappings)."""
+
+    parts: list[str]
+    value: Any
+    text: str
+
+    @property
+    def key(self) -> str:
+        return ".".join(self.parts)
 
 
 def default_pipeline_path() -> Path:
@@ -81,20 +105,31 @@ def default_pipeline_path() -> Path:
 
 
 def load_yaml(path: Path) -> dict:
-    """Read a pipeline file; errors name the file (and line and column for syntax errors)."""
+    """Read a pipeline file; errors name the file, and the line and column where known."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError("", "no such pipeline file" if not path.exists() else "not a file",
                           str(path))
     try:
-        data = yaml.load(path.read_text(encoding="utf-8"), Loader=YamlLoader)
+        text = path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise ConfigError("", "not a text file", str(path)) from None
+    except OSError as error:
+        raise ConfigError("", f"cannot read it ({error.strerror})", str(path)) from None
+    try:
+        data = yaml.load(text, Loader=YamlLoader)
     except yaml.MarkedYAMLError as error:
-        mark = error.problem_mark
+        mark = error.problem_mark or error.context_mark
         problem = error.problem or error.context or "syntax error"
-        raise ConfigError("", f"YAML syntax error at line {mark.line + 1}, column "
-                          f"{mark.column + 1}: {problem}", str(path)) from None
+        raise _syntax_error(path, mark.line, mark.column, problem) from None
+    except yaml.reader.ReaderError as error:  # a control character, say
+        line = text.count("\n", 0, error.position)
+        column = error.position - (text.rfind("\n", 0, error.position) + 1)
+        raise _syntax_error(path, line, column, f"unacceptable character "
+                            f"#x{error.character:04x} ({error.reason})") from None
+    except ConfigError as error:  # a duplicate key
+        error.source = str(path)
+        raise
     if data is None:
         data = {}
     if not isinstance(data, dict):
@@ -102,25 +137,75 @@ def load_yaml(path: Path) -> dict:
     return data
 
 
-def apply_overrides(raw: dict, overrides: list[str] | dict) -> dict:
-    """Apply ``key.path=value`` overrides; a leading stage kind means ``stages.<kind>``."""
+def _syntax_error(path: Path, line: int, column: int, problem: str) -> ConfigError:
+    """``line`` and ``column`` count from 0, as YAML's marks do."""
+    return ConfigError("", f"YAML syntax error at line {line + 1}, column {column + 1}: "
+                       f"{one_line(problem)}", str(path))
+
+
+def parse_overrides(overrides: list[str] | dict) -> list[Override]:
+    """``["key.path=value"]`` (``--set``: values parsed as YAML) or ``{key.path: value}`` (the
+    API: values as given); a leading stage kind means ``stages.<kind>``."""
+    if isinstance(overrides, dict):
+        return [Override(_key_parts(key, f"override {key}"), value,
+                         f"override {key}={shown(value)}") for key, value in overrides.items()]
+    return [_parse_set(text) for text in overrides]
+
+
+def _parse_set(text: str) -> Override:
+    label = f"--set {one_line(text)}"
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ConfigError("", "expected KEY=VALUE", label)
+    parts = _key_parts(key.strip(), label)
+    try:
+        return Override(parts, parse_cli_value(value), label)
+    except ConfigError as error:  # a duplicate key in the value
+        inner = error.path if error.path[:1] in ("", "[") else f".{error.path}"
+        raise ConfigError(".".join(parts) + inner, error.message, label) from None
+
+
+def _key_parts(key: str, label: str) -> list[str]:
+    parts = key.split(".")
+    if not all(parts):
+        raise ConfigError("", f"'{one_line(key)}' is not a key path (names joined by single "
+                          "dots, e.g. smoother.q_x)", label)
+    return ["stages", *parts] if parts[0] in KINDS else parts
+
+
+def _apply_overrides(raw: dict, overrides: list[Override], note: Callable[[str], None]) -> dict:
+    """``raw`` with the overrides applied in order; each error names its override."""
     raw = copy.deepcopy(raw)
-    items = overrides.items() if isinstance(overrides, dict) else [_split(o) for o in overrides]
-    for key, value in items:
-        parts = key.split(".")
-        if parts[0] in KINDS:
-            parts.insert(0, "stages")
-        if isinstance(value, str) and not isinstance(overrides, dict):
-            value = parse_cli_value(value)
-        _set_path(raw, parts, value)
+    for override in overrides:
+        try:
+            switched = _switch_stage(raw, override.parts, override.value)
+            _set_path(raw, override.parts, override.value)
+        except ConfigError as error:
+            error.source = override.text
+            raise
+        if switched:
+            note(switched)
     return raw
 
 
-def _split(override: str) -> tuple[str, str]:
-    key, sep, value = override.partition("=")
-    if not sep or not key:
-        raise ConfigError("--set", f"expected key=value, got '{override}'")
-    return key.strip(), value
+def _switch_stage(raw: dict, parts: list[str], value: Any) -> str | None:
+    """``smoother=ema`` or ``smoother.name=ema`` naming another stage: the properties set so far
+    were the old stage's (unknown to the new one, or meaning something else), so drop them;
+    return the note saying so, or None when nothing is dropped."""
+    if not (parts[:1] == ["stages"] and parts[2:] in ([], ["name"]) and len(parts) > 1
+            and parts[1] in KINDS and isinstance(value, str)):
+        return None
+    stages = raw.get("stages")
+    old = stages.get(parts[1]) if isinstance(stages, dict) else None
+    if not isinstance(old, dict):
+        return None  # a bare name or nothing: no properties to drop
+    old_name = old.get("name", DEFAULT_STAGES[parts[1]])
+    dropped = [key_text(key) for key in old if key != "name"]
+    if old_name == value or not dropped:
+        return None
+    stages[parts[1]] = {"name": value}
+    return (f"stages.{parts[1]} switched from {key_text(old_name)} to {key_text(value)}; "
+            f"dropped {', '.join(dropped)}")
 
 
 def _set_path(raw: dict, parts: list[str], value: Any) -> None:
@@ -139,27 +224,54 @@ def _set_path(raw: dict, parts: list[str], value: Any) -> None:
     node[parts[-1]] = value
 
 
+def _culprit(path: str, overrides: list[Override]) -> str | None:
+    """The override an error at YAML ``path`` comes from: the last that set that key, a key
+    inside it or a mapping holding it; None when no override touched it (the file is at fault)."""
+    for override in reversed(overrides):
+        if path and (_within(path, override.key) or _within(override.key, path)):
+            return override.text
+    return None
+
+
+def _within(path: str, key: str) -> bool:
+    return path == key or path.startswith((f"{key}.", f"{key}["))
+
+
 def build_config(raw: dict, source: str | None = None, base_dir: Path | None = None,
-                 extra_plugins=()) -> PipelineConfig:
-    """Validate a raw pipeline mapping and resolve its stages through a fresh plugin set."""
+                 extra_plugins=(), overrides=(), *, file_plugins: bool | None = None,
+                 note: Callable[[str], None] | None = None) -> PipelineConfig:
+    """Apply ``overrides`` to a raw pipeline mapping, validate it and resolve its stages through
+    a fresh plugin set. An error names the override it comes from, else the pipeline file
+    ``source``. ``extra_plugins`` (``-p``) are relative to the working directory.
+    ``file_plugins=False`` refuses plugins given as files (None: unless
+    ``STABFLOW_NO_FILE_PLUGINS=1``); ``note`` is handed each note for the user (a plugin file
+    about to run, a stage switched by an override)."""
+    note = note or (lambda text: None)
+    file_plugins = file_plugins_allowed(file_plugins)
+    parsed = parse_overrides(overrides)
+    extra = tuple(resolve_plugin(spec, Path.cwd(), "-p", file_plugins) for spec in extra_plugins)
     try:
-        config = _build(raw, base_dir, tuple(extra_plugins))
-        config.source = source
-        return config
+        config = _build(_apply_overrides(raw, parsed, note), base_dir, extra, file_plugins, note)
     except ConfigError as error:
-        error.source = error.source or source
+        error.source = error.source or _culprit(error.path, parsed) or source
         raise
+    config.source = source
+    return config
 
 
-def _build(raw, base_dir, extra_plugins) -> PipelineConfig:
+def _build(raw, base_dir, extra_plugins, file_plugins, note) -> PipelineConfig:
     for key in raw:
         if key not in TOP_LEVEL_KEYS:
-            raise ConfigError(str(key), "unknown key" + did_you_mean(key, TOP_LEVEL_KEYS))
+            raise ConfigError(key_text(key), "unknown key" + did_you_mean(key, TOP_LEVEL_KEYS))
     plugin_specs = raw.get("plugins") or []
     if not isinstance(plugin_specs, list) or not all(isinstance(p, str) for p in plugin_specs):
         raise ConfigError("plugins", "must be a list of module names or .py paths")
     here = base_dir or Path.cwd()
-    plugins = PluginSet([resolve_spec(spec, here) for spec in plugin_specs] + list(extra_plugins))
+    specs = dict.fromkeys([resolve_plugin(spec, here, f"plugins[{index}]", file_plugins)
+                           for index, spec in enumerate(plugin_specs)] + list(extra_plugins))
+    for spec in filter(is_file_spec, specs):  # each once, though both plugins: and -p name it
+        note(f"loading plugin file {spec} (it runs as Python code)")
+    plugins = PluginSet(specs)
 
     analysis = raw.get("analysis") or {}
     if not isinstance(analysis, dict):
@@ -172,19 +284,48 @@ def _build(raw, base_dir, extra_plugins) -> PipelineConfig:
     for kind in declared:
         if kind not in KINDS:
             hint = did_you_mean(kind, KINDS) or f" (kinds: {', '.join(KINDS)})"
-            raise ConfigError(f"stages.{kind}", "unknown stage kind" + hint)
+            raise ConfigError(f"stages.{key_text(kind)}", "unknown stage kind" + hint)
     stages = {kind: _stage(plugins, kind, declared.get(kind)) for kind in KINDS}
 
-    paths = {}
-    for key in ("input", "output"):
-        value = raw.get(key)
-        if value is not None and not isinstance(value, str):
-            raise ConfigError(key, f"must be a path, got {value!r}")
-        if value:
-            path = Path(value).expanduser()
-            paths[key] = path if path.is_absolute() or base_dir is None else base_dir / path
-    return PipelineConfig(stages, analysis, plugins, paths.get("input"), paths.get("output"),
-                          raw=raw, base_dir=base_dir, extra_plugins=extra_plugins)
+    paths = {key: _path(raw.get(key), key, base_dir) for key in ("input", "output")}
+    return PipelineConfig(stages, analysis, plugins, paths["input"], paths["output"], raw=raw,
+                          base_dir=base_dir, extra_plugins=extra_plugins,
+                          file_plugins=file_plugins)
+
+
+def file_plugins_allowed(file_plugins: bool | None = None) -> bool:
+    """``file_plugins`` itself, or when None, whether STABFLOW_NO_FILE_PLUGINS leaves them on."""
+    if file_plugins is None:
+        return os.environ.get(NO_FILE_PLUGINS, "") in ("", "0")
+    return file_plugins
+
+
+def resolve_plugin(spec: str | os.PathLike, base_dir: Path, key: str, file_plugins: bool) -> str:
+    """A plugin spec, a file's path made absolute against ``base_dir``; a ConfigError at
+    ``key`` (``plugins[i]`` or ``-p``) for a file when file plugins are off."""
+    spec = os.fspath(spec)
+    if not spec or not spec.isprintable():
+        raise ConfigError(key, f"not a module name or .py path: {shown(spec)}")
+    if is_file_spec(spec) and not file_plugins:
+        raise ConfigError(key, f"refused '{spec}': plugin files are off (--no-file-plugins or "
+                          f"{NO_FILE_PLUGINS}=1), since a .py file runs as Python code")
+    try:
+        return resolve_spec(spec, base_dir)
+    except RuntimeError:  # ~user that does not exist
+        raise ConfigError(key, f"cannot expand '{spec}': no such user") from None
+
+
+def _path(value, key: str, base_dir: Path | None) -> Path | None:
+    """``input`` or ``output``: relative to the pipeline file (to ``base_dir``) unless absolute."""
+    if value is not None and (not isinstance(value, str) or not value.isprintable()):
+        raise ConfigError(key, f"must be a path, got {shown(value)}")
+    if not value:
+        return None
+    try:
+        path = Path(value).expanduser()
+    except RuntimeError:  # ~user that does not exist
+        raise ConfigError(key, f"cannot expand '{value}': no such user") from None
+    return path if path.is_absolute() or base_dir is None else base_dir / path
 
 
 def _stage(plugins: PluginSet, kind: str, spec) -> StageConfig:
@@ -198,19 +339,55 @@ def _stage(plugins: PluginSet, kind: str, spec) -> StageConfig:
         raise ConfigError(path, "must be a stage name or a mapping with 'name'")
     props = dict(spec)
     name = props.pop("name", DEFAULT_STAGES[kind])
-    if not isinstance(name, str):
-        raise ConfigError(name_path, f"must be a stage name, got {name!r}")
+    if not isinstance(name, str) or not name.isprintable():
+        raise ConfigError(name_path, f"must be a stage name, got {shown(name)}")
     info = plugins.registry.get(kind, name, name_path)
     values = validate_properties(info.cls.properties, props, path, f"{kind} stage '{name}'")
-    info.cls.check(values, frozenset(props))
-    return StageConfig(info, values, frozenset(props))
+    stage = StageConfig(info, values, frozenset(props))
+    _construct(stage, list(props), path)
+    return stage
 
 
-def load_pipeline(path: Path | None = None, overrides=(), extra_plugins=()) -> PipelineConfig:
-    """Load, override and validate a pipeline file (the default pipeline when ``path`` is None)."""
+def _construct(stage: StageConfig, keys: list, path: str) -> None:
+    """Build the stage once (its ``check`` runs too), so that a constructor refusing its
+    settings (OpenCV overflowing, a plugin raising) fails here, naming the key: the first of
+    ``keys`` whose addition to the defaults brings the same failure, or the stage itself when
+    the defaults alone fail."""
+    try:
+        stage.build()
+    except ConfigError:
+        raise
+    except Exception as error:
+        failure = exception_line(error)
+        count = _first_failing(stage, keys, type(error))
+        if count == 0:
+            raise ConfigError(path, f"{stage.who} fails with its defaults: {failure}") from None
+        if count is None:
+            raise ConfigError(path, f"{stage.who} refused its settings: {failure}") from None
+        raise ConfigError(f"{path}.{keys[count - 1]}", f"{stage.who} refused it: {failure}") \
+            from None
+
+
+def _first_failing(stage: StageConfig, keys: list, failure: type) -> int | None:
+    """How many of ``keys``, added in order to the defaults, make the constructor raise
+    ``failure``; None if no prefix does (a failure that does not repeat)."""
+    for count in range(len(keys) + 1):
+        try:
+            stage.info.cls(**{key: stage.props[key] for key in keys[:count]})
+        except failure:
+            return count
+        except Exception:  # noqa: BLE001 - another failure of a partial setting: not this one
+            continue
+    return None
+
+
+def load_pipeline(path: Path | None = None, overrides=(), extra_plugins=(), *,
+                  file_plugins: bool | None = None,
+                  note: Callable[[str], None] | None = None) -> PipelineConfig:
+    """Load, override and validate a pipeline file (the default pipeline when ``path`` is None);
+    the keywords are :func:`build_config`'s."""
     # Relative paths in a user's file are relative to it; in the built-in one, to here.
     base_dir = Path(path).parent.resolve() if path is not None else Path.cwd()
     path = Path(path) if path is not None else default_pipeline_path()
-    raw = apply_overrides(load_yaml(path), overrides)
-    extra = [resolve_spec(spec, Path.cwd()) for spec in extra_plugins]  # -p: relative to here
-    return build_config(raw, str(path), base_dir, extra)
+    return build_config(load_yaml(path), str(path), base_dir, extra_plugins, overrides,
+                        file_plugins=file_plugins, note=note)

@@ -6,6 +6,7 @@ optional range or set of choices and a line of documentation.
 
 from __future__ import annotations
 
+import copy
 import math
 import re
 from dataclasses import dataclass
@@ -14,6 +15,7 @@ from typing import Any
 import yaml
 
 from .errors import ConfigError
+from .suggest import did_you_mean, exception_line, key_text, shown
 
 _TYPE_NAMES = {bool: "bool", int: "int", float: "float", str: "str", dict: "mapping", list: "list"}
 
@@ -35,6 +37,16 @@ class Property:
     exclusive_minimum: bool = False
     choices: tuple = ()
     nullable: bool = False
+
+    def __post_init__(self):
+        """A default outside the property's own type, range or choices is a bug of the stage
+        declaring it: refuse it when the class is defined (a plugin then fails to load, named),
+        not when a user first relies on it."""
+        try:
+            self.validate(self.default, self.name)
+        except ConfigError as error:
+            raise ValueError(f"property '{self.name}': its default {shown(self.default)} is "
+                             f"refused by its own declaration: {error.message}") from None
 
     @property
     def type_name(self) -> str:
@@ -60,24 +72,29 @@ class Property:
             raise ConfigError(path, f"must be {self.type_name}, got null")
         value = self._coerce(value, path)
         if self.choices and value not in self.choices:
-            raise ConfigError(path, f"must be {self.range_text}, got {value!r}")
+            raise ConfigError(path, f"must be {self.range_text}, got {shown(value)}")
         if self.minimum is not None:
             too_low = value <= self.minimum if self.exclusive_minimum else value < self.minimum
             if too_low:
                 sign = ">" if self.exclusive_minimum else ">="
-                raise ConfigError(path, f"must be {sign} {self.minimum:g}, got {value:g}")
+                raise ConfigError(path, f"must be {sign} {_number(self.minimum)}, "
+                                  f"got {_number(value)}")
         if self.maximum is not None and value > self.maximum:
-            raise ConfigError(path, f"must be <= {self.maximum:g}, got {value:g}")
+            raise ConfigError(path, f"must be <= {_number(self.maximum)}, "
+                              f"got {_number(value)}")
         return value
 
     def _coerce(self, value: Any, path: str) -> Any:
         kind = self.type
         if kind is float and isinstance(value, int) and not isinstance(value, bool):
-            return float(value)
+            try:
+                return float(value)
+            except OverflowError:
+                raise ConfigError(path, f"is too large for a float: {shown(value)}") from None
         if kind is float and isinstance(value, float) and not math.isfinite(value):
             raise ConfigError(path, f"must be a finite number, got {value}")
         if kind in (int, float) and isinstance(value, bool):
-            raise ConfigError(path, f"must be {self.type_name}, got {value!r}")
+            raise ConfigError(path, f"must be {self.type_name}, got {shown(value)}")
         if not isinstance(value, kind):
             raise ConfigError(path, f"must be {self.type_name}, got {_describe(value)}")
         if kind is dict:
@@ -96,20 +113,108 @@ class Property:
 
 
 class YamlLoader(yaml.SafeLoader):
-    """SafeLoader with YAML 1.2 booleans: only true/false, so ``border: off`` stays a string."""
+    """SafeLoader for pipeline files and ``--set`` values, reading what people write:
 
+    - YAML 1.2 booleans: only true/false, so ``border: off`` stays a string;
+    - floats also without a dot or an exponent sign (``1e-9``, ``1e3``, ``-.5``; YAML 1.1 reads
+      them as strings), digits grouped by underscores as before (``1_000.0``);
+    - a duplicate key in a mapping is an error naming both lines (YAML forbids it; PyYAML would
+      keep the last silently);
+    - nesting deeper than ``MAX_NESTING`` levels (through aliases too), aliases expanding past
+      ``MAX_VALUES`` values and text a constructor cannot read (``2001-13-45``, ``!!int x``) are
+      YAML errors with their position, never a crash of the loader.
+    """
+
+    MAX_NESTING = 100
+    MAX_VALUES = 100_000
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self._nesting = 0
+
+    def compose_node(self, parent, index):
+        self._nesting += 1
+        try:
+            if self._nesting > self.MAX_NESTING:
+                raise yaml.composer.ComposerError(
+                    None, None, f"nested more than {self.MAX_NESTING} levels deep",
+                    self.peek_event().start_mark)
+            return super().compose_node(parent, index)
+        finally:
+            self._nesting -= 1
+
+    def construct_document(self, node):
+        _check_keys(node, self.MAX_NESTING, self.MAX_VALUES)
+        return super().construct_document(node)
+
+    def construct_object(self, node, deep=False):
+        try:
+            return super().construct_object(node, deep=deep)
+        except (yaml.YAMLError, ConfigError):
+            raise
+        except Exception as error:  # a constructor choking on its text
+            raise yaml.constructor.ConstructorError(
+                None, None, f"cannot read {shown(node.value)}: {exception_line(error)}",
+                node.start_mark) from None
+
+
+_FLOAT = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*\.[0-9_]*|\.[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)?
+    |[-+]?[0-9][0-9_]*[eE][-+]?[0-9]+
+    |[-+]?[0-9][0-9_]*(?::[0-5]?[0-9])+\.[0-9_]*
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.VERBOSE)
 
 YamlLoader.yaml_implicit_resolvers = {
-    first: [(tag, regexp) for tag, regexp in resolvers if tag != "tag:yaml.org,2002:bool"]
+    first: [(tag, regexp) for tag, regexp in resolvers
+            if tag not in ("tag:yaml.org,2002:bool", "tag:yaml.org,2002:float")]
     for first, resolvers in yaml.SafeLoader.yaml_implicit_resolvers.items()
 }
 YamlLoader.add_implicit_resolver(
     "tag:yaml.org,2002:bool", re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"), list("tTfF")
 )
+YamlLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT, list("-+0123456789."))
+
+
+def _check_keys(root: yaml.Node, nesting: int, limit: int) -> None:
+    """Walk the composed document as it will be constructed, aliases expanded: refuse a
+    duplicate key, naming the mapping's YAML path and both positions; refuse aliases nesting
+    deeper than ``nesting`` (an alias inside its own anchor does at once) or expanding past
+    ``limit`` values, at the position of the value where that happens."""
+    stack = [(root, "", 0)]
+    visited = 0
+    while stack:
+        node, path, depth = stack.pop()
+        visited += 1
+        if depth > nesting or visited > limit:
+            problem = (f"nested more than {nesting} levels deep through aliases"
+                       if depth > nesting else f"aliases expand to more than {limit} values")
+            raise yaml.composer.ComposerError(None, None, problem, node.start_mark)
+        if isinstance(node, yaml.SequenceNode):
+            stack += reversed([(child, f"{path}[{i}]", depth + 1)
+                               for i, child in enumerate(node.value)])
+        elif isinstance(node, yaml.MappingNode):
+            first: dict = {}
+            children = []
+            for key, value in node.value:
+                name = key.value if isinstance(key, yaml.ScalarNode) else "?"
+                seen = first.setdefault((key.tag, name), key.start_mark)
+                if seen is not key.start_mark:
+                    raise ConfigError(path, f"duplicate key {shown(name)} "
+                                            f"({_positions(seen, key.start_mark)})")
+                name = key_text(name)
+                children.append((value, f"{path}.{name}" if path else name, depth + 1))
+            stack += reversed(children)
+
+
+def _positions(first: yaml.Mark, second: yaml.Mark) -> str:
+    if first.line != second.line:
+        return f"lines {first.line + 1} and {second.line + 1}"
+    return f"line {first.line + 1}, columns {first.column + 1} and {second.column + 1}"
 
 
 def parse_cli_value(text: str) -> Any:
-    """Parse a ``--set key=value`` value as YAML would (``1`` is an int, ``[a, b]`` a list)."""
+    """Parse a ``--set key=value`` value as YAML would (``1`` is an int, ``[a, b]`` a list);
+    text YAML cannot parse is taken as a string. A duplicate key is still an error."""
     try:
         return yaml.load(text, Loader=YamlLoader)
     except yaml.YAMLError:
@@ -117,20 +222,24 @@ def parse_cli_value(text: str) -> Any:
 
 
 def _describe(value: Any) -> str:
-    return f"{_TYPE_NAMES.get(type(value), type(value).__name__)} {value!r}"
+    return f"{_TYPE_NAMES.get(type(value), type(value).__name__)} {shown(value)}"
+
+
+def _number(value) -> str:
+    """A bound or value in a range message: floats as ``%g``, ints whole (however large)."""
+    return f"{value:g}" if isinstance(value, float) else shown(value)
 
 
 def validate_properties(
     declared: tuple[Property, ...], given: dict, path: str, owner: str
 ) -> dict:
-    """Check ``given`` against ``declared`` and return every property with defaults filled in."""
-    from .suggest import did_you_mean
-
+    """Check ``given`` against ``declared`` and return every property with defaults filled in
+    (copies of them: a default list or mapping must not be shared between stages)."""
     by_name = {prop.name: prop for prop in declared}
-    values = {prop.name: prop.default for prop in declared}
+    values = {prop.name: copy.deepcopy(prop.default) for prop in declared}
     for key, value in given.items():
         if key not in by_name:
             hint = did_you_mean(key, by_name)
-            raise ConfigError(f"{path}.{key}", f"unknown property of {owner}{hint}")
+            raise ConfigError(f"{path}.{key_text(key)}", f"unknown property of {owner}{hint}")
         values[key] = by_name[key].validate(value, f"{path}.{key}")
     return values

@@ -2,15 +2,18 @@
 
 import json
 
+import pytest
 from click.testing import CliRunner
 
-from conftest import EXAMPLES
+from conftest import EXAMPLES, TEST_STAGES
 from stabflow import __version__
 from stabflow.cli import main
 
+NOTE = f"note: loading plugin file {TEST_STAGES} (it runs as Python code)"
 
-def invoke(*args):
-    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False)
+
+def invoke(*args, env=None):
+    return CliRunner().invoke(main, [str(a) for a in args], catch_exceptions=False, env=env)
 
 
 def test_version():
@@ -47,34 +50,35 @@ def test_inspect_json_for_one_stage_and_all():
     assert [s["name"] for s in everything["smoother"]] == ["kalman"]
 
 
-def test_inspect_unknown_stage_suggests():
+def test_inspect_unknown_stage_is_a_usage_error_that_suggests():
     result = invoke("inspect", "kalmann")
-    assert result.exit_code == 1
-    assert result.output.strip() == "stabflow: error: no stage named 'kalmann' (did you mean 'kalman'?)"
+    assert result.exit_code == 2 and result.stdout == ""
+    assert result.stderr == "stabflow: error: no stage named 'kalmann' (did you mean 'kalman'?)\n"
 
 
 def test_validate_ok_and_error_exit_codes(write_pipeline):
     good = invoke("validate", write_pipeline())
-    assert good.exit_code == 0 and ": ok (source=av, features=lk" in good.output
+    assert good.exit_code == 0 and ": ok (source=av, features=lk" in good.stdout
     bad = invoke("validate", write_pipeline(), "--set", "features.step=0")
-    assert bad.exit_code == 2
-    assert bad.output.strip().endswith("stages.features.step: must be >= 2, got 0")
-    assert "Traceback" not in bad.output and len(bad.output.strip().splitlines()) == 1
+    assert bad.exit_code == 2 and bad.stdout == ""
+    assert bad.stderr.splitlines() == [
+        NOTE, "stabflow: error: --set features.step=0: stages.features.step: must be >= 2, got 0"]
 
 
 def test_run_prints_a_one_line_summary(write_pipeline, clip, tmp_path):
     out = tmp_path / "out.mp4"
     result = invoke("run", write_pipeline(), "-i", clip, "-o", out)
     assert result.exit_code == 0, result.output
-    assert result.output.strip().endswith(f"-> {out}")
-    assert result.output.startswith("24 frames in ")
+    assert result.stdout.strip().endswith(f"-> {out}")
+    assert result.stdout.startswith("24 frames in ")
+    assert result.stderr.splitlines() == [NOTE]
 
 
 def test_run_json_summary_and_set_override(write_pipeline, clip, tmp_path):
     out = tmp_path / "out.mkv"
     result = invoke("run", write_pipeline(), "-i", clip, "-o", out, "--json", "--set",
                     "sink.crf=30")
-    summary = json.loads(result.output)
+    summary = json.loads(result.stdout)
     assert summary["frames"] == 24 and summary["output"] == str(out)
 
 
@@ -82,7 +86,7 @@ def test_docs_reference_is_generated_from_the_declarations():
     from pathlib import Path
 
     reference = Path(__file__).parent.parent / "docs" / "reference.md"
-    assert reference.read_text() == invoke("inspect", "--markdown").output, \
+    assert reference.read_text() == invoke("inspect", "--markdown").stdout, \
         "docs/reference.md is stale: run `make docs`"
 
 
@@ -109,3 +113,87 @@ def test_progress_line_shows_frames_fps_and_eta(capsys):
     err = capsys.readouterr().err
     assert "50/200 frames" in err and "25.0 fps" in err and "ETA 0:06" in err
     assert "\nwarning: frame 51: weak estimate" in err
+
+
+def assert_fails(result, code: int, line: str, stdout: str = "") -> None:
+    """Failed with ``code``: ``line`` is the last line on stderr (notes may come before it)."""
+    assert result.exit_code == code
+    assert result.stderr.splitlines()[-1] == line
+    assert all(text.startswith("note: ") for text in result.stderr.splitlines()[:-1])
+    assert result.stdout == stdout
+
+
+SIFT_OVERFLOW = ("stages.features.max_features: features stage 'sift' (plugin 'sift') refused "
+                 "it: cv2.error: OpenCV")
+
+
+def test_a_stage_constructor_refusing_a_setting_is_a_pipeline_error(tmp_path):
+    target = tmp_path / "x.mp4"
+    for command in (["validate", EXAMPLES.parent / "pipelines" / "default.yaml"],
+                    ["run", "-i", tmp_path / "clip.mp4", "-o", target]):
+        result = invoke(*command, "--set", "features.max_features=999999999999")
+        assert result.exit_code == 2 and result.stdout == ""
+        assert result.stderr.startswith(
+            f"stabflow: error: --set features.max_features=999999999999: {SIFT_OVERFLOW}")
+        assert len(result.stderr.splitlines()) == 1
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_json_errors_come_out_as_json_on_stdout_too(tmp_path):
+    result = invoke("run", "-i", tmp_path / "clip.mp4", "-o", tmp_path / "x.mp4", "--json",
+                    "--set", "sink.crf=99")
+    message = "--set sink.crf=99: stages.sink.crf: must be <= 63, got 99"
+    assert_fails(result, 2, f"stabflow: error: {message}",
+                 json.dumps({"error": message, "exit_code": 2}) + "\n")
+    message = "no stage named 'kalmann' (did you mean 'kalman'?)"
+    assert_fails(invoke("inspect", "kalmann", "--json"), 2, f"stabflow: error: {message}",
+                 json.dumps({"error": message, "exit_code": 2}) + "\n")
+    assert '--json Print the summary as JSON. On failure: {"error": MESSAGE, "exit_code": N}' in \
+        " ".join(invoke("run", "--help").stdout.split())
+
+
+def test_a_missing_input_is_a_usage_error(write_pipeline, tmp_path):
+    assert_fails(invoke("run", write_pipeline(), "-o", tmp_path / "x.mp4"), 2,
+                 "stabflow: error: no input: give -i/--input or 'input:' in the pipeline")
+
+
+def test_help_gives_the_exit_codes():
+    text = " ".join(invoke("--help").stdout.split())
+    assert "2 pipeline, plugin or usage error" in text and "143 after SIGTERM" in text
+
+
+def test_plugin_files_are_named_once_and_can_be_refused(write_pipeline, tmp_path):
+    path = write_pipeline()
+    twice = invoke("validate", path, "-p", TEST_STAGES)
+    assert twice.exit_code == 0 and twice.stderr.splitlines() == [NOTE]
+    refused = (f"refused '{TEST_STAGES}': plugin files are off (--no-file-plugins or "
+               "STABFLOW_NO_FILE_PLUGINS=1), since a .py file runs as Python code")
+    assert_fails(invoke("validate", path, "--no-file-plugins"), 2,
+                 f"stabflow: error: {path}: plugins[0]: {refused}")
+    assert_fails(invoke("run", path, "-i", tmp_path / "in.mp4", "-o", tmp_path / "x.mp4",
+                        env={"STABFLOW_NO_FILE_PLUGINS": "1"}), 2,
+                 f"stabflow: error: {path}: plugins[0]: {refused}")
+    assert_fails(invoke("inspect", "lk", "-p", TEST_STAGES, "--no-file-plugins"), 2,
+                 f"stabflow: error: -p: {refused}")
+    assert not (tmp_path / "x.mp4").exists()
+
+
+def test_quiet_runs_print_no_notes(write_pipeline, tmp_path):
+    result = invoke("run", write_pipeline(), "-q", "-o", tmp_path / "x.mp4")
+    assert result.stderr.splitlines() == [
+        "stabflow: error: no input: give -i/--input or 'input:' in the pipeline"]
+
+
+@pytest.mark.parametrize("switch", ["smoother=identity", "smoother.name=identity"])
+def test_switching_a_stage_on_the_command_line_says_what_it_dropped(write_pipeline, switch):
+    path = write_pipeline(stages={"smoother": {"name": "kalman", "q_x": 0.5, "window": 30}})
+    result = invoke("validate", path, "--set", switch)
+    assert result.exit_code == 0 and "smoother=identity" in result.stdout
+    assert result.stderr.splitlines() == [
+        "note: stages.smoother switched from kalman to identity; dropped q_x, window", NOTE]
+
+
+def test_the_reference_says_how_set_switches_a_stage():
+    text = " ".join(invoke("inspect", "--markdown").stdout.split())
+    assert ("`--set smoother=NAME` or `--set smoother.name=NAME` switches a stage: the properties "
+            "set for the previous stage are dropped") in text

@@ -1,9 +1,13 @@
 """Pipeline validation happens before any media is opened, and every error names its YAML path."""
 
+import re
+
 import pytest
 
+from conftest import EXAMPLES, TEST_STAGES
 from stabflow.config import DEFAULT_STAGES, load_pipeline
-from stabflow.errors import ConfigError
+from stabflow.errors import ConfigError, PluginError
+from stabflow.properties import Property, parse_cli_value
 
 
 def error_of(path, overrides=()):
@@ -80,7 +84,10 @@ def test_overrides_reach_every_key(write_pipeline):
 def test_bad_override_is_named(write_pipeline):
     assert error_of(write_pipeline(), ["analysis.width=-3"]).endswith(
         "analysis.width: must be >= 32, got -3")
-    assert "--set: expected key=value" in error_of(write_pipeline(), ["sink.crf"])
+    assert error_of(write_pipeline(), ["sink.crf"]) == "--set sink.crf: expected KEY=VALUE"
+    assert error_of(write_pipeline(), ["sink..crf=1"]) == (
+        "--set sink..crf=1: 'sink..crf' is not a key path (names joined by single dots, e.g. "
+        "smoother.q_x)")
 
 
 def test_yaml_words_like_off_stay_strings(write_pipeline):
@@ -117,3 +124,251 @@ def test_paths_set_on_the_builtin_pipeline_are_relative_to_the_working_directory
     monkeypatch.chdir(tmp_path)
     config = load_pipeline(None, ["input=in.mp4", "output=out.mp4"])
     assert (config.input, config.output) == (tmp_path / "in.mp4", tmp_path / "out.mp4")
+
+
+# -- stage constructors run at validation ----------------------------------------------------
+
+FRAGILE_STAGES = '''
+import stabflow
+from stabflow import Property
+
+
+class Fragile(stabflow.Smoother):
+    name = "fragile"
+    description = "Refuses limit 13 in its constructor."
+    properties = (Property("mode", str, "a", "anything"),
+                  Property("limit", int, 10, "anything but 13", minimum=0))
+
+    def __init__(self, **props):
+        super().__init__(**props)
+        if self.props["limit"] == 13:
+            raise ValueError("13 is\\nunlucky")
+
+    def push(self, pose, reliable=True):
+        return [pose]
+
+
+class Doomed(stabflow.Smoother):
+    name = "doomed"
+    description = "Never constructs."
+
+    def __init__(self, **props):
+        raise RuntimeError("no way")
+
+
+@stabflow.hookimpl
+def stabflow_register_stages(registry):
+    registry.register(Fragile)
+    registry.register(Doomed)
+'''
+
+
+@pytest.fixture
+def fragile(tmp_path):
+    path = tmp_path / "fragile.py"
+    path.write_text(FRAGILE_STAGES)
+    return path
+
+
+def test_a_constructor_refusing_a_setting_names_the_key_stage_and_plugin(write_pipeline, fragile):
+    path = write_pipeline(plugins=[str(TEST_STAGES), str(fragile)],
+                          stages={"smoother": {"name": "fragile", "mode": "b", "limit": 13}})
+    assert error_of(path) == (f"{path}: stages.smoother.limit: smoother stage 'fragile' "
+                              f"(plugin '{fragile}') refused it: ValueError: 13 is unlucky")
+    assert load_pipeline(path, ["smoother.limit=12"]).stages["smoother"].props["limit"] == 12
+
+
+def test_a_constructor_failing_with_its_defaults_blames_the_stage(write_pipeline, fragile):
+    path = write_pipeline(plugins=[str(TEST_STAGES), str(fragile)],
+                          stages={"smoother": "doomed"})
+    assert error_of(path) == (f"{path}: stages.smoother: smoother stage 'doomed' (plugin "
+                              f"'{fragile}') fails with its defaults: RuntimeError: no way")
+
+
+def test_opencv_refusing_max_features_is_named_at_validation():
+    message = error_of(None, ["features.max_features=999999999999"])
+    assert message.startswith(
+        "--set features.max_features=999999999999: stages.features.max_features: features "
+        "stage 'sift' (plugin 'sift') refused it: cv2.error: ")
+    assert "integer won't fit into a C int" in message and "\n" not in message
+
+
+# -- floats as people write them -------------------------------------------------------------
+
+@pytest.mark.parametrize("text, value", [
+    ("1e-9", 1e-9), ("1e1", 10.0), ("1e3", 1000.0), ("-2.5E-3", -0.0025), (".5", 0.5),
+    ("-.5", -0.5), ("+1e+3", 1000.0), ("1.0e9", 1e9), ("1_000.0", 1000.0), ("1.", 1.0),
+    ("1", 1), ("1_000", 1000), ("e3", "e3"), ("1e", "1e"), ("1.2.3", "1.2.3"),
+])
+def test_numbers_are_read_as_written(text, value):
+    parsed = parse_cli_value(text)
+    assert parsed == value and type(parsed) is type(value)
+
+
+def test_exponent_floats_reach_properties_from_files_and_overrides(write_pipeline):
+    path = write_pipeline(stages={"smoother": {"name": "kalman", "q_theta": 1e-9, "q_x": 5e-3}})
+    path.write_text(path.read_text().replace("1.0e-09", "1e-9").replace("0.005", "5e-3"))
+    assert "1e-9" in path.read_text() and "5e-3" in path.read_text()
+    props = load_pipeline(path).stages["smoother"].props
+    assert (props["q_theta"], props["q_x"]) == (1e-9, 5e-3)
+    props = load_pipeline(path, ["smoother.q_theta=2E-8", "smoother.q_y=.25"]).stages[
+        "smoother"].props
+    assert (props["q_theta"], props["q_y"]) == (2e-8, 0.25)
+
+
+@pytest.mark.parametrize("text, shown", [(".inf", "inf"), ("-.inf", "-inf"), ("1e999", "inf")])
+def test_infinite_floats_stay_refused(write_pipeline, text, shown):
+    assert error_of(write_pipeline(), ["smoother=kalman", f"smoother.q_x={text}"]) == (
+        f"--set smoother.q_x={text}: stages.smoother.q_x: must be a finite number, got {shown}")
+
+
+# -- malformed files -------------------------------------------------------------------------
+
+def write(tmp_path, text: str):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    return path
+
+
+def test_a_control_character_is_one_line_with_its_position(tmp_path):
+    path = write(tmp_path, "stages:\n  smoother: kal\x07man\n")
+    assert error_of(path) == (f"{path}: YAML syntax error at line 2, column 16: unacceptable "
+                              "character #x0007 (special characters are not allowed)")
+
+
+@pytest.mark.parametrize("text", [
+    "stages: " + "[" * 5000 + "]" * 5000,
+    "stages: " + "{a: " * 5000 + "1" + "}" * 5000,
+    "".join("  " * depth + "a:\n" for depth in range(5000)),
+])
+def test_deep_nesting_is_refused_with_its_position(tmp_path, text):
+    message = error_of(write(tmp_path, text))
+    assert re.fullmatch(r".*bad\.yaml: YAML syntax error at line \d+, column \d+: nested more "
+                        r"than 100 levels deep", message)
+
+
+def test_duplicate_keys_name_the_key_and_both_lines(tmp_path):
+    path = write(tmp_path, "stages:\n  smoother:\n    name: kalman\n    q_x: 0.1\n"
+                           "    name: still\n")
+    assert error_of(path) == f"{path}: stages.smoother: duplicate key 'name' (lines 3 and 5)"
+    top = write(tmp_path, "analysis: {width: 100}\nanalysis: {width: 200}\n")
+    assert error_of(top) == f"{top}: duplicate key 'analysis' (lines 1 and 2)"
+    assert error_of(None, ["sink.options={tune: film, tune: grain}"]) == (
+        "--set sink.options={tune: film, tune: grain}: stages.sink.options: duplicate key "
+        "'tune' (line 1, columns 2 and 14)")
+
+
+def test_values_yaml_cannot_construct_and_runaway_aliases_are_yaml_errors(tmp_path):
+    assert error_of(write(tmp_path, "input: 2001-13-45\n")).endswith(
+        "bad.yaml: YAML syntax error at line 1, column 8: cannot read '2001-13-45': ValueError: "
+        "month must be in 1..12")
+    assert error_of(write(tmp_path, "stages: &a {features: *a}\n")).endswith(
+        "bad.yaml: YAML syntax error at line 1, column 9: nested more than 100 levels deep "
+        "through aliases")
+    bomb = "a: &a [" + ", ".join(["x"] * 10) + "]\n"
+    for name, previous in zip("bcdef", "abcde"):
+        bomb += f"{name}: &{name} [" + ", ".join([f"*{previous}"] * 10) + "]\n"
+    assert error_of(write(tmp_path, bomb)).endswith(
+        "bad.yaml: YAML syntax error at line 1, column 35: aliases expand to more than 100000 "
+        "values")
+
+
+# -- messages name the override, not the file -----------------------------------------------
+
+def test_override_errors_name_the_override(write_pipeline):
+    path = write_pipeline()
+    assert error_of(path, ["smoother=kalman", "smoother.q_x=-1"]) == (
+        "--set smoother.q_x=-1: stages.smoother.q_x: must be >= 0, got -1")
+    assert error_of(path, ["smoother=kalmn"]) == (
+        "--set smoother=kalmn: stages.smoother: unknown smoother stage 'kalmn' (did you mean "
+        "'kalman'?)")
+    assert error_of(path, ["bogus.key=1"]) == "--set bogus.key=1: bogus: unknown key"
+    # A key the file set stays the file's fault, even with overrides around it.
+    assert error_of(write_pipeline(analysis={"width": 8}), ["sink.crf=20"]) == (
+        f"{path}: analysis.width: must be >= 32, got 8")
+
+
+def test_api_override_errors_name_the_override(write_pipeline):
+    config = load_pipeline(write_pipeline())
+    with pytest.raises(ConfigError) as caught:
+        config.with_overrides({"sink.crf": 99})
+    assert str(caught.value) == "override sink.crf=99: stages.sink.crf: must be <= 63, got 99"
+
+
+# -- property declarations -------------------------------------------------------------------
+
+@pytest.mark.parametrize("declaration, problem", [
+    (dict(type=int, default=0, minimum=1), "must be >= 1, got 0"),
+    (dict(type=float, default=2.0, maximum=1.0), "must be <= 1, got 2"),
+    (dict(type=str, default="c", choices=("a", "b")), "must be one of a, b, got 'c'"),
+    (dict(type=int, default="8"), "must be int, got str '8'"),
+    (dict(type=int, default=None), "must be int, got null"),
+])
+def test_a_default_outside_its_own_declaration_is_refused(declaration, problem):
+    with pytest.raises(ValueError) as caught:
+        Property("radius", doc="frames", **declaration)
+    assert str(caught.value) == (f"property 'radius': its default {declaration['default']!r} "
+                                 f"is refused by its own declaration: {problem}")
+
+
+def test_a_plugin_declaring_a_bad_default_fails_to_load_named(write_pipeline, tmp_path):
+    plugin = tmp_path / "bad_default.py"
+    plugin.write_text((EXAMPLES / "moving_average.py").read_text().replace(
+        '"radius", int, 15', '"radius", int, 0'))
+    with pytest.raises(PluginError) as caught:
+        load_pipeline(write_pipeline(plugins=[str(TEST_STAGES), str(plugin)]))
+    assert str(caught.value) == (
+        f"plugin '{plugin}' failed to import: ValueError: property 'radius': its default 0 is "
+        "refused by its own declaration: must be >= 1, got 0")
+
+
+def test_mapping_defaults_are_not_shared_between_stages(write_pipeline):
+    first = load_pipeline(write_pipeline()).stages["sink"]
+    first.props["options"]["tune"] = "film"
+    assert first.build().props["options"] == {}
+    assert load_pipeline(write_pipeline()).stages["sink"].props["options"] == {}
+
+
+# -- switching a stage -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("override", ["smoother.name=still", "smoother=still"])
+def test_switching_a_stage_drops_the_old_stages_properties_with_a_note(write_pipeline, override):
+    path = write_pipeline(stages={"smoother": {"name": "kalman", "q_x": 0.5, "window": 30}})
+    notes = []
+    config = load_pipeline(path, [override], note=notes.append)
+    assert config.stages["smoother"].info.name == "still"
+    assert notes == ["stages.smoother switched from kalman to still; dropped q_x, window",
+                     f"loading plugin file {TEST_STAGES} (it runs as Python code)"]
+
+
+def test_properties_set_after_a_switch_apply_to_the_new_stage(write_pipeline):
+    path = write_pipeline(stages={"smoother": {"name": "kalman", "q_x": 0.5}})
+    config = load_pipeline(path, ["smoother.name=moving-average", "smoother.radius=3"],
+                           [EXAMPLES / "moving_average.py"])
+    assert config.stages["smoother"].props == {"radius": 3}
+    same = load_pipeline(path, ["smoother.name=kalman"]).stages["smoother"]
+    assert same.props["q_x"] == 0.5
+
+
+# -- file plugins ----------------------------------------------------------------------------
+
+def test_plugin_files_are_named_once_before_they_run(write_pipeline):
+    notes = []
+    load_pipeline(write_pipeline(), (), [TEST_STAGES], note=notes.append)
+    assert notes == [f"loading plugin file {TEST_STAGES} (it runs as Python code)"]
+
+
+def test_plugin_files_can_be_refused(write_pipeline, monkeypatch):
+    path = write_pipeline()
+    refusal = ("plugin files are off (--no-file-plugins or STABFLOW_NO_FILE_PLUGINS=1), since "
+               "a .py file runs as Python code")
+    with pytest.raises(ConfigError) as caught:
+        load_pipeline(path, file_plugins=False)
+    assert str(caught.value) == f"{path}: plugins[0]: refused '{TEST_STAGES}': {refusal}"
+    with pytest.raises(ConfigError) as caught:
+        load_pipeline(None, (), ["./mine.py"], file_plugins=False)
+    assert str(caught.value) == f"-p: refused './mine.py': {refusal}"
+    monkeypatch.setenv("STABFLOW_NO_FILE_PLUGINS", "1")
+    with pytest.raises(ConfigError, match=r"plugins\[0\]: refused"):
+        load_pipeline(path)
+    assert load_pipeline(None, (), ["stabflow_plugins.av_io"]).stages["sink"].info.name == "av"
