@@ -137,6 +137,7 @@ def _failure(error: BaseException) -> tuple[str, int]:
 
 
 def _fail(error: BaseException, debug: bool, as_json: bool) -> None:
+    """Report ``error`` and exit with its code (``--debug``: re-raise it, for the traceback)."""
     if debug or isinstance(error, SystemExit):
         raise error
     message, code = _failure(error)
@@ -148,6 +149,7 @@ def _fail(error: BaseException, debug: bool, as_json: bool) -> None:
 
 
 def _note(text: str) -> None:
+    """A note from the loader (a plugin file about to run, a stage switched), on stderr."""
     click.echo(f"note: {text}", err=True)
 
 
@@ -240,6 +242,7 @@ def inspect(name, as_json, markdown, plugins, file_plugins, debug):
 
 
 def _inspect(name, as_json: bool, markdown: bool, plugins, file_plugins) -> None:
+    """The body of ``stabflow inspect``; a name no plugin provides is a UsageError."""
     allowed = file_plugins_allowed(file_plugins)
     registry = PluginSet([resolve_plugin(p, Path.cwd(), "-p", allowed) for p in plugins]).registry
     if name is None:

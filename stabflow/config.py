@@ -192,8 +192,8 @@ def _switch_stage(raw: dict, parts: list[str], value: Any) -> str | None:
     """``smoother=ema`` or ``smoother.name=ema`` naming another stage: the properties set so far
     were the old stage's (unknown to the new one, or meaning something else), so drop them;
     return the note saying so, or None when nothing is dropped."""
-    if not (parts[:1] == ["stages"] and parts[2:] in ([], ["name"]) and len(parts) > 1
-            and parts[1] in KINDS and isinstance(value, str)):
+    if not (len(parts) in (2, 3) and parts[0] == "stages" and parts[1] in KINDS
+            and parts[2:] in ([], ["name"]) and isinstance(value, str)):
         return None
     stages = raw.get("stages")
     old = stages.get(parts[1]) if isinstance(stages, dict) else None
@@ -227,8 +227,10 @@ def _set_path(raw: dict, parts: list[str], value: Any) -> None:
 def _culprit(path: str, overrides: list[Override]) -> str | None:
     """The override an error at YAML ``path`` comes from: the last that set that key, a key
     inside it or a mapping holding it; None when no override touched it (the file is at fault)."""
+    if not path:
+        return None
     for override in reversed(overrides):
-        if path and (_within(path, override.key) or _within(override.key, path)):
+        if _within(path, override.key) or _within(override.key, path):
             return override.text
     return None
 

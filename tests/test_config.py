@@ -90,10 +90,11 @@ def test_bad_override_is_named(write_pipeline):
         "smoother.q_x)")
 
 
-def test_yaml_words_like_off_stay_strings(write_pipeline):
+@pytest.mark.parametrize("text, value", [("no", "no"), ("off", "off"), ("Yes", "Yes"),
+                                         ("y", "y"), ("true", True), ("False", False)])
+def test_yaml_words_like_off_stay_strings(text, value):
     # YAML 1.1 would read `no` as false; a property expecting a string must still get 'no'.
-    config = load_pipeline(write_pipeline(), ["sink.preset=no"])
-    assert config.stages["sink"].props["preset"] == "no"
+    assert parse_cli_value(text) == value and type(parse_cli_value(text)) is type(value)
 
 
 def test_relative_input_output_are_relative_to_the_pipeline_file(write_pipeline, tmp_path):
