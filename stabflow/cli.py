@@ -222,7 +222,9 @@ def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, ove
 @_no_file_plugins_option
 @_debug_option
 def validate(pipeline, overrides, plugins, file_plugins, debug):
-    """Check PIPELINE without opening any media (every stage is constructed once)."""
+    """Check PIPELINE without opening any media.
+
+    Every stage is constructed once, so settings a constructor refuses are found too."""
     config = _guarded(lambda: load_pipeline(pipeline, overrides, plugins,
                                             file_plugins=file_plugins, note=_note), debug)
     chain = ", ".join(f"{kind}={stage.info.name}" for kind, stage in config.stages.items())
