@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
@@ -308,13 +309,25 @@ def resolve_plugin(spec: str | os.PathLike, base_dir: Path, key: str, file_plugi
     spec = os.fspath(spec)
     if not spec or not spec.isprintable():
         raise ConfigError(key, f"not a module name or .py path: {shown(spec)}")
-    if is_file_spec(spec) and not file_plugins:
+    if not file_plugins and (is_file_spec(spec) or _found_only_here(spec)):
         raise ConfigError(key, f"refused '{spec}': plugin files are off (--no-file-plugins or "
                           f"{NO_FILE_PLUGINS}=1), since a .py file runs as Python code")
     try:
         return resolve_spec(spec, base_dir)
     except RuntimeError:  # ~user that does not exist
         raise ConfigError(key, f"cannot expand '{spec}': no such user") from None
+
+
+def _found_only_here(module: str) -> bool:
+    """Whether module ``module`` would be imported from the working directory (on sys.path as
+    '' with ``python -m``): a file plugin by another name."""
+    from importlib.machinery import PathFinder
+
+    here = {"", ".", os.getcwd()}
+    installed = [entry for entry in sys.path if entry not in here]
+    top = module.split(".")[0]
+    return PathFinder.find_spec(top, installed) is None and \
+        PathFinder.find_spec(top, [os.getcwd()]) is not None
 
 
 def _path(value, key: str, base_dir: Path | None) -> Path | None:

@@ -43,6 +43,8 @@ class PluginSet:
 
     def add(self, spec: str) -> None:
         """Load a plugin given as a module name or a path to a ``.py`` file."""
+        if self.manager.get_plugin(spec) is not None:
+            return  # named twice: loaded once
         module = _import_plugin(spec)
         if self.manager.is_registered(module):
             return

@@ -373,3 +373,13 @@ def test_plugin_files_can_be_refused(write_pipeline, monkeypatch):
     with pytest.raises(ConfigError, match=r"plugins\[0\]: refused"):
         load_pipeline(path)
     assert load_pipeline(None, (), ["stabflow_plugins.av_io"]).stages["sink"].info.name == "av"
+
+
+def test_a_module_name_that_is_a_file_here_is_refused_with_file_plugins_off(tmp_path,
+                                                                            monkeypatch):
+    """``python -m`` puts the working directory on sys.path: ``plugins: [x]`` would run ./x.py."""
+    (tmp_path / "sneaky.py").write_text("raise SystemExit('ran')\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ConfigError, match=r"-p: refused 'sneaky'"):
+        load_pipeline(None, (), ["sneaky"], file_plugins=False)
