@@ -289,11 +289,22 @@ def _build(raw, base_dir, extra_plugins, file_plugins, note) -> PipelineConfig:
             hint = did_you_mean(kind, KINDS) or f" (kinds: {', '.join(KINDS)})"
             raise ConfigError(f"stages.{key_text(kind)}", "unknown stage kind" + hint)
     stages = {kind: _stage(plugins, kind, declared.get(kind)) for kind in KINDS}
+    _check_path_kind(stages["motion"].info, stages["smoother"].info)
 
     paths = {key: _path(raw.get(key), key, base_dir) for key in ("input", "output")}
     return PipelineConfig(stages, analysis, plugins, paths["input"], paths["output"], raw=raw,
                           base_dir=base_dir, extra_plugins=extra_plugins,
                           file_plugins=file_plugins)
+
+
+def _check_path_kind(motion: StageInfo, smoother: StageInfo) -> None:
+    """The smoother must smooth every component of the camera path the motion model measures."""
+    kind = motion.cls.transform
+    refused = smoother.cls.refuses(kind)
+    if refused:
+        raise ConfigError("stages.smoother", f"smoother stage '{smoother.name}' (plugin "
+                          f"'{smoother.plugin}') cannot smooth {', '.join(refused)} of the "
+                          f"{kind.kind} path that motion stage '{motion.name}' measures")
 
 
 def file_plugins_allowed(file_plugins: bool | None = None) -> bool:

@@ -158,11 +158,6 @@ class _Run:
         for kind, stage_config in config.stages.items():
             self.stages[kind] = _build(kind, stage_config)
             self.stages[kind].bus = bus
-        refused = self.stages["smoother"].refuses(self.stages["motion"].transform)
-        if refused:
-            raise StageError(f"{self.stages['smoother']} cannot smooth {', '.join(refused)} of "
-                             f"the {self.stages['motion'].transform.kind} path that "
-                             f"{self.stages['motion']} measures")
         self.analysis = Analysis(*(self.stages[k] for k in ("features", "clusterer", "motion")),
                                  bus)
         self.warnings: list[str] = []

@@ -9,7 +9,7 @@ import pytest
 import framework_stages
 from media import probe
 from stabflow import Analysis, Pipeline, Proxy, RigidTransform, Transform
-from stabflow.errors import StabflowError
+from stabflow.errors import ConfigError, StabflowError
 
 
 
@@ -67,9 +67,10 @@ def test_an_estimate_outside_its_declared_kind_fails_loudly(clip, tmp_path):
 
 
 def test_a_smoother_that_cannot_smooth_the_path_is_refused(clip, tmp_path):
-    with pytest.raises(StabflowError, match=r"smoother stage 'kalman'.* cannot smooth scale of "
-                                            r"the similarity path"):
-        pipeline(motion="zoom").run(clip, tmp_path / "out.mp4")
+    with pytest.raises(ConfigError, match=r"stages.smoother: smoother stage 'kalman' \(plugin "
+                                          r"'kalman'\) cannot smooth scale of the similarity path "
+                                          r"that motion stage 'zoom' measures"):
+        pipeline(motion="zoom")  # at validation, before any media is opened
     # a smoother of any component takes it
     summary = pipeline(motion="zoom", smoother="caps-recorder").run(clip, tmp_path / "z.mp4")
     assert summary.path.shape == (24, 4)
