@@ -7,13 +7,17 @@ non-video streams remuxed as they are, pts and time base handed to the encoder, 
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import io
 import itertools
-from dataclasses import replace
+import re
+from dataclasses import dataclass, replace
 from fractions import Fraction
 from pathlib import Path
 
 import av
+import av.logging
 import numpy as np
 from av.video.reformatter import ColorRange, Colorspace
 
@@ -22,11 +26,11 @@ from stabflow import (Colour, Frame, InputStreams, PassthroughStream, Picture, P
 from stabflow.bus import Warning as BusWarning
 from stabflow.errors import ConfigError, MediaError
 
-# Planar formats warped as they are; anything else is converted to the entry it maps to.
-_PLANAR = {"yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "gray",
-           "yuv420p10le", "yuv422p10le", "yuv444p10le", "yuv420p12le", "yuv422p12le",
-           "yuv444p12le", "gray10le", "gray12le", "gray16le", "yuv444p16le",
-           "gbrp", "gbrp10le", "gbrp12le", "gbrp16le"}
+# Planar formats warped as they are; any other is converted to the nearest of them.
+_PLANAR = ("yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "yuv420p10le",
+           "yuv422p10le", "yuv444p10le", "yuv420p12le", "yuv422p12le", "yuv444p12le",
+           "yuv444p16le", "gray", "gray10le", "gray12le", "gray16le", "gbrp", "gbrp10le",
+           "gbrp12le", "gbrp16le")
 
 # Containers whose muxer would shift every stream so that the first packet (often an audio
 # priming packet before 0, as mp4 demuxes AAC) starts at 0; they store negative times as they are.
@@ -47,21 +51,62 @@ _TRANSFERS = {1: "bt709", 4: "bt470m", 5: "bt470bg", 6: "smpte170m", 7: "smpte24
               8: "linear", 9: "log100", 10: "log316", 11: "iec61966-2-4", 12: "bt1361e",
               13: "iec61966-2-1", 14: "bt2020-10", 15: "bt2020-12", 16: "smpte2084",
               17: "smpte428", 18: "arib-std-b67"}
-_CHROMA_LOCATIONS = ("left", "center", "topleft", "top", "bottomleft", "bottom")  # 1, 2, ...
+_CHROMA_LOCATIONS = {1: "left", 2: "center", 3: "topleft", 4: "top", 5: "bottomleft",
+                     6: "bottom"}
 _FIELD_ORDERS = {1: "progressive", 2: "tt", 3: "bb", 4: "tb", 5: "bt"}
+
+# Seconds a container's duration may exceed its streams' last packets by: audio encoders'
+# priming and padding (AAC: up to 2048 samples, a quarter second at 8 kHz).
+_PRIMING = 0.3
+
+# Encoders whose time base denominator is limited: MPEG-4 part 2 codes it in 16 bits.
+_TIME_BASE_DENOMINATORS = {"mpeg4": (1 << 16) - 1}
 
 
 def _working_format(fmt: av.VideoFormat) -> str:
-    """The planar format pictures are warped in: the decoder's own when planar, else the planar
-    format of the same kind (RGB as gbrp, YUV as yuv444p) so no colour conversion is made."""
+    """The planar format pictures are warped in: the decoder's own when planar, else the
+    nearest planar one of the same kind that loses nothing (nv12 -> yuv420p, rgb24 -> gbrp,
+    p010le -> yuv420p10le), so no colour conversion is made."""
     if fmt.name in _PLANAR:
         return fmt.name
-    depth = max(component.bits for component in fmt.components)
+    kind, subsampling, depth = _kind(fmt), _subsampling(fmt), _depth(fmt.name)
+
+    def cost(name: str) -> tuple:
+        other = _subsampling(av.VideoFormat(name))
+        coarser = other[0] > subsampling[0] or other[1] > subsampling[1]
+        return coarser, _depth(name) < depth, other != subsampling, _depth(name)
+
+    return min((name for name in _PLANAR if _kind(av.VideoFormat(name)) == kind
+                and not name.startswith("yuvj")), key=cost)
+
+
+def _best_pix_fmt(source: str, codec: av.Codec) -> str:
+    """The pictures' format if the encoder takes it, else the nearest it does: of the same kind
+    (RGB, grey, YUV) first, then of no lower depth, then of the same chroma subsampling."""
+    supported = [f.name for f in codec.video_formats or ()]
+    if not supported or source in supported:
+        return source
+    fmt = av.VideoFormat(source)
+    kind, subsampling, depth = _kind(fmt), _subsampling(fmt), _depth(source)
+
+    def cost(name: str) -> tuple:
+        other = av.VideoFormat(name)
+        return (_kind(other) != kind, _depth(name) < depth,
+                kind != "grey" and _subsampling(other) != subsampling, abs(_depth(name) - depth),
+                len(other.components) != len(fmt.components))
+
+    return min(supported, key=cost)
+
+
+def _kind(fmt: av.VideoFormat) -> str:
     if fmt.is_rgb or fmt.has_palette:
-        return "gbrp" if depth <= 8 else "gbrp16le"
-    if len(fmt.components) <= 2:  # grey, grey + alpha
-        return "gray" if depth <= 8 else "gray16le"
-    return "yuv444p" if depth <= 8 else "yuv444p16le"
+        return "RGB"
+    return "grey" if len(fmt.components) <= 2 else "YUV"
+
+
+def _subsampling(fmt: av.VideoFormat) -> tuple[int, int]:
+    """Luma samples per chroma sample across and down ((1, 1) without chroma)."""
+    return 64 // fmt.chroma_width(64), 64 // fmt.chroma_height(64)
 
 
 def _depth(fmt_name: str) -> int:
@@ -102,15 +147,15 @@ class AvReader:
         ctx = self.video.codec_context
         if not ctx.width or not ctx.height or ctx.format is None:
             raise MediaError(f"{self.path}: video stream has no decodable picture")
-        others = [] if video_only else [
-            s for s in self.container.streams if s.index != self.video.index
-            and s.type in ("audio", "subtitle")]
+        others = [s for s in self.container.streams if s.index != self.video.index
+                  and s.type in ("audio", "subtitle")]
         self.frames_read = 0
-        self._last_time = None
+        self._first_time = self._last_time = None
+        self._others_end = 0.0  # where the other streams' packets end, seconds
         # Decode up to the first picture now: it carries the display rotation, the decoder's
         # pixel format and the colour tags the sink needs before writing its header, and a file
         # with no decodable picture fails before any output.
-        self._items = self._demux(others)
+        self._items = self._demux(others, passing=not video_only)
         self._primed = []
         for item in self._items:
             self._primed.append(item)
@@ -119,8 +164,8 @@ class AvReader:
         else:
             raise MediaError(f"{self.path}: no video frame could be decoded")
         self._working = _working_format(item.format)
-        self.streams = InputStreams(self._describe(item), tuple(map(_passthrough, others)),
-                                    dict(self.container.metadata))
+        passed = () if video_only else tuple(map(_passthrough, others))
+        self.streams = InputStreams(self._describe(item), passed, dict(self.container.metadata))
 
     def _describe(self, first: av.VideoFrame) -> VideoStream:
         stream = self.video
@@ -142,12 +187,17 @@ class AvReader:
         for item in itertools.chain(items, self._items):
             yield self._frame(item) if isinstance(item, av.VideoFrame) else item
 
-    def _demux(self, others):
-        """Packets of the other streams and decoded video frames (PyAV's), in demux order."""
+    def _demux(self, others, passing: bool):
+        """Decoded video frames (PyAV's) and, if ``passing``, the packets of the other streams,
+        in demux order. The other streams are read either way: where they end tells a cut file
+        from one whose audio outlasts its video."""
         try:
             for packet in self.container.demux(self.video, *others):
                 if packet.stream.index != self.video.index:
-                    if packet.size:
+                    if packet.pts is not None and packet.time_base:
+                        end = (packet.pts + (packet.duration or 0)) * packet.time_base
+                        self._others_end = max(self._others_end, float(end))
+                    if packet.size and passing:
                         yield packet
                     continue
                 try:
@@ -174,19 +224,30 @@ class AvReader:
             pass
 
     def _check_complete(self) -> None:
-        """Warn when the video ends well before the container says it does (a cut file whose
-        demuxer just hits the end, as Matroska's does)."""
-        declared, rate = self.streams.video.duration, self.streams.video.fps
-        if self._last_time is None or not declared:
+        """Warn when the video ends well before the file says it does: before the video
+        stream's declared duration, or its frame count at the nominal rate (an AVI header still
+        counts the frames a cut file had, while FFmpeg takes the duration from what is left),
+        or the streams together end before the container's duration (a cut Matroska file,
+        whose demuxer just hits the end). Two frame steps of slack, and for the container's
+        duration :data:`_PRIMING` more (it may count audio priming and padding)."""
+        if self._last_time is None:
             return
-        start = self.video.start_time
-        start = float(start * self.video.time_base) if start is not None else 0.0
-        slack = 2 / float(rate) if rate else 0.1
-        if self._last_time - start + slack < declared:
+        stream, video = self.video, self.streams.video
+        step = video.seconds_per_frame
+        if self.frames_read > 1:
+            step = max(step, (self._last_time - self._first_time) / (self.frames_read - 1))
+        video_end = self._last_time + 2 * step - _seconds(stream.start_time, stream.time_base)
+        declared = float(stream.frames / video.fps) if stream.frames and video.fps else 0.0
+        if stream.duration is not None:
+            declared = max(declared, float(stream.duration * stream.time_base))
+        file_end = max(self._last_time + 2 * step, self._others_end) + _PRIMING - _seconds(
+            self.container.start_time, Fraction(1, av.time_base))
+        file_declared = (self.container.duration or 0) / av.time_base
+        if video_end < declared or file_end < file_declared:
             self._post(BusWarning("source", f"{self.path}: video ends at "
-                                  f"{self._last_time:.3f} s but the file declares {declared:.3f} s "
-                                  f"(truncated?); kept the {self.frames_read} frames that decoded",
-                                  self.frames_read))
+                                  f"{self._last_time:.3f} s but the file declares "
+                                  f"{max(declared, file_declared):.3f} s (truncated?); kept the "
+                                  f"{self.frames_read} frames that decoded", self.frames_read))
 
     def _frame(self, native: av.VideoFrame) -> Frame:
         if native.format.name != self._working:
@@ -201,6 +262,8 @@ class AvReader:
             scales.append((plane.width / native.width, plane.height / native.height))
         if native.pts is not None and native.time_base:
             self._last_time = float(native.pts * native.time_base)
+            if self._first_time is None:
+                self._first_time = self._last_time
         frame = Frame(self.frames_read, native.pts, native.time_base,
                       Picture(planes, scales, native.width, native.height,
                               _black(self._working, self.streams.video.colour), depth))
@@ -215,6 +278,10 @@ class AvReader:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _seconds(time, time_base) -> float:
+    return float(time * time_base) if time is not None else 0.0
 
 
 def _passthrough(stream) -> PassthroughStream:
@@ -251,34 +318,82 @@ class AvSource(Source):
         return AvReader(Path(path), video_only, self.props["threads"], self.post)
 
 
+@dataclass(frozen=True)
+class _Encoding:
+    """What the encoder is given: the size (the pictures', unless padded or cropped to suit it),
+    pixel format, colour description and time base, and the reformat arguments that turn the
+    pictures into that format and colour."""
+
+    width: int
+    height: int
+    pix_fmt: str
+    colour: Colour
+    conversion: dict
+    time_base: Fraction
+
+
 class AvWriter:
     """An open output: one encoded video stream plus the input's other streams, copied (or
     audio transcoded where the container cannot hold it). Everything about the input comes from
     ``streams``: metadata, the video's description (size, timing, colour, aspect, field order)
     and the passthrough streams, whose ``template`` must be a PyAV stream to be copied (the av
-    source's); ``passthrough`` takes PyAV packets and routes each by ``packet.stream_index``."""
+    source's); ``passthrough`` takes PyAV packets and routes each by ``packet.stream_index``.
+
+    Settings the encoder refuses for these pictures are adapted once, as FFmpeg's format
+    negotiation would (see :func:`_negotiate`): a size its chroma subsampling cannot hold is
+    padded or cropped (``odd_size``), with a warning; full range for an encoder taking no other.
+    """
 
     def __init__(self, path: Path, streams: InputStreams, props: dict, post):
         self._post = post
         self.props = props
         self.streams = streams
         self.path = path
-        if streams.video.pix_fmt not in _PLANAR:
-            raise MediaError(f"stages.sink: cannot encode pictures in '{streams.video.pix_fmt}' "
+        self.target = _target_of(path)
+        info = streams.video
+        if info.pix_fmt not in _PLANAR:
+            raise MediaError(f"stages.sink: cannot encode pictures in '{info.pix_fmt}' "
                              f"(planar formats only: {', '.join(sorted(_PLANAR))})")
+        codec = av.codec.Codec(props["codec"], "w")  # checked by AvSink.check
+        self.encoding = _first_encoding(info, codec, props)
+        if _kind(av.VideoFormat(info.pix_fmt)) == "RGB" != \
+                _kind(av.VideoFormat(self.encoding.pix_fmt)) and not props["pix_fmt"]:
+            post(BusWarning("sink", f"{info.pix_fmt} input: encoder '{codec.name}' takes no RGB; "
+                            f"converted to {self.encoding.pix_fmt} (BT.709, limited range). To "
+                            "keep RGB set stages.sink.codec to libx264rgb or libx265"))
+        try:
+            self._open()
+        except _EncoderRefused as refused:
+            self.encoding = _negotiate(codec, info, self.encoding, props, refused.reason)
+            self._say_resized(info)
+            self._open()
+
+    def _open(self) -> None:
         try:
             self._start(copy=True)
         except _HeaderRejected as rejected:
             # The muxer refused a stream copy (mp3 below 16 kHz in mp4, say): transcode instead.
             self._start(copy=False, why=rejected.reason)
 
+    def _say_resized(self, info: VideoStream) -> None:
+        size = (self.encoding.width, self.encoding.height)
+        if size != (info.width, info.height):
+            done = "padded" if self.props["odd_size"] == "pad" else "cropped"
+            needs = _size_rule(av.VideoFormat(self.encoding.pix_fmt))
+            self._post(BusWarning("sink", f"{info.width}x{info.height}: {self.encoding.pix_fmt} "
+                                  f"needs {needs}; {done} to {size[0]}x{size[1]}"))
+
     def _start(self, copy: bool, why: str = "") -> None:
         """Open the output, add every stream and write the header, so a refusal surfaces here."""
-        props, path = self.props, self.path
         try:
-            self.container = av.open(str(path), "w", format=props["container"])
-        except (av.error.FFmpegError, ValueError) as error:
-            raise MediaError(f"{path}: cannot create output ({_reason(error)})") from None
+            self.container = av.open(str(self.path), "w", format=self.props["container"])
+        except ValueError:  # FFmpeg knows no muxer by the file's extension
+            suffix = self.target.suffix
+            raise MediaError(f"output '{self.target}': no container for "
+                             f"{f'extension {suffix}' if suffix else 'a name without extension'}"
+                             " (set stages.sink.container)") from None
+        except av.error.FFmpegError as error:
+            raise MediaError(f"{self.target}: cannot create output ({_reason(error)})") from None
         if self.container.format.name in _KEEP_NEGATIVE_TS:
             self.container.options["avoid_negative_ts"] = "disabled"
         try:
@@ -292,43 +407,34 @@ class AvWriter:
             raise
 
     def _write_header(self, copying: bool) -> None:
-        try:
-            self.video.codec_context.open()
-        except av.error.FFmpegError as error:
-            raise MediaError(f"stages.sink: encoder '{self.props['codec']}' refused its settings "
-                             f"({_reason(error)}; see stages.sink.options and pix_fmt)") from None
+        with _ffmpeg_errors() as reason:
+            try:
+                self.video.codec_context.open()
+            except av.error.FFmpegError as error:
+                raise _EncoderRefused(reason(error)) from None
         try:
             self.container.start_encoding()
         except av.error.FFmpegError as error:
             if copying:
                 raise _HeaderRejected(_reason(error)) from None
-            raise MediaError(f"{self.path}: {self.container.format.name} refused the streams "
+            raise MediaError(f"{self.target}: {self.container.format.name} refused the streams "
                              f"({_reason(error)})") from None
 
     def _add_video(self, info: VideoStream):
-        props = self.props
+        props, fmt = self.props, self.container.format.name
         codec_name = props["codec"]
-        codec = av.codec.Codec(codec_name, "w")  # checked by AvSink.check
-        if not _can_hold(self.container, codec):
-            raise MediaError(f"stages.sink.codec: {self.container.format.name} cannot hold "
-                             f"'{codec_name}' video (choose another codec or container)")
+        if not _can_hold(fmt, av.codec.Codec(codec_name, "w")):
+            raise MediaError(f"stages.sink.codec: {fmt} cannot hold '{codec_name}' video "
+                             "(choose another codec or container)")
         stream = self.container.add_stream(codec_name, rate=info.fps or Fraction(25))
-        stream.width, stream.height = info.width, info.height
-        stream.pix_fmt = props["pix_fmt"] or _best_pix_fmt(info.pix_fmt, codec)
-        stream.time_base = info.time_base
-        stream.codec_context.time_base = info.time_base
+        _configure(stream.codec_context, self.encoding, info, props)
+        stream.time_base = self.encoding.time_base
         # FFmpeg's own default (frame and slice threading). PyAV's default, slice threading
         # alone, makes libx264 cut every frame into slices on sliced threads: a different,
         # slower encode than ffmpeg's with the same settings.
         stream.thread_type = "AUTO"
-        options = _encoder_options(stream.codec_context, props)
-        colour, self._conversion = _encoding(info.colour, info.pix_fmt, stream.pix_fmt)
-        options.update(_describe(stream.codec_context, info, colour))
-        stream.options = options
-        if self.container.format.name in _NO_PTS_FORMATS and "bf" not in props["options"]:
+        if fmt in _NO_PTS_FORMATS and "bf" not in props["options"]:
             stream.codec_context.max_b_frames = 0  # reordered frames would lose their pts
-        if props["bitrate"]:
-            stream.bit_rate = _parse_bitrate(props["bitrate"])
         if info.rotation:
             stream.set_display_rotation(info.rotation)
         return stream
@@ -340,13 +446,12 @@ class AvWriter:
             self._post(BusWarning("sink", f"{other.type} stream #{other.index} ({other.codec}) "
                                   "comes without a PyAV stream to copy: dropped"))
             return None
-        if _can_hold(self.container, template.codec_context.codec) and \
-                (copy or other.type != "audio"):
+        if _can_hold(fmt, template.codec_context.codec) and (copy or other.type != "audio"):
             stream = self.container.add_stream_from_template(template)
             stream.metadata.update(template.metadata)
             return _Copy(stream)
         if other.type == "audio":
-            audio = _audio_encoder(self.container, self.props["audio_codec"])
+            audio = _audio_encoder(fmt, self.props["audio_codec"])
             reason = f"{fmt} refused a copy: {why}" if why else f"cannot be stored in {fmt}"
             self._post(BusWarning("sink", f"audio stream #{other.index} ({other.codec}) "
                                   f"{reason}: transcoding to {audio}"))
@@ -357,20 +462,20 @@ class AvWriter:
 
     def write(self, frame: Frame) -> None:
         native = self._native(frame)
-        if native.format.name != self.video.pix_fmt:
-            native = native.reformat(format=self.video.pix_fmt, **self._conversion)
+        if native.format.name != self.encoding.pix_fmt or self.encoding.conversion:
+            native = native.reformat(format=self.encoding.pix_fmt, **self.encoding.conversion)
         for packet in self.video.encode(native):
             self.container.mux(packet)
 
     def _native(self, frame: Frame) -> av.VideoFrame:
-        """A new av.VideoFrame holding the picture, with its timing and the input's colour tags
-        (which a conversion to the encoder's format reads)."""
-        picture, info = frame.picture, self.streams.video
-        native = av.VideoFrame(picture.width, picture.height, info.pix_fmt)
-        for plane, array in zip(native.planes, picture.planes):
+        """A new av.VideoFrame of the encoder's size holding the picture (padded or cropped to
+        it), with its timing and the input's colour tags (which a conversion reads)."""
+        info, encoding = self.streams.video, self.encoding
+        native = av.VideoFrame(encoding.width, encoding.height, info.pix_fmt)
+        for plane, array in zip(native.planes, frame.picture.planes):
             row = plane.line_size // array.dtype.itemsize
             target = np.frombuffer(plane, dtype=array.dtype).reshape(plane.height, row)
-            target[:, : plane.width] = array
+            target[:, : plane.width] = _fit(array, plane.height, plane.width)
         native.pts = frame.pts
         native.time_base = frame.time_base
         for attribute, value in _colour_values(info.colour).items():
@@ -394,12 +499,20 @@ class AvWriter:
             self.container.close()
 
 
-class _HeaderRejected(Exception):
-    """The muxer would not write a header with the streams copied as they are."""
+class _Refused(Exception):
+    """FFmpeg refused the output as it was set up; ``reason`` says why."""
 
     def __init__(self, reason: str):
         super().__init__(reason)
         self.reason = reason
+
+
+class _EncoderRefused(_Refused):
+    """The encoder would not open with the settings chosen for the input."""
+
+
+class _HeaderRejected(_Refused):
+    """The muxer would not write a header with the streams copied as they are."""
 
 
 class _Copy:
@@ -459,13 +572,18 @@ class AvSink(Sink):
                  "nearest the encoder supports", nullable=True),
         Property("options", dict, {}, "raw encoder options passed to FFmpeg, e.g. {tune: film}"),
         Property("audio_codec", str, "aac", "encoder for audio the container cannot hold as is"),
+        Property("odd_size", str, "pad", "a size the encoder's chroma subsampling cannot hold "
+                 "(641x359 in yuv420p): pad repeats the last column and row (642x360, every "
+                 "input pixel kept), crop drops them (640x358)", choices=("pad", "crop")),
     )
     example = ("stages:\n  sink: {name: av, codec: libx264, crf: 18, preset: medium,\n"
                "         options: {tune: film}}")
 
     @classmethod
     def check(cls, props: dict, given: frozenset) -> None:
-        """Everything about the encoder that can be known before any media is opened."""
+        """Everything about the encoder and container that can be known before any media is
+        opened: the encoder opens (on a small picture) with the settings, and the container,
+        when set, holds the codec (else it is checked when the output is opened)."""
         name = props["codec"]
         try:
             codec = av.codec.Codec(name, "w")
@@ -480,25 +598,183 @@ class AvSink(Sink):
         if props["container"] and props["container"] not in av.formats_available:
             raise ConfigError("stages.sink.container", f"no muxer '{props['container']}' in "
                               "this FFmpeg")
+        if props["container"] and not _can_hold(props["container"], codec):
+            raise ConfigError("stages.sink.codec", f"{props['container']} cannot hold '{name}' "
+                              "video (choose another codec or container)")
         if props["bitrate"]:
             if props["crf"] is not None:
                 raise ConfigError("stages.sink.bitrate", "cannot be combined with crf; set one")
             _parse_bitrate(props["bitrate"])
-        _encoder_options(av.codec.CodecContext.create(name, "w"), props)
+        _check_settings(codec, props, props["pix_fmt"] or (formats[0] if formats else "yuv420p"))
 
     def open(self, path: Path, streams: InputStreams) -> AvWriter:
         return AvWriter(Path(path), streams, self.props, self.post)
 
 
-def _encoding(colour: Colour, picture_fmt: str, encoded_fmt: str) -> tuple[Colour, dict]:
+def _check_settings(codec: av.Codec, props: dict, pix_fmt: str) -> None:
+    """Open the encoder on a 64x64 picture with the settings; when it refuses, name the setting
+    it refuses on its own (a preset or tune it does not know, say)."""
+    info = VideoStream(64, 64, Fraction(25), Fraction(1, 25), pix_fmt)
+    encoding = _Encoding(64, 64, pix_fmt, Colour(), {}, info.time_base)
+    reason = _refusal(codec.name, encoding, info, props)
+    if reason is None:
+        return
+    plain = {**props, "crf": None, "preset": None, "bitrate": None, "options": {}}
+    alone = [(f"stages.sink.{key}", {**plain, key: props[key]}, props[key])
+             for key in ("crf", "preset", "bitrate") if props[key] is not None]
+    alone += [(f"stages.sink.options.{key}", {**plain, "options": {key: value}}, value)
+              for key, value in props["options"].items()]
+    for path, settings, value in alone:
+        refused = _refusal(codec.name, encoding, info, settings)
+        if refused is not None:
+            raise ConfigError(path, f"encoder '{codec.name}' refused '{value}' ({refused})")
+    raise ConfigError("stages.sink", f"encoder '{codec.name}' refused these settings together "
+                      f"({reason})")
+
+
+def _first_encoding(info: VideoStream, codec: av.Codec, props: dict) -> _Encoding:
+    """The encoding tried first: the pictures' size, the pixel format asked for or the nearest
+    the encoder takes, and the input's colour and time base as far as the encoder can carry
+    them."""
+    pix_fmt = props["pix_fmt"] or _best_pix_fmt(info.pix_fmt, codec)
+    colour, conversion = _encoding(info.colour, info.pix_fmt, pix_fmt)
+    return _Encoding(info.width, info.height, pix_fmt, colour, conversion,
+                     _encoder_time_base(codec, info.time_base))
+
+
+def _negotiate(codec: av.Codec, info: VideoStream, refused: _Encoding, props: dict,
+               reason: str) -> _Encoding:
+    """An encoding the encoder takes, adapted from one it refused as FFmpeg's format negotiation
+    would: the size padded or cropped (``odd_size``) to the multiples its chroma subsampling
+    needs, and full-range YUV for an encoder that takes no other (mjpeg); else a MediaError
+    naming the limit."""
+    fmt = av.VideoFormat(refused.pix_fmt)
+    size = (refused.width, refused.height)
+    steps = _subsampling(fmt)
+    pad = props["odd_size"] == "pad"
+    fitted = tuple(-(-n // step) * step if pad else n // step * step
+                   for n, step in zip(size, steps))
+    sizes = [size] + ([fitted] if fitted != size else [])
+    ranges = [False] + ([True] if _kind(fmt) == "YUV" and refused.colour.range != "pc" else [])
+    for (width, height), full_range in list(itertools.product(sizes, ranges))[1:]:
+        colour, conversion = _encoding(info.colour, info.pix_fmt, refused.pix_fmt, full_range)
+        candidate = replace(refused, width=width, height=height, colour=colour,
+                            conversion=conversion)
+        if _refusal(codec.name, candidate, info, props) is None:
+            return candidate
+    limit = f"; {refused.pix_fmt} needs {_size_rule(fmt)}" if fitted != size else ""
+    raise MediaError(f"stages.sink: encoder '{codec.name}' refused {size[0]}x{size[1]} "
+                     f"{refused.pix_fmt}{limit} ({reason}; see stages.sink.options and pix_fmt)")
+
+
+def _size_rule(fmt: av.VideoFormat) -> str:
+    """What a pixel format's chroma subsampling asks of the size: "even width and height"."""
+    steps = _subsampling(fmt)
+    if steps == (2, 2):
+        return "even width and height"
+    return " and ".join(f"an even {name}" if step == 2 else f"a {name} divisible by {step}"
+                        for name, step in zip(("width", "height"), steps) if step > 1)
+
+
+def _fit(plane: np.ndarray, height: int, width: int) -> np.ndarray:
+    """The plane cropped, or padded by repeating its last row and column, to height x width."""
+    plane = plane[:height, :width]
+    pad = ((0, height - plane.shape[0]), (0, width - plane.shape[1]))
+    return np.pad(plane, pad, mode="edge") if pad != ((0, 0), (0, 0)) else plane
+
+
+def _configure(ctx, encoding: _Encoding, info: VideoStream, props: dict) -> None:
+    """Tell an encoder (the output stream's, or a probe's) all it is given before it opens: size,
+    format, timing, how the pictures are to be shown (colour, sample aspect ratio, field order,
+    chroma location, which PyAV sets only as an option) and the user's settings."""
+    ctx.width, ctx.height, ctx.pix_fmt = encoding.width, encoding.height, encoding.pix_fmt
+    ctx.time_base = encoding.time_base
+    ctx.framerate = info.fps or Fraction(25)
+    for attribute, value in _colour_values(encoding.colour).items():
+        setattr(ctx, attribute, value)
+    if info.pixel_aspect != 1:
+        ctx.sample_aspect_ratio = info.pixel_aspect
+    if info.field_order is not None:
+        ctx.field_order = _value_of(_FIELD_ORDERS, info.field_order, "field order")
+    if props["bitrate"]:
+        ctx.bit_rate = _parse_bitrate(props["bitrate"])
+    options = _encoder_options(ctx, props)
+    location = encoding.colour.chroma_location
+    if location is not None:
+        _value_of(_CHROMA_LOCATIONS, location, "chroma location")
+        options["chroma_sample_location"] = location
+    ctx.options = options
+
+
+def _refusal(codec_name: str, encoding: _Encoding, info: VideoStream, props: dict) -> str | None:
+    """Why the encoder refuses to open with these settings, or None when it opens (a probe: a
+    context of its own, on one thread)."""
+    ctx = av.codec.CodecContext.create(codec_name, "w")
+    _configure(ctx, encoding, info, props)
+    ctx.thread_count = 1
+    with _ffmpeg_errors() as reason:
+        try:
+            ctx.open()
+        except av.error.FFmpegError as error:
+            return reason(error)
+    return None
+
+
+@contextlib.contextmanager
+def _ffmpeg_errors():
+    """Run the block with FFmpeg's log passed to PyAV (it drops it unless its logging is on) and
+    held back from Python's logging; yields a function giving the text of the last error FFmpeg
+    logged in the block, or of the exception raised, to say why an encoder refused."""
+    quiet = av.logging.get_level() is None
+    if quiet:
+        av.logging.set_level(av.logging.ERROR)
+    errors_before = av.logging.get_last_error()[0]
+
+    def reason(error: Exception) -> str:
+        count, last = av.logging.get_last_error()
+        return last[2].strip() if count > errors_before and last[2].strip() else _reason(error)
+
+    try:
+        with av.logging.Capture():
+            yield reason
+    finally:
+        if quiet:
+            av.logging.set_level(None)
+
+
+def _target_of(path: Path) -> Path:
+    """The output the user named, for messages: the runner writes ``.{stem}.XXXXXXXX.partial
+    {suffix}`` beside it and renames it when complete; any other path is its own target."""
+    match = re.fullmatch(r"\.(.+)\.[^.]+\.partial(.*)", path.name)
+    return path.with_name(match[1] + match[2]) if match else path
+
+
+def _encoder_time_base(codec: av.Codec, time_base: Fraction) -> Fraction:
+    """The input's time base, so pts stay exact; for an encoder that cannot code it, the finest
+    one it can that keeps most of them exact, 1/d for the largest d within its limit dividing
+    the input's denominator (1/90000 -> 1/45000), or a millisecond if finer. PyAV rescales each
+    frame's pts to it."""
+    limit = _TIME_BASE_DENOMINATORS.get(codec.canonical_name)
+    if limit is None or time_base.denominator <= limit:
+        return time_base
+    divisor = next(d for d in range(limit, 0, -1) if time_base.denominator % d == 0)
+    return min(Fraction(time_base.numerator, divisor), Fraction(1, 1000))
+
+
+def _encoding(colour: Colour, picture_fmt: str, encoded_fmt: str,
+              full_range: bool = False) -> tuple[Colour, dict]:
     """How the encoded video is to be shown, and the reformat arguments that make the pictures
     so: the input's colour, except that RGB pictures an encoder takes only as YUV become BT.709
-    limited-range YUV, YUV encoded as RGB is full-range RGB, and yuvj formats are full range."""
-    rgb_in, rgb_out = (av.VideoFormat(name).is_rgb for name in (picture_fmt, encoded_fmt))
+    limited-range YUV, YUV encoded as RGB is full-range RGB, yuvj formats (and ``full_range``)
+    are full range, and resampled chroma has no known siting."""
+    source, encoded = av.VideoFormat(picture_fmt), av.VideoFormat(encoded_fmt)
+    if _subsampling(source) != _subsampling(encoded):
+        colour = replace(colour, chroma_location=None)
+    rgb_in, rgb_out = source.is_rgb, encoded.is_rgb
     if rgb_out and not rgb_in:
         return replace(colour, range="pc", matrix="gbr"), {}
     target = replace(colour, range="tv", matrix="bt709") if rgb_in and not rgb_out else colour
-    if encoded_fmt.startswith("yuvj"):
+    if encoded_fmt.startswith("yuvj") or full_range:
         target = replace(target, range="pc")
     conversion = {}
     if target.matrix != colour.matrix:
@@ -529,31 +805,16 @@ def _value_of(names: dict, name: str, what: str) -> int:
                      f"({', '.join(names.values())})")
 
 
-def _describe(ctx, info: VideoStream, colour: Colour) -> dict:
-    """Tag the encoder with how the pictures are to be shown (colour, sample aspect ratio, field
-    order); return the encoder options for what PyAV has no attribute for (chroma location)."""
-    for attribute, value in _colour_values(colour).items():
-        setattr(ctx, attribute, value)
-    if info.pixel_aspect != 1:
-        ctx.sample_aspect_ratio = info.pixel_aspect
-    if info.field_order is not None:
-        ctx.field_order = _value_of(_FIELD_ORDERS, info.field_order, "field_order")
-    if colour.chroma_location is None:
-        return {}
-    if colour.chroma_location not in _CHROMA_LOCATIONS:
-        raise MediaError(f"stages.sink: the source's chroma location '{colour.chroma_location}' "
-                         f"is not one FFmpeg names ({', '.join(_CHROMA_LOCATIONS)})")
-    return {"chroma_sample_location": colour.chroma_location}
-
-
-def _can_hold(container, codec: av.Codec) -> bool:
-    """Whether the output container can store ``codec``'s streams (decoder and encoder names
-    differ, e.g. srt and subrip, so codecs are compared by id)."""
-    return codec.id in _held_codec_ids(container.format.name, frozenset(container.supported_codecs))
+def _can_hold(format_name: str, codec: av.Codec) -> bool:
+    """Whether the muxer can store ``codec``'s streams (decoder and encoder names differ, e.g.
+    srt and subrip, so codecs are compared by id)."""
+    return codec.id in _held_codec_ids(format_name)
 
 
 @functools.lru_cache(maxsize=None)
-def _held_codec_ids(format_name: str, names: frozenset) -> frozenset:
+def _held_codec_ids(format_name: str) -> frozenset:
+    with av.open(io.BytesIO(), "w", format=format_name) as container:
+        names = container.supported_codecs
     held = set()
     for name in names:
         for mode in ("r", "w"):
@@ -568,32 +829,17 @@ def _held_codec_ids(format_name: str, names: frozenset) -> frozenset:
 _AUDIO_FALLBACKS = ("aac", "libopus", "libvorbis", "libmp3lame", "flac", "pcm_s16le")
 
 
-def _audio_encoder(container, wanted: str) -> str:
-    """``wanted`` if the container holds it, else the first usual encoder it does (webm: opus)."""
+def _audio_encoder(format_name: str, wanted: str) -> str:
+    """``wanted`` if the muxer holds it, else the first usual encoder it does (webm: opus)."""
     for name in (wanted, *_AUDIO_FALLBACKS):
         try:
             codec = av.Codec(name, "w")
         except (av.error.FFmpegError, ValueError):
             continue
-        if _can_hold(container, codec):
+        if _can_hold(format_name, codec):
             return name
-    raise MediaError(f"stages.sink.audio_codec: {container.format.name} holds none of "
+    raise MediaError(f"stages.sink.audio_codec: {format_name} holds none of "
                      f"{', '.join((wanted, *_AUDIO_FALLBACKS))}")
-
-
-def _best_pix_fmt(source: str, codec: av.Codec) -> str:
-    """The source's format if the encoder takes it, else one of equal depth and subsampling."""
-    supported = [f.name for f in codec.video_formats or ()]
-    if not supported or source in supported:
-        return source
-    fmt = av.VideoFormat(source)
-    depth = max(c.bits for c in fmt.components)
-    for candidate in supported:
-        cand = av.VideoFormat(candidate)
-        if max(c.bits for c in cand.components) == depth and not cand.is_rgb and \
-                len(cand.components) == len(fmt.components):
-            return candidate
-    return "yuv420p" if "yuv420p" in supported else supported[0]
 
 
 def _encoder_options(ctx, props: dict) -> dict:

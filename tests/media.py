@@ -9,8 +9,43 @@ from pathlib import Path
 
 import av
 import numpy as np
+import pytest
+
+import stabflow
 
 SUBTITLES = ("first line", "second line")
+
+
+@pytest.fixture(autouse=True)
+def only_named_plugins(monkeypatch):
+    """Import into a test module whose runs need only the named plugins, not the default
+    stages (sift, fuzzy, ...)."""
+    monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "1")
+
+
+def stabilizer(write_pipeline, **stages):
+    """A function running the test chain (``stages`` replacing parts of it) with the PyAV source
+    and sink on ``source`` into ``target`` with sink settings; it returns the run's summary."""
+    from conftest import TEST_STAGES
+
+    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av_io"], stages=stages)
+
+    def run(source: Path, target: Path, **sink):
+        overrides = {f"sink.{key}": value for key, value in sink.items()}
+        return stabflow.Pipeline.from_yaml(pipeline).run(source, target, **overrides)
+
+    return run
+
+
+def require_encoders(*names):
+    missing = [name for name in names if name and not has_encoder(name)]
+    if missing:
+        pytest.skip(f"this PyAV build has no encoder {', '.join(missing)}")
+
+
+def leftovers(directory: Path) -> list[str]:
+    """Temporary output files left in ``directory``."""
+    return [p.name for p in directory.iterdir() if ".partial" in p.name]
 
 
 def has_encoder(name: str) -> bool:
@@ -39,11 +74,15 @@ def write_clip(path: Path, n_frames: int = 24, width: int = 160, height: int = 1
                codec: str = "libx264", pix_fmt: str = "yuv420p", rate: int = 24,
                vfr: bool = True, audio: str | None = "aac", audio_rate: int = 8000,
                subtitles: bool = False, rotation: int = 0, metadata: dict | None = None,
-               frames=None) -> dict:
+               frames=None, tags: dict | None = None) -> dict:
     """Write a clip; return what was written (pts in seconds, audio sample count).
 
     With ``vfr`` the frames step alternately 50 ms and 33 ms (variable frame rate); ``subtitles``
     adds a text subtitle stream (mov_text in mp4/mov, subrip elsewhere) holding ``SUBTITLES``.
+    ``tags`` are PyAV codec-context attributes describing the video (``color_range``,
+    ``colorspace``, ``color_primaries``, ``color_trc``, ``sample_aspect_ratio``,
+    ``field_order``), set on the encoder and, the colour ones, on every frame. ``frames`` are
+    BGR arrays, or av.VideoFrames in ``pix_fmt`` taken as they are.
     """
     path = Path(path)
     time_base = Fraction(1, 1000)
@@ -67,6 +106,9 @@ def write_clip(path: Path, n_frames: int = 24, width: int = 160, height: int = 1
             video.options = {"x265-params": "log-level=error"}
         if rotation:
             video.set_display_rotation(rotation)
+        for attribute, value in (tags or {}).items():
+            setattr(video.codec_context, attribute, value)
+        frame_tags = {k: v for k, v in (tags or {}).items() if k.startswith("colo")}
         tone = None
         if audio:
             tone = out.add_stream(audio, rate=audio_rate)
@@ -76,8 +118,11 @@ def write_clip(path: Path, n_frames: int = 24, width: int = 160, height: int = 1
             text_codec = "mov_text" if path.suffix in (".mp4", ".mov") else "subrip"
             text = out.add_mux_stream(text_codec, time_base=time_base)
         for pts, image in zip(pts_ms, frames):
-            frame = av.VideoFrame.from_ndarray(image, format="bgr24").reformat(format=pix_fmt)
+            frame = image if isinstance(image, av.VideoFrame) else \
+                av.VideoFrame.from_ndarray(image, format="bgr24").reformat(format=pix_fmt)
             frame.pts, frame.time_base = pts, time_base
+            for attribute, value in frame_tags.items():
+                setattr(frame, attribute, value)
             for packet in video.encode(frame):
                 out.mux(packet)
         for packet in video.encode(None):
@@ -146,3 +191,65 @@ def probe(path: Path) -> dict:
             info["audio_rate"] = container.streams.audio[0].codec_context.sample_rate
         info.update(audio_samples=audio_samples, audio_start=audio_start)
     return info
+
+
+def h264_vui(path: Path) -> dict:
+    """The VUI of an mp4's H.264 sequence parameter set, for what PyAV does not expose and
+    ffprobe reports from it: ``chroma_loc`` (chroma_sample_loc_type, FFmpeg's location minus 1),
+    ``full_range``, ``primaries``, ``transfer`` and ``matrix`` where present."""
+    with av.open(str(path)) as container:
+        avcc = container.streams.video[0].codec_context.extradata
+    length = int.from_bytes(avcc[6:8], "big")
+    bits = _Bits(avcc[9:8 + length].replace(b"\0\0\3", b"\0\0"))  # NAL header skipped
+    profile = bits.u(8)
+    bits.u(16), bits.ue()  # constraints and level, sps id
+    if profile in (100, 110, 122, 244, 44, 83, 86, 118, 128, 138, 139, 134, 135):
+        if bits.ue() == 3:  # chroma_format_idc
+            bits.u(1)
+        bits.ue(), bits.ue(), bits.u(1)  # bit depths, qpprime bypass
+        assert not bits.u(1), "scaling matrices are not parsed"
+    bits.ue()  # log2_max_frame_num
+    poc_type = bits.ue()
+    if poc_type == 0:
+        bits.ue()
+    assert poc_type != 1, "picture order count type 1 is not parsed"
+    bits.ue(), bits.u(1), bits.ue(), bits.ue()  # refs, gaps, width, height
+    if not bits.u(1):  # frame_mbs_only
+        bits.u(1)
+    bits.u(1)  # direct_8x8_inference
+    if bits.u(1):  # cropping
+        [bits.ue() for _ in range(4)]
+    vui = {}
+    if not bits.u(1):
+        return vui
+    if bits.u(1) and bits.u(8) == 255:  # aspect_ratio_idc: Extended_SAR
+        bits.u(32)
+    if bits.u(1):  # overscan info
+        bits.u(1)
+    if bits.u(1):  # video signal type
+        bits.u(3)
+        vui["full_range"] = bits.u(1)
+        if bits.u(1):
+            vui["primaries"], vui["transfer"], vui["matrix"] = bits.u(8), bits.u(8), bits.u(8)
+    if bits.u(1):
+        vui["chroma_loc"] = (bits.ue(), bits.ue())  # top field, bottom field
+    return vui
+
+
+class _Bits:
+    """Big-endian bit reader with Exp-Golomb codes, as H.264 headers are written."""
+
+    def __init__(self, data: bytes):
+        self.bits = "".join(f"{byte:08b}" for byte in data)
+        self.pos = 0
+
+    def u(self, n: int) -> int:
+        value = int(self.bits[self.pos:self.pos + n], 2)
+        self.pos += n
+        return value
+
+    def ue(self) -> int:
+        zeros = 0
+        while self.u(1) == 0:
+            zeros += 1
+        return (1 << zeros) - 1 + (self.u(zeros) if zeros else 0)

@@ -3,46 +3,25 @@ codecs and containers in and out, encoder settings, stream copy and transcode, t
 metadata, bit depth, and the temporary-file-then-rename output."""
 
 import re
-from pathlib import Path
+from fractions import Fraction
 
 import av
+import numpy as np
 import pytest
 
 import stabflow
 from conftest import TEST_STAGES
-from media import SUBTITLES, has_encoder, probe, write_clip
+from media import (SUBTITLES, leftovers, only_named_plugins, probe, require_encoders,  # noqa: F401
+                   stabilizer, write_clip)
 from stabflow.errors import ConfigError, MediaError
 
 ONE_FRAME = 0.05  # the longest frame step write_clip uses (it alternates 50 ms and 33 ms)
 AAC_FRAME = 1024  # samples of AAC priming / padding a transcode may add
 
 
-@pytest.fixture(autouse=True)
-def only_named_plugins(monkeypatch):
-    """The default stages (sift, fuzzy, ...) are not needed here: load only the named plugins."""
-    monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "1")
-
-
 @pytest.fixture
 def stabilize(write_pipeline):
-    """Run the test chain on ``source`` into ``target`` with sink settings; return the summary."""
-    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av_io"])
-
-    def run(source: Path, target: Path, **sink):
-        overrides = {f"sink.{key}": value for key, value in sink.items()}
-        return stabflow.Pipeline.from_yaml(pipeline).run(source, target, **overrides)
-
-    return run
-
-
-def require_encoders(*names):
-    missing = [name for name in names if name and not has_encoder(name)]
-    if missing:
-        pytest.skip(f"this PyAV build has no encoder {', '.join(missing)}")
-
-
-def leftovers(directory: Path) -> list[str]:
-    return [p.name for p in directory.iterdir() if ".partial" in p.name]
+    return stabilizer(write_pipeline)
 
 
 def cues(packets: list[bytes]) -> list[bytes]:
@@ -134,10 +113,37 @@ def test_encoder_settings_are_checked_before_any_media_is_opened(tmp_path, clip,
     assert list(tmp_path.iterdir()) == [tmp_path / "pipeline.yaml"]
 
 
-def test_settings_only_the_open_encoder_refuses_name_the_sink(tmp_path, clip, stabilize):
-    with pytest.raises(MediaError, match=r"stages\.sink: encoder 'libx264' refused its settings"):
-        stabilize(clip, tmp_path / "out.mp4", options={"preset": "warp-speed"})
-    assert list(tmp_path.iterdir()) == [tmp_path / "pipeline.yaml"]
+@pytest.mark.parametrize("setting, message", [
+    ("sink.preset=superfast2", "stages.sink.preset: encoder 'libx264' refused 'superfast2' "
+                               "(Error setting preset/tune superfast2/(null).)"),
+    ("sink.options.tune=notatune", "stages.sink.options.tune: encoder 'libx264' refused "
+                                   "'notatune'"),
+    ("sink.options.preset=warp-speed", "stages.sink.options.preset: encoder 'libx264' refused "
+                                       "'warp-speed'"),
+    ("sink.container=webm", "stages.sink.codec: webm cannot hold 'libx264' video"),
+])
+def test_what_the_encoder_and_container_refuse_fails_validation(write_pipeline, setting, message):
+    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av_io"])
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        stabflow.Pipeline.from_yaml(pipeline, overrides=[setting])
+
+
+def test_an_encoder_taking_only_full_range_gets_it(tmp_path, clip, stabilize):
+    """mjpeg takes only full-range YUV: the limited-range input is converted, as ffmpeg does."""
+    stabilize(clip, tmp_path / "out.mp4", codec="mjpeg", crf=None, preset=None)
+    with av.open(str(tmp_path / "out.mp4")) as container:
+        ctx = container.streams.video[0].codec_context
+        assert (ctx.name, ctx.format.name, ctx.color_range) == ("mjpeg", "yuvj420p", 2)
+        assert len(list(container.decode(video=0))) == 24
+
+
+def test_a_target_without_a_known_container_is_named_as_given(tmp_path, clip):
+    pipeline = stabflow.Pipeline.from_yaml(None)
+    with pytest.raises(MediaError, match=re.escape(
+            f"output '{tmp_path / 'out.xyz'}': no container for extension .xyz "
+            "(set stages.sink.container)")):
+        pipeline.run(clip, tmp_path / "out.xyz")
+    assert leftovers(tmp_path) == [] and not (tmp_path / "out.xyz").exists()
 
 
 def test_a_container_that_cannot_hold_the_codec_is_refused(tmp_path, clip, stabilize):
@@ -157,6 +163,75 @@ def test_output_keeps_the_sources_pixel_format_and_bit_depth(tmp_path, stabilize
     after = probe(tmp_path / "out.mkv")
     assert (after["video_codec"], after["pix_fmt"]) == ("h264", pix_fmt)
     assert len(after["pts"]) == 24
+
+
+# -- sizes and time bases the encoder cannot take as they are -----------------------------------
+
+@pytest.mark.parametrize("size, pix_fmt, odd_size, coded, warning", [
+    ((641, 359), None, "pad", (642, 360),
+     "641x359: yuv420p needs even width and height; padded to 642x360"),
+    ((161, 121), None, "pad", (162, 122),
+     "161x121: yuv420p needs even width and height; padded to 162x122"),
+    ((641, 359), None, "crop", (640, 358),
+     "641x359: yuv420p needs even width and height; cropped to 640x358"),
+    ((161, 121), "yuv422p", "pad", (162, 121), "161x121: yuv422p needs an even width; "
+                                               "padded to 162x121"),
+])
+def test_odd_sizes_are_padded_or_cropped_once_and_said(tmp_path, write_pipeline, size, pix_fmt,
+                                                       odd_size, coded, warning):
+    source = tmp_path / "in.mkv"
+    write_clip(source, n_frames=12, width=size[0], height=size[1], codec="mpeg4")
+    unmoved = stabilizer(write_pipeline, smoother="identity")
+    summary = unmoved(source, tmp_path / "out.mp4", odd_size=odd_size, pix_fmt=pix_fmt, crf=0)
+    assert summary.warnings == [warning]
+    before, after = probe(source), probe(tmp_path / "out.mp4")
+    assert (after["width"], after["height"]) == coded and len(after["frames"]) == 12
+    width, height = min(size[0], coded[0]), min(size[1], coded[1])
+    for picture, original in zip(after["frames"], before["frames"]):  # luma, coded losslessly
+        assert np.array_equal(picture[:height, :width], original[:height, :width])
+        if odd_size == "pad":  # the added column and row repeat the last ones
+            assert np.array_equal(picture[:, width:], np.repeat(picture[:, width - 1:width],
+                                                                coded[0] - width, axis=1))
+            assert np.array_equal(picture[height:], np.repeat(picture[height - 1:height],
+                                                              coded[1] - height, axis=0))
+
+
+def test_mpeg4_gets_a_time_base_it_can_code_and_keeps_the_timing(tmp_path, stabilize):
+    source = tmp_path / "in.ts"  # MPEG-TS: 1/90000, beyond MPEG-4 part 2's 16-bit limit
+    write_clip(source)
+    with av.open(str(source)) as container:
+        assert container.streams.video[0].time_base == Fraction(1, 90000)
+    stabilize(source, tmp_path / "out.mp4", codec="mpeg4", crf=None)
+    before, after = probe(source), probe(tmp_path / "out.mp4")
+    assert after["video_codec"] == "mpeg4"
+    assert_same_timing(before, after)
+
+
+def palette_frames(n: int = 24, width: int = 160, height: int = 120):
+    """pal8 frames: a moving pattern of indices into a palette of saturated colours."""
+    palette = np.zeros((256, 4), np.uint8)
+    palette[:, 0], palette[:, 1], palette[:, 2], palette[:, 3] = (
+        np.arange(256), 255 - np.arange(256), 128, 255)  # B, G, R, A
+    y, x = np.mgrid[0:height, 0:width]
+    for i in range(n):
+        frame = av.VideoFrame(width, height, "pal8")
+        indices = np.frombuffer(frame.planes[0], np.uint8).reshape(height, -1)
+        indices[:, :width] = (x + y + 3 * i) % 256
+        frame.planes[1].update(palette.tobytes())
+        yield frame
+
+
+@pytest.mark.parametrize("pix_fmt, planar", [("nv12", "yuv420p"), ("yuyv422", "yuv422p"),
+                                             ("rgb24", "yuv444p"), ("pal8", "yuv444p")])
+def test_packed_formats_keep_their_subsampling(tmp_path, stabilize, pix_fmt, planar):
+    """Packed, semi-planar and palette input is warped in the planar format of the same kind
+    and subsampling; RGB, which libx264 cannot take, becomes 4:4:4 (as ffmpeg picks)."""
+    source = tmp_path / "in.nut"
+    write_clip(source, codec="rawvideo", pix_fmt=pix_fmt, audio=None,
+               frames=palette_frames() if pix_fmt == "pal8" else None)
+    assert probe(source)["pix_fmt"] == pix_fmt
+    stabilize(source, tmp_path / "out.mkv")
+    assert probe(tmp_path / "out.mkv")["pix_fmt"] == planar
 
 
 # -- other streams: copied, else transcoded -----------------------------------------------------
@@ -245,6 +320,31 @@ def test_container_metadata_is_copied(tmp_path, stabilize, container):
     metadata = {key.lower(): value for key, value in probe(tmp_path / f"out.{container}")
                 ["metadata"].items()}
     assert tags.items() <= metadata.items()
+
+
+@pytest.mark.parametrize("container, codec", [("avi", "mpeg4"), ("mkv", "libx264")])
+def test_a_file_cut_in_half_keeps_what_decodes_and_warns(tmp_path, stabilize, container, codec):
+    full = tmp_path / f"full.{container}"
+    write_clip(full, n_frames=48, codec=codec, vfr=False)
+    source = tmp_path / f"cut.{container}"
+    source.write_bytes(full.read_bytes()[: full.stat().st_size // 2])
+    decodable = probe(source)["pts"]
+    assert 0 < len(decodable) < 40
+    summary = stabilize(source, tmp_path / f"out.{container}", codec=codec,
+                        **({"crf": None} if codec == "mpeg4" else {}))
+    assert any(str(source) in w and "truncated" in w for w in summary.warnings)
+    assert summary.frames == len(decodable)
+    assert probe(tmp_path / f"out.{container}")["pts"] == pytest.approx(decodable, abs=1e-3)
+
+
+@pytest.mark.parametrize("container, codec", [("avi", "mpeg4"), ("mkv", "libx264"),
+                                              ("mp4", "libx264")])
+def test_a_whole_file_reads_without_warnings(tmp_path, stabilize, container, codec):
+    source = tmp_path / f"in.{container}"
+    write_clip(source, codec=codec)
+    summary = stabilize(source, tmp_path / f"out.{container}", codec=codec,
+                        **({"crf": None} if codec == "mpeg4" else {}))
+    assert summary.warnings == []
 
 
 def test_a_one_frame_video_is_stabilized(tmp_path, stabilize):

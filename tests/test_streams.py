@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import stabflow
-from media import probe
+from media import h264_vui, probe
 from stabflow.synthetic import make_clip, trajectory_error
 
 ARRAY_STAGES = Path(__file__).parent / "array_stages.py"
@@ -62,14 +62,18 @@ def test_an_array_source_into_a_list_sink_is_stabilized(tmp_path, shaken, layout
 def test_an_array_source_into_the_av_sink_writes_a_tagged_file(tmp_path, shaken):
     frames = as_array(shaken, "yuv444p")
     np.save(tmp_path / "in.npy", frames)
-    summary = run(tmp_path / "in.npy", tmp_path / "out.mp4", {"source": "npy"})
+    summary = run(tmp_path / "in.npy", tmp_path / "out.mp4",
+                  {"source": {"name": "npy", "subsample": True}})
     after = probe(tmp_path / "out.mp4")
     assert summary.frames == len(after["pts"]) == len(shaken)
     assert after["pts"] == pytest.approx(np.arange(len(shaken)) / 25)
-    assert after["pix_fmt"] == "yuv444p"
+    assert after["pix_fmt"] == "yuv420p"
     with av.open(str(tmp_path / "out.mp4")) as container:
         ctx = container.streams.video[0].codec_context
-        assert (ctx.color_range, ctx.colorspace) == (1, 1)  # tv, bt709: as the npy source says
+        assert (ctx.color_range, ctx.colorspace, ctx.color_primaries, ctx.color_trc) == \
+            (1, 1, 1, 1)  # tv, bt709: as the npy source says
+    # and chroma sited top left (H.264 numbers locations from 0: FFmpeg's topleft, 3, is 2)
+    assert h264_vui(tmp_path / "out.mp4")["chroma_loc"] == (2, 2)
 
 
 def test_the_av_source_into_a_list_sink_gives_every_frame(tmp_path, clip):
