@@ -142,13 +142,13 @@ class AvReader:
 
     def _prepare(self, video_only: bool, threads: int) -> None:
         self.video = self.container.streams.video[0]
-        self.video.thread_type = "AUTO"
-        self.video.codec_context.thread_count = threads
         ctx = self.video.codec_context
-        if not ctx.width or not ctx.height or ctx.format is None:
+        if ctx is None or not ctx.width or not ctx.height or ctx.format is None:
             raise MediaError(f"{self.path}: video stream has no decodable picture")
+        self.video.thread_type = "AUTO"
+        ctx.thread_count = threads
         others = [s for s in self.container.streams if s.index != self.video.index
-                  and s.type in ("audio", "subtitle")]
+                  and s.type in ("audio", "subtitle") and self._known(s)]
         self.frames_read = 0
         self._first_time = self._last_time = None
         self._others_end = 0.0  # where the other streams' packets end, seconds
@@ -167,13 +167,19 @@ class AvReader:
         passed = () if video_only else tuple(map(_passthrough, others))
         self.streams = InputStreams(self._describe(item), passed, dict(self.container.metadata))
 
+    def _known(self, stream) -> bool:
+        """Whether FFmpeg knows the stream's codec (damaged headers can name none)."""
+        if stream.codec_context is not None:
+            return True
+        self._post(BusWarning("source", f"{self.path}: {stream.type} stream #{stream.index} has "
+                              "no codec FFmpeg knows: dropped"))
+        return False
+
     def _describe(self, first: av.VideoFrame) -> VideoStream:
         stream = self.video
         rate = stream.average_rate or stream.guessed_rate
-        duration = None
-        if stream.duration is not None and stream.time_base:
-            duration = float(stream.duration * stream.time_base)
-        elif self.container.duration:
+        duration = _stream_duration(stream)
+        if duration is None and self.container.duration:
             duration = self.container.duration / av.time_base
         frames = stream.frames or (round(duration * rate) if duration and rate else None)
         return VideoStream(first.width, first.height, Fraction(rate) if rate else None,
@@ -185,7 +191,21 @@ class AvReader:
     def __iter__(self):
         items, self._primed = self._primed, []
         for item in itertools.chain(items, self._items):
-            yield self._frame(item) if isinstance(item, av.VideoFrame) else item
+            if not isinstance(item, av.VideoFrame):
+                yield item
+            elif self._in_order(item):
+                yield self._frame(item)
+
+    def _in_order(self, native: av.VideoFrame) -> bool:
+        """Whether the picture comes after the last one; damaged data can make a decoder
+        return one late, which no encoder takes: it is dropped, with a warning."""
+        if native.pts is None or self._last_time is None or \
+                float(native.pts * native.time_base) > self._last_time:
+            return True
+        self._post(BusWarning("source", f"{self.path}: dropped a picture decoded out of order "
+                              f"after frame {self.frames_read} (damaged data?)",
+                              self.frames_read))
+        return False
 
     def _demux(self, others, passing: bool):
         """Decoded video frames (PyAV's) and, if ``passing``, the packets of the other streams,
@@ -238,8 +258,7 @@ class AvReader:
             step = max(step, (self._last_time - self._first_time) / (self.frames_read - 1))
         video_end = self._last_time + 2 * step - _seconds(stream.start_time, stream.time_base)
         declared = float(stream.frames / video.fps) if stream.frames and video.fps else 0.0
-        if stream.duration is not None:
-            declared = max(declared, float(stream.duration * stream.time_base))
+        declared = max(declared, _stream_duration(stream) or 0.0)
         file_end = max(self._last_time + 2 * step, self._others_end) + _PRIMING - _seconds(
             self.container.start_time, Fraction(1, av.time_base))
         file_declared = (self.container.duration or 0) / av.time_base
@@ -278,6 +297,15 @@ class AvReader:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _stream_duration(stream) -> float | None:
+    """The stream's own duration in seconds: the container's for it, or the DURATION tag
+    Matroska muxers write per track; None where neither says."""
+    if stream.duration is not None and stream.time_base:
+        return float(stream.duration * stream.time_base)
+    tag = re.fullmatch(r"(\d+):(\d+):(\d+(?:\.\d*)?)", stream.metadata.get("DURATION", ""))
+    return (int(tag[1]) * 60 + int(tag[2])) * 60 + float(tag[3]) if tag else None
 
 
 def _seconds(time, time_base) -> float:
@@ -394,6 +422,9 @@ class AvWriter:
                              " (set stages.sink.container)") from None
         except av.error.FFmpegError as error:
             raise MediaError(f"{self.target}: cannot create output ({_reason(error)})") from None
+        # The same input and settings make the same bytes: without it some muxers write a
+        # random id or the time of writing (Matroska's SegmentUID, MXF's UMIDs).
+        self.container.options["fflags"] = "+bitexact"
         if self.container.format.name in _KEEP_NEGATIVE_TS:
             self.container.options["avoid_negative_ts"] = "disabled"
         try:
@@ -449,7 +480,8 @@ class AvWriter:
         if _can_hold(fmt, template.codec_context.codec) and (copy or other.type != "audio"):
             stream = self.container.add_stream_from_template(template)
             stream.metadata.update(template.metadata)
-            return _Copy(stream)
+            return _Copy(stream, f"{other.type} stream #{other.index} ({other.codec})",
+                         self._post)
         if other.type == "audio":
             audio = _audio_encoder(fmt, self.props["audio_codec"])
             reason = f"{fmt} refused a copy: {why}" if why else f"cannot be stored in {fmt}"
@@ -516,15 +548,26 @@ class _HeaderRejected(_Refused):
 
 
 class _Copy:
-    def __init__(self, stream):
-        self.stream = stream
+    """Copies a stream packet for packet. A packet the muxer refuses (its timestamps damaged
+    out of order, say) is dropped; the stream's warning counts them at the end."""
+
+    def __init__(self, stream, name: str, post):
+        self.stream, self.name, self._post = stream, name, post
+        self.refused, self.reason = 0, ""
 
     def write(self, packet) -> None:
         packet.stream = self.stream
-        self.stream.container.mux(packet)
+        try:
+            self.stream.container.mux(packet)
+        except av.error.FFmpegError as error:
+            self.refused += 1
+            self.reason = self.reason or _reason(error)
 
     def flush(self) -> None:
-        pass
+        if self.refused:
+            self._post(BusWarning("sink", f"{self.name}: dropped {self.refused} packets "
+                                  f"{self.stream.container.format.name} refused "
+                                  f"({self.reason})"))
 
 
 class _AudioTranscode:

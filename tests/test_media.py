@@ -388,3 +388,11 @@ def test_a_failed_encode_leaves_neither_output_nor_partial_file(tmp_path, clip, 
     with pytest.raises(MediaError, match="sink stage 'av'.*disk on fire"):
         stabilize(clip, tmp_path / "out.mp4")
     assert not (tmp_path / "out.mp4").exists() and leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("container", ["mp4", "mkv"])
+def test_the_same_input_and_pipeline_give_the_same_bytes(tmp_path, clip, stabilize, container):
+    """Matroska writes a random SegmentUID unless told to be bitexact."""
+    stabilize(clip, tmp_path / f"a.{container}")
+    stabilize(clip, tmp_path / f"b.{container}")
+    assert (tmp_path / f"a.{container}").read_bytes() == (tmp_path / f"b.{container}").read_bytes()
