@@ -59,6 +59,10 @@ _FIELD_ORDERS = {1: "progressive", 2: "tt", 3: "bb", 4: "tb", 5: "bt"}
 # priming and padding (AAC: up to 2048 samples, a quarter second at 8 kHz).
 _PRIMING = 0.3
 
+# Options that keep a probe of an encoder quiet where it logs by itself, not through FFmpeg's
+# log (x265 prints its banner to stderr each time it opens).
+_QUIET_PROBES = {"libx265": ("x265-params", "log-level=none")}
+
 # Encoders whose time base denominator is limited: MPEG-4 part 2 codes it in 16 bits.
 _TIME_BASE_DENOMINATORS = {"mpeg4": (1 << 16) - 1}
 
@@ -166,6 +170,7 @@ class AvReader:
         self._working = _working_format(item.format)
         passed = () if video_only else tuple(map(_passthrough, others))
         self.streams = InputStreams(self._describe(item), passed, dict(self.container.metadata))
+        self._black = _black(self._working, self.streams.video.colour)
 
     def _known(self, stream) -> bool:
         """Whether FFmpeg knows the stream's codec (damaged headers can name none)."""
@@ -272,10 +277,10 @@ class AvReader:
         if native.format.name != self._working:
             native = native.reformat(format=self._working)
         depth = _depth(self._working)
-        dtype = np.uint8 if depth <= 8 else np.dtype("<u2")
+        dtype = np.dtype(np.uint8 if depth <= 8 else "<u2")
         planes, scales = [], []
         for plane in native.planes:
-            row = plane.line_size // np.dtype(dtype).itemsize
+            row = plane.line_size // dtype.itemsize
             array = np.frombuffer(plane, dtype=dtype).reshape(plane.height, row)[:, : plane.width]
             planes.append(array)
             scales.append((plane.width / native.width, plane.height / native.height))
@@ -284,8 +289,8 @@ class AvReader:
             if self._first_time is None:
                 self._first_time = self._last_time
         frame = Frame(self.frames_read, native.pts, native.time_base,
-                      Picture(planes, scales, native.width, native.height,
-                              _black(self._working, self.streams.video.colour), depth))
+                      Picture(planes, scales, native.width, native.height, list(self._black),
+                              depth))
         self.frames_read += 1
         return frame
 
@@ -384,10 +389,12 @@ class AvWriter:
                              f"(planar formats only: {', '.join(sorted(_PLANAR))})")
         codec = av.codec.Codec(props["codec"], "w")  # checked by AvSink.check
         self.encoding = _first_encoding(info, codec, props)
+        self._tags = _colour_values(info.colour)  # the pictures' own
         if _kind(av.VideoFormat(info.pix_fmt)) == "RGB" != \
                 _kind(av.VideoFormat(self.encoding.pix_fmt)) and not props["pix_fmt"]:
+            levels = "full" if self.encoding.colour.range == "pc" else "limited"
             post(BusWarning("sink", f"{info.pix_fmt} input: encoder '{codec.name}' takes no RGB; "
-                            f"converted to {self.encoding.pix_fmt} (BT.709, limited range). To "
+                            f"converted to {self.encoding.pix_fmt} (BT.709, {levels} range). To "
                             "keep RGB set stages.sink.codec to libx264rgb or libx265"))
         try:
             self._open()
@@ -502,15 +509,15 @@ class AvWriter:
     def _native(self, frame: Frame) -> av.VideoFrame:
         """A new av.VideoFrame of the encoder's size holding the picture (padded or cropped to
         it), with its timing and the input's colour tags (which a conversion reads)."""
-        info, encoding = self.streams.video, self.encoding
-        native = av.VideoFrame(encoding.width, encoding.height, info.pix_fmt)
+        encoding = self.encoding
+        native = av.VideoFrame(encoding.width, encoding.height, self.streams.video.pix_fmt)
         for plane, array in zip(native.planes, frame.picture.planes):
             row = plane.line_size // array.dtype.itemsize
             target = np.frombuffer(plane, dtype=array.dtype).reshape(plane.height, row)
             target[:, : plane.width] = _fit(array, plane.height, plane.width)
         native.pts = frame.pts
         native.time_base = frame.time_base
-        for attribute, value in _colour_values(info.colour).items():
+        for attribute, value in self._tags.items():
             setattr(native, attribute, value)
         return native
 
@@ -755,6 +762,9 @@ def _refusal(codec_name: str, encoding: _Encoding, info: VideoStream, props: dic
     ctx = av.codec.CodecContext.create(codec_name, "w")
     _configure(ctx, encoding, info, props)
     ctx.thread_count = 1
+    if codec_name in _QUIET_PROBES:
+        key, quiet = _QUIET_PROBES[codec_name]
+        ctx.options = {**ctx.options, key: ":".join(filter(None, (ctx.options.get(key), quiet)))}
     with _ffmpeg_errors() as reason:
         try:
             ctx.open()

@@ -196,6 +196,19 @@ def test_odd_sizes_are_padded_or_cropped_once_and_said(tmp_path, write_pipeline,
                                                               coded[1] - height, axis=0))
 
 
+def test_an_encoder_limit_no_adaptation_lifts_is_named(tmp_path, monkeypatch):
+    from stabflow_plugins import av_io
+
+    sink = av_io.AvSink()
+    monkeypatch.setattr(av_io, "_refusal", lambda *args: "refused anyway")  # every retry
+    streams = stabflow.InputStreams(stabflow.VideoStream(641, 359, Fraction(25), Fraction(1, 25),
+                                                         "yuv420p"))
+    with pytest.raises(MediaError, match=re.escape(
+            "stages.sink: encoder 'libx264' refused 641x359 yuv420p; yuv420p needs even width "
+            "and height (width not divisible by 2 (641x359); see stages.sink.options")):
+        sink.open(tmp_path / "out.mp4", streams)
+
+
 def test_mpeg4_gets_a_time_base_it_can_code_and_keeps_the_timing(tmp_path, stabilize):
     source = tmp_path / "in.ts"  # MPEG-TS: 1/90000, beyond MPEG-4 part 2's 16-bit limit
     write_clip(source)

@@ -111,12 +111,15 @@ def test_rgb_input_stays_rgb_where_the_encoder_takes_it(tmp_path, stabilize):
     assert not summary.warnings
 
 
+@pytest.mark.parametrize("container, codec", [("mkv", "libx264rgb"), ("mov", "png")])
 def test_rgb_input_an_encoder_takes_only_as_yuv_is_converted_tagged_and_said(tmp_path,
-                                                                              stabilize):
-    require_encoders("libx264rgb")
-    source = tmp_path / "in.mkv"
-    write_clip(source, codec="libx264rgb", pix_fmt="rgb24", audio=None, tags=RGB_PC,
-               n_frames=12, frames=ramps())
+                                                                              stabilize,
+                                                                              container, codec):
+    """Planar (libx264rgb decodes as gbrp) and packed (png: rgb24) RGB alike."""
+    require_encoders(codec)
+    source = tmp_path / f"in.{container}"
+    write_clip(source, codec=codec, pix_fmt="rgb24", audio=None, tags=RGB_PC, n_frames=12,
+               frames=ramps())
     summary = stabilize(source, tmp_path / "out.mp4", crf=0)
     after = described(tmp_path / "out.mp4")
     assert after["pix_fmt"] == "yuv444p"  # 4:4:4, as ffmpeg picks for RGB into libx264
