@@ -663,21 +663,33 @@ class AvSink(Sink):
 
 def _check_settings(codec: av.Codec, props: dict, pix_fmt: str) -> None:
     """Open the encoder on a 64x64 picture with the settings; when it refuses, name the setting
-    it refuses on its own (a preset or tune it does not know, say)."""
+    it refuses on its own (a preset or tune it does not know, say). Full range is tried where
+    the encoder opens only so, as a run would (mjpeg)."""
     info = VideoStream(64, 64, Fraction(25), Fraction(1, 25), pix_fmt)
-    encoding = _Encoding(64, 64, pix_fmt, Colour(), {}, info.time_base)
-    reason = _refusal(codec.name, encoding, info, props)
+
+    def refusal(settings: dict, levels: str | None) -> str | None:
+        encoding = _Encoding(64, 64, pix_fmt, Colour(levels), {}, info.time_base)
+        return _refusal(codec.name, encoding, info, settings)
+
+    reason = refusal(props, None)
     if reason is None:
         return
     plain = {**props, "crf": None, "preset": None, "bitrate": None, "options": {}}
+    levels = None if refusal(plain, None) is None else "pc"
+    if levels is not None:
+        if refusal(plain, levels) is not None:
+            raise ConfigError("stages.sink.codec", f"encoder '{codec.name}' does not open on a "
+                              f"64x64 {pix_fmt} picture ({reason})")
+        reason = refusal(props, levels)
+        if reason is None:
+            return
     alone = [(f"stages.sink.{key}", {**plain, key: props[key]}, props[key])
              for key in ("crf", "preset", "bitrate") if props[key] is not None]
     alone += [(f"stages.sink.options.{key}", {**plain, "options": {key: value}}, value)
               for key, value in props["options"].items()]
     for path, settings, value in alone:
-        refused = _refusal(codec.name, encoding, info, settings)
-        if refused is not None:
-            raise ConfigError(path, f"encoder '{codec.name}' refused '{value}' ({refused})")
+        if refusal(settings, levels) is not None:
+            raise ConfigError(path, f"encoder '{codec.name}' refused '{value}' ({reason})")
     raise ConfigError("stages.sink", f"encoder '{codec.name}' refused these settings together "
                       f"({reason})")
 
