@@ -1,6 +1,8 @@
 """Media handling of the PyAV source and sink, checked on real files read back with PyAV:
-codecs and containers in and out, encoder settings, stream copy and transcode, timing, rotation,
-metadata, bit depth, and the temporary-file-then-rename output."""
+codecs, containers and pixel formats in and out, encoder settings (checked at validation),
+sizes and time bases an encoder cannot take as they are, stream copy and transcode, timing,
+rotation, metadata, bit depth, cut files, identical bytes run to run, and the
+temporary-file-then-rename output."""
 
 import re
 from fractions import Fraction
