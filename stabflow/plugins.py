@@ -40,6 +40,8 @@ class PluginSet:
             self.add(spec)
         self.registry = StageRegistry(self._calling_plugin)
         self.call("stabflow_register_stages", registry=self.registry)
+        for spec in extra:
+            self._check_contributes(spec)
 
     def add(self, spec: str) -> None:
         """Load a plugin given as a module name or a path to a ``.py`` file."""
@@ -53,6 +55,16 @@ class PluginSet:
             self.manager.unregister(module)
             raise PluginError(f"plugin '{spec}': implements no stabflow hook (mark functions "
                               "with @stabflow.hookimpl; the hooks are in stabflow/hookspecs.py)")
+
+    def _check_contributes(self, name: str) -> None:
+        """A plugin whose only hook is the registration must register something (a plugin
+        file whose hook forgot ``registry.register`` would otherwise be silently useless)."""
+        plugin = self.manager.get_plugin(name)
+        hooks = {caller.name for caller in self.manager.get_hookcallers(plugin) or ()}
+        provides = any(info.plugin == name for infos in self.registry.by_kind().values()
+                       for info in infos)
+        if hooks == {"stabflow_register_stages"} and not provides:
+            raise PluginError(f"plugin '{name}': stabflow_register_stages registered no stage")
 
     def call(self, hook_name: str, **kwargs):
         """Call a hook through pluggy; an implementation's exception names its plugin."""

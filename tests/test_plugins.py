@@ -190,10 +190,15 @@ def stabflow_start_pipeline(info):
     assert log.read_text() == "first last before after"
 
 
-def test_a_plugin_implementing_no_hook_or_a_misspelt_one_is_refused(tmp_path):
+def test_a_plugin_implementing_no_hook_a_misspelt_one_or_registering_nothing_is_refused(tmp_path):
     empty = write_plugin(tmp_path, "empty", "def stabflow_register_stages(registry):\n    pass\n")
     with pytest.raises(PluginError, match=r"empty.py': implements no stabflow hook"):
         PluginSet([empty])
+    idle = write_plugin(tmp_path, "idle", "@hookimpl\ndef stabflow_register_stages(registry):\n"
+                                          "    pass\n")
+    with pytest.raises(PluginError, match=r"idle.py': stabflow_register_stages registered no "
+                                          r"stage"):
+        PluginSet([idle])
     typo = write_plugin(tmp_path, "typo", "@hookimpl\ndef stabflow_register_stage(registry):\n"
                                           "    pass\n")
     with pytest.raises(PluginError, match=r"typo.py': .*stabflow_register_stage"):
