@@ -3,10 +3,11 @@
 A 160x120 h264 clip of ``--frames`` frames (default 100,000) of a textured scene under camera
 shake is generated once into ``<out>/`` and reused. The default pipeline then runs on it in this
 process, and a subscriber to the bus's ``Progress`` messages samples this process's memory at
-frame 1,000, every 10,000 frames and at the end: VmRSS (resident now) and VmHWM (the peak so
-far) from ``/proc/self/status``. The target is the end's peak within 5 % of the peak at 1,000
-frames. The peak can only grow, so RSS is reported beside it: a leak shows as RSS that keeps
-rising, a one-off spike as a peak above a flat RSS.
+frame 1,000, every 10,000 frames, at the last frame and once more after the run returns (the
+end): VmRSS (resident now) and VmHWM (the peak so far) from ``/proc/self/status``. The target is
+the end's peak within 5 % of the peak at 1,000 frames. The peak can only grow, so RSS is
+reported beside it: a leak shows as RSS that keeps rising, a one-off spike as a peak above a
+flat RSS.
 
 Run: ``.venv/bin/python bench/soak.py [--frames N] [--out bench-out/soak] [--json FILE]``.
 Prints a table; exits 0 on PASS, 1 on FAIL. Linux only (``/proc``).
@@ -194,6 +195,7 @@ def print_report(result: dict) -> None:
 
 
 def git_revision() -> str | None:
+    """The commit the run starts on, ``-dirty`` if the working tree has uncommitted changes."""
     try:
         return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
                               text=True, cwd=ROOT, check=True).stdout.strip()
@@ -204,6 +206,7 @@ def git_revision() -> str | None:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)
+    revision = git_revision()  # now: others may commit while a long soak runs
     args.out.mkdir(parents=True, exist_ok=True)
     source = input_path(args.out, args.frames)
     if not source.exists():
@@ -212,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     log(f"running the default pipeline on {source}")
     summary, samples = soak(source, args.out / "output.mp4")
     result = {"command": shlex.join([".venv/bin/python", "bench/soak.py", *argv]),
-              "git": git_revision(), "input": str(source), **figures(summary, samples)}
+              "git": revision, "input": str(source), **figures(summary, samples)}
     print_report(result)
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
