@@ -85,7 +85,7 @@ class WarpCompensator(Compensator):
         elif framing in ("auto", "adaptive"):
             self.lookahead = None
 
-    def plan(self, warps: list[Transform]) -> None:
+    def plan(self, warps: np.ndarray) -> None:
         video = self.caps.video
         needed = needed_zoom(warps, video.width, video.height)
         budget = 1.0 / (1.0 - self.props["max_crop"])
@@ -132,17 +132,18 @@ class WarpCompensator(Compensator):
         return output
 
 
-def needed_zoom(warps: list[Transform], width: int, height: int, iterations: int = 40):
-    """(N,) the smallest zoom at which each warp shows no border: the output at p samples the
+def needed_zoom(warps: np.ndarray, width: int, height: int, iterations: int = 40):
+    """(N,) the smallest zoom at which each warp (an (N, 3, 3) array of matrices) shows no
+    border: the output at p samples the
     input at ``warp(p / zoom)``, so every output corner must land inside the input. The points
     whose image lies inside the frame form a convex set around 0 (where the warp maps a point
     inside), so bisection on the zoom finds the least one; a warp that sends the centre outside
     the frame needs an infinite zoom."""
-    if not warps:
+    matrices = np.asarray(warps, dtype=np.float64).reshape(-1, 3, 3)
+    if not len(matrices):
         return np.ones(0)
     half = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
     corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
-    matrices = np.stack([w.params for w in warps])
 
     def inside(zoom: np.ndarray) -> np.ndarray:
         points = np.concatenate([corners[None] / zoom[:, None, None],

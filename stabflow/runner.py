@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import queue
+from array import array
 import sys
 import tempfile
 import threading
@@ -219,7 +220,8 @@ class _Run:
     def _single_pass(self, reader, temporary: Path):
         smoother = self.stages["smoother"]
         analysis_seconds = 0.0
-        path, desired = [], []
+        components = len(self.analysis.kind.components)
+        path, desired = _Poses(components), _Poses(components)
         pending: deque[tuple[Frame, Transform]] = deque()
         with _Encoder(self, reader, temporary) as encoder:
             progress = _Progress(self.bus, reader.streams.video.frames, "render")
@@ -238,9 +240,10 @@ class _Run:
                     continue
                 tick = time.perf_counter()
                 step = self.analysis.step(item.proxy, item.features)
-                path.append(step.pose.vector)
+                pose = step.pose.vector
+                path.append(pose)
                 pending.append((item.frame, step.pose))
-                released = self._call("smoother", smoother.push, item.frame.index, path[-1],
+                released = self._call("smoother", smoother.push, item.frame.index, pose,
                                       step.reliable)
                 analysis_seconds += time.perf_counter() - tick
                 render(released)
@@ -251,7 +254,7 @@ class _Run:
             if pending:
                 raise StageError(f"{smoother}: released {len(desired)} poses for "
                                  f"{len(path)} frames")
-        return (np.array(path), np.array(desired), len(desired),
+        return (path.array(), desired.array(), len(desired),
                 analysis_seconds + self._detect_seconds)
 
     def _analyse_only(self, reader):
@@ -259,30 +262,33 @@ class _Run:
         A smoother with a lookahead releases as it goes; one without releases at the end."""
         smoother = self.stages["smoother"]
         started = time.perf_counter()
-        path, desired = [], []
+        components = len(self.analysis.kind.components)
+        path, desired = _Poses(components), _Poses(components)
         progress = _Progress(self.bus, reader.streams.video.frames, "analyse")
         for item in self._detected(reader):
             if not isinstance(item, _Detected):
                 continue  # passthrough packets are copied in the second pass
             step = self.analysis.step(item.proxy, item.features)
-            path.append(step.pose.vector)
-            released = self._call("smoother", smoother.push, item.frame.index, path[-1],
+            pose = step.pose.vector
+            path.append(pose)
+            released = self._call("smoother", smoother.push, item.frame.index, pose,
                                   step.reliable)
             self._check_release(released, len(path) - len(desired))
-            desired += released
+            desired.extend(released)
             progress.step()
         released = self._call("smoother", smoother.finish, len(path))
         self._check_release(released, len(path) - len(desired))
-        desired += released
+        desired.extend(released)
         if len(desired) != len(path):
             raise StageError(f"{smoother}: returned {len(desired)} poses for {len(path)} frames")
-        return np.array(path), np.array(desired), time.perf_counter() - started
+        return path.array(), desired.array(), time.perf_counter() - started
 
     def _render(self, temporary: Path, path: np.ndarray, desired: np.ndarray) -> int:
         kind, compensator = self.analysis.kind, self.stages["compensator"]
-        poses = [kind.from_vector(pose) for pose in path]
-        warps = [pose @ kind.from_vector(wanted).inverse for pose, wanted in zip(poses, desired)]
+        warp = lambda t: kind.from_vector(path[t]) @ kind.from_vector(desired[t]).inverse  # noqa
         if compensator.lookahead is None:
+            warps = np.stack([warp(t).params for t in range(len(path))]) if len(path) else \
+                np.zeros((0, 3, 3))
             call_stage(compensator, "planning", compensator.plan, warps)
         written = 0
         # The analysis pass already reported what the source found; decode quietly this time.
@@ -296,7 +302,7 @@ class _Run:
                     if item.index >= len(path):
                         raise MediaError(f"{self.source_path}: decoded more frames the second "
                                          f"time ({item.index + 1}) than the first ({len(path)})")
-                    encoder.put(self._warp(item, warps[item.index]))
+                    encoder.put(self._warp(item, warp(item.index)))
                     written += 1
                     progress.step()
         if written != len(path):
@@ -444,22 +450,50 @@ def _publish(temporary: Path, target: Path) -> None:
                          "nothing was changed") from None
 
 
+class _Poses:
+    """A growing (N, C) array of poses, stored flat: memory grows by C floats a frame."""
+
+    def __init__(self, components: int):
+        self.components = components
+        self.values = array("d")
+
+    def append(self, pose) -> None:
+        self.values.extend(np.asarray(pose, dtype=np.float64).reshape(self.components))
+
+    def extend(self, poses) -> None:
+        for pose in poses:
+            self.append(pose)
+
+    def __len__(self) -> int:
+        return len(self.values) // self.components
+
+    def array(self) -> np.ndarray:
+        return np.frombuffer(self.values, dtype=np.float64).reshape(-1, self.components).copy()
+
+
 class _Framing:
-    """Collects the compensator's per-frame ``crop`` and ``border`` (StageData) for the summary."""
+    """Running figures of the compensator's per-frame ``crop`` and ``border`` (StageData),
+    for the summary: constant memory whatever the length."""
 
     def __init__(self):
-        self.values: dict[str, list[float]] = {"crop": [], "border": []}
+        self.stats = {key: [0, 0.0, np.inf, -np.inf] for key in ("crop", "border")}
 
     def collect(self, message: messages.StageData) -> None:
-        if message.source == "compensator":
-            for key, values in self.values.items():
-                if key in message.data:
-                    values.append(float(message.data[key]))
+        if message.source != "compensator":
+            return
+        for key, stats in self.stats.items():
+            if key in message.data:
+                value = float(message.data[key])
+                stats[0] += 1
+                stats[1] += value
+                stats[2], stats[3] = min(stats[2], value), max(stats[3], value)
 
     def summary(self) -> tuple[dict | None, dict | None]:
-        crop, border = (np.array(v) for v in self.values.values())
-        return ({"min": crop.min(), "mean": crop.mean(), "max": crop.max()} if len(crop) else None,
-                {"mean": border.mean(), "max": border.max()} if len(border) else None)
+        (crops, crop_sum, crop_min, crop_max), (borders, border_sum, _, border_max) = \
+            self.stats.values()
+        crop = {"min": crop_min, "mean": crop_sum / crops, "max": crop_max} if crops else None
+        border = {"mean": border_sum / borders, "max": border_max} if borders else None
+        return crop, border
 
 
 class _Progress:

@@ -430,8 +430,9 @@ class Compensator(Stage):
     kind = "compensator"
     lookahead: int | None = 0
 
-    def plan(self, warps: list[Transform]) -> None:
-        """Every frame's warp, before the first frame (only when ``lookahead`` is None)."""
+    def plan(self, warps: np.ndarray) -> None:
+        """Every frame's warp as an ``(N, 3, 3)`` array of matrices (``Transform.params``),
+        before the first frame (only when ``lookahead`` is None)."""
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
         raise NotImplementedError

@@ -144,7 +144,7 @@ def test_needed_zoom_is_the_least_zoom_hiding_the_border():
 
     warps = [RigidTransform(), RigidTransform(translation=(20.0, 0.0)),
              RigidTransform(rotation=np.radians(3))]
-    zooms = needed_zoom(warps, 160, 120)
+    zooms = needed_zoom([w.params for w in warps], 160, 120)
     assert zooms[0] == 1.0
     assert zooms[1] == pytest.approx(79.5 / 59.5, rel=1e-6)  # the right edge moves in by 20 px
     for warp, zoom in zip(warps, zooms):
@@ -163,7 +163,7 @@ def test_auto_framing_zooms_once_for_the_whole_clip_and_shows_no_border():
     warps = [RigidTransform(translation=(dx, 0.0)) for dx in (0.0, 5.0, -12.0, 3.0)]
     posted = []
     compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
-    compensator.plan(warps)
+    compensator.plan(np.stack([w.params for w in warps]))
     for warp in warps:
         out = compensator.compensate(bgr_picture(frame), warp).planes[0]
         assert out[:, :3].any() and out[:, -3:].any()  # no black border on either side
@@ -184,10 +184,10 @@ def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns(
         [RigidTransform()] * 20 + [RigidTransform(translation=(60.0, 0.0))]
     posted = []
     compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
-    compensator.plan(warps)
+    compensator.plan(np.stack([w.params for w in warps]))
     zooms = compensator._zooms
     from stabflow_plugins.warp import needed_zoom
-    needed = needed_zoom(warps, 160, 120)
+    needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
     budget = 1 / 0.8
     assert np.all(zooms >= np.minimum(needed, budget) - 1e-9)
     assert np.all(np.abs(np.diff(np.log(zooms))) <= -np.log(1 - 0.25 / 25) + 1e-9)
