@@ -1,14 +1,18 @@
 """Smoother ``kalman``: the desired camera path from the accumulated one (paper III-C, filterpy).
 
-Tuning (``bench/tune_kalman.py`` on synthetic paths, ``bench/run.py`` on the real clips): r is
-the shake variance (4 px, 1°) and q/r sets the smoothing. On synthetic paths with i.i.d. shake
-(a still camera, a linear pan, a pan that starts and stops, a slow sway; 300 frames, 3 seeds)
-the RMS of desired − intended is lowest at q = 0.01 (1.19 px; q = 0.001: 1.52 px, the
-start-stop pan deviating 3.1 px). Real handheld shake is slower than i.i.d. noise: on
-mountain_pan and park_walk, q = 0.001 halves the output's residual jitter (5.1 → 2.3 px and
-5.0 → 1.5 px) against q = 0.01, so the default is q = 0.001. θ: constant-velocity q = 1e-9 →
-0.195° (constant-position q = 1e-6: 0.216°). RTS has no lag and wins over causal at every q
-(1.19 px against 2.57 px at q = 0.01), so it is the default mode.
+Strength is in seconds. With N = strength × fps frames, it sets each axis's process noise
+against a fixed measurement noise r (the shake: 4 px in x and y, 1° in θ)::
+
+    q = r · (CUTOFF / N)⁴   constant velocity    (random acceleration: the smoother acts on
+    q = r · (CUTOFF / N)²   constant position     the fourth, resp. second, power of frequency)
+
+Only q / r shapes the desired path. The steady-state smoother then halves the amplitude of
+motion at CUTOFF / N radians per frame (a period of 2π/CUTOFF ≈ 1.9 × strength seconds),
+exactly as ``gaussian`` with the same strength does (:data:`stabflow.smoothing.CUTOFF`):
+slower motion is kept, faster is removed, and the same motion in seconds is smoothed the same at
+any frame rate. ``q_x``, ``q_y`` and ``q_theta`` (px² or rad² per frame, against that r) set an
+axis's noise directly instead. The default strength gives, at 30 fps, q = 0.001 px² in x and y,
+the value tuned on real clips; ``bench/tune_kalman.py`` scores strengths on synthetic paths.
 """
 
 from __future__ import annotations
@@ -20,12 +24,13 @@ from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy.linalg import block_diag
 
-from stabflow import Property, Smoother, hookimpl
+from stabflow import Property, hookimpl
 from stabflow.errors import ConfigError
-from stabflow.geometry import wrap_angle
+from stabflow.smoothing import CUTOFF, PathSmoother
 
 MODELS = ("zero", "constant-position", "constant-velocity")
 AXES = ("x", "y", "theta")
+SHAKE = {"x": 16.0, "y": 16.0, "theta": 3e-4}  # r: measurement noise, px² and rad²
 
 
 def _axis_model(model: str, q: float, r: float):
@@ -36,7 +41,7 @@ def _axis_model(model: str, q: float, r: float):
             np.array([[1.0, 0.0]]), np.eye(2) * r)
 
 
-class KalmanSmoother(Smoother):
+class KalmanSmoother(PathSmoother):
     """Per-axis Kalman filter on the accumulated pose ``(x, y, θ)``; the filtered state is the
     desired pose. ``zero`` is the paper's fixed camera, ``constant-velocity`` follows pans.
 
@@ -44,19 +49,21 @@ class KalmanSmoother(Smoother):
     Rauch-Tung-Striebel backward pass, over the whole path (``window: null``, lookahead None:
     ``finish`` returns everything) or, as a fixed-lag smoother, in one pass: every frame is
     smoothed with at least ``window`` future frames. The backward pass runs once per
-    ``window // 4`` frames (one pass per frame cost 6 ms at 1080p, in filterpy's Python loop)
-    and releases that many frames, so the lookahead is ``window + window // 4 - 1`` frames, which
-    the runner holds. At q = 0.01 a 30-frame window lands within 0.13 px of the whole-path result
-    and 60 frames within 0.005; at the default q = 0.001, 45 frames score the same as the whole
-    path on the tuning set (``bench/tune_kalman.py``). An unreliable pose has its measurement
-    noise multiplied by ``unreliable_scale``, so the filter coasts on its model through weak
-    frames. θ is unwrapped against the previous sample so a roll through ±π does not jump.
+    ``window // 4`` frames (once per frame would cost more than the rest of the analysis, in
+    filterpy's Python loop) and releases that many frames, so the lookahead is
+    ``window + window // 4 - 1`` frames, which the runner holds. An unreliable pose has its
+    measurement noise multiplied by ``unreliable_scale``, so the filter coasts on its model
+    through weak frames.
     """
 
     name = "kalman"
     description = "Kalman filter (causal) or RTS smoother on the accumulated camera path."
     components = AXES
-    properties = (
+    properties = PathSmoother.sharing(
+        Property("strength", float, 1.25, "seconds: motion with a period shorter than about "
+                 "1.9 × strength is removed, slower motion kept (gaussian's cut-off at the same "
+                 "strength); sets q from the frame rate", minimum=0.0, exclusive_minimum=True,
+                 maximum=60.0),
         Property("mode", str, "rts", "causal: one pass, live; rts: forward-backward, no lag",
                  choices=("causal", "rts")),
         Property("window", int, None, "rts only: fewest future frames each frame's backward "
@@ -65,68 +72,71 @@ class KalmanSmoother(Smoother):
         Property("model_x", str, "constant-velocity", "state model of x", choices=MODELS),
         Property("model_y", str, "constant-velocity", "state model of y", choices=MODELS),
         Property("model_theta", str, "constant-velocity", "state model of θ", choices=MODELS),
-        Property("q_x", float, 0.001, "process noise of x (px², per frame)", minimum=0.0),
-        Property("q_y", float, 0.001, "process noise of y (px², per frame)", minimum=0.0),
-        Property("q_theta", float, 1e-9, "process noise of θ (rad², per frame)", minimum=0.0),
-        Property("r_x", float, 16.0, "measurement noise of x (px²)", minimum=0.0,
-                 exclusive_minimum=True),
-        Property("r_y", float, 16.0, "measurement noise of y (px²)", minimum=0.0,
-                 exclusive_minimum=True),
-        Property("r_theta", float, 3e-4, "measurement noise of θ (rad²)", minimum=0.0,
-                 exclusive_minimum=True),
+        Property("q_x", float, None, "expert: process noise of x (px² per frame, against a "
+                 "shake of 4 px) instead of strength's", minimum=0.0, nullable=True),
+        Property("q_y", float, None, "expert: process noise of y (px² per frame, against a "
+                 "shake of 4 px) instead of strength's", minimum=0.0, nullable=True),
+        Property("q_theta", float, None, "expert: process noise of θ (rad² per frame, against "
+                 "a shake of 1°) instead of strength's", minimum=0.0, nullable=True),
         Property("unreliable_scale", float, 1e4,
                  "measurement noise factor for poses from weak or cut frames", minimum=1.0),
     )
-    example = "stages:\n  smoother: {name: kalman, mode: rts, model_theta: zero, q_x: 0.01}"
+    example = "stages:\n  smoother: {name: kalman, mode: rts, window: 48, strength: 1.5}"
 
     @classmethod
     def check(cls, props: dict, given: frozenset) -> None:
+        super().check(props, given)
         path = f"stages.{cls.kind}"
         if props["window"] is not None and props["mode"] != "rts":
             raise ConfigError(f"{path}.window", "only applies to mode: rts")
+        if props["horizon_lock"]:
+            for key in ("model_theta", "q_theta"):
+                if key in given:
+                    raise ConfigError(f"{path}.{key}", "has no effect with horizon_lock: true")
         zero = [axis for axis in AXES if props[f"model_{axis}"] == "zero"]
         for axis in zero:
-            for key in (f"q_{axis}", f"r_{axis}"):
-                if key in given:
-                    raise ConfigError(f"{path}.{key}", f"has no effect with model_{axis}: zero")
+            if f"q_{axis}" in given:
+                raise ConfigError(f"{path}.q_{axis}", f"has no effect with model_{axis}: zero")
         if len(zero) == len(AXES):
-            for key in ("window", "unreliable_scale"):
+            for key in ("strength", "window", "unreliable_scale"):
                 if key in given and props[key] is not None:
                     raise ConfigError(f"{path}.{key}", "has no effect when every axis is zero")
+        elif "strength" in given and all(props[f"q_{axis}"] is not None
+                                         for axis in AXES if axis not in zero):
+            raise ConfigError(f"{path}.strength", "has no effect: q_x, q_y and q_theta set "
+                              "every filtered axis")
 
-    def __init__(self, **props):
-        super().__init__(**props)
-        # ``zero`` axes are not filtered at all: their desired value is exactly 0.
-        self._axes = [i for i, axis in enumerate(AXES) if self.props[f"model_{axis}"] != "zero"]
+    def prepare(self) -> int | None:
+        """The filter of the path's axes (``zero`` ones are not filtered: their desired value is
+        exactly 0), with q from strength at the stream's rate."""
+        self._axes = [i for i, axis in enumerate(self.transform.components)
+                      if self.props[f"model_{axis}"] != "zero"]
         causal = self.props["mode"] == "causal" or not self._axes
         window = self.props["window"]
-        self._release = 1 if causal or window is None else max(1, window // 4)
-        self.lookahead = 0 if causal else None if window is None else window + self._release - 1
+        self._batch = 1 if causal or window is None else max(1, window // 4)
         self._filter = None
         if self._axes:
-            blocks = [_axis_model(self.props[f"model_{AXES[i]}"], self.props[f"q_{AXES[i]}"],
-                                  self.props[f"r_{AXES[i]}"]) for i in self._axes]
+            names = [self.transform.components[i] for i in self._axes]
+            blocks = [_axis_model(self.props[f"model_{axis}"], self._q(axis), SHAKE[axis])
+                      for axis in names]
             F, Q, H, P0 = (block_diag(*parts) for parts in zip(*blocks))
             self._filter = KalmanFilter(dim_x=len(F), dim_z=len(self._axes))
             self._filter.F, self._filter.Q, self._filter.H, self._filter.P = F, Q, H, P0
-            self._R = np.diag([self.props[f"r_{AXES[i]}"] for i in self._axes])
-        self._slots = list(range(len(AXES)))  # where the path's components sit in AXES
+            self._R = np.diag([SHAKE[axis] for axis in names])
         self._started = False
-        self._previous_theta = 0.0
         self._means: deque[np.ndarray] = deque()
         self._covariances: deque[np.ndarray] = deque()
+        self._lag = 0 if causal else None if window is None else window + self._batch - 1
+        return self._lag
 
-    def start(self, caps) -> None:
-        """A translation path has no θ: its x and y fill their axes, θ stays 0."""
-        super().start(caps)
-        self._slots = [AXES.index(component) for component in caps.transform.components]
+    def _q(self, axis: str) -> float:
+        """The axis's process noise: its expert override, or strength's (see the module)."""
+        if self.props[f"q_{axis}"] is not None:
+            return self.props[f"q_{axis}"]
+        power = 2 if self.props[f"model_{axis}"] == "constant-position" else 4
+        return SHAKE[axis] * (CUTOFF / self.frames(self.props["strength"])) ** power
 
-    def push(self, pose: np.ndarray, reliable: bool = True) -> list[np.ndarray]:
-        given = np.asarray(pose, dtype=np.float64).reshape(len(self._slots))
-        pose = np.zeros(len(AXES))
-        pose[self._slots] = given
-        pose[2] = self._previous_theta + wrap_angle(pose[2] - self._previous_theta)
-        self._previous_theta = pose[2]
+    def smooth(self, pose: np.ndarray, reliable: bool) -> list[np.ndarray]:
         kf = self._filter
         if kf is None:
             state = None
@@ -139,20 +149,20 @@ class KalmanSmoother(Smoother):
                 kf.predict()
             kf.update(measured, R=self._R if reliable else self._R * self.props["unreliable_scale"])
             state = kf.x.copy()
-        if self.lookahead == 0:
+        if self._lag == 0:
             return [self._desired(state)]
         self._means.append(state)
         self._covariances.append(kf.P.copy())
-        if self.lookahead is None or len(self._means) <= self.lookahead:
+        if self._lag is None or len(self._means) <= self._lag:
             return []
-        oldest = self._smoothed()[: self._release]  # the newest of them has `window` after it
+        oldest = self._smoothed()[: self._batch]  # the newest of them has `window` after it
         for _ in oldest:
             self._means.popleft()
             self._covariances.popleft()
         return [self._desired(mean) for mean in oldest]
 
-    def finish(self) -> list[np.ndarray]:
-        if self.lookahead == 0 or not self._means:
+    def smooth_finish(self) -> list[np.ndarray]:
+        if self._lag == 0 or not self._means:
             return []
         desired = [self._desired(mean) for mean in self._smoothed()]
         self._means.clear()
@@ -166,11 +176,10 @@ class KalmanSmoother(Smoother):
         return means
 
     def _desired(self, state) -> np.ndarray:
-        desired = np.zeros(3)
+        desired = np.zeros(len(self.transform.components))
         if state is not None:
             desired[self._axes] = (self._filter.H @ state).reshape(-1)
-        desired[2] = wrap_angle(desired[2])
-        return desired[self._slots]
+        return desired
 
 
 @hookimpl

@@ -1,11 +1,22 @@
+from fractions import Fraction
+
 import numpy as np
 import pytest
 
+from stabflow.errors import ConfigError
+from stabflow.smoothing import CUTOFF
+from stabflow.stage import Caps, VideoStream
+from stabflow_plugins.gaussian import GaussianSmoother
 from stabflow_plugins.kalman import KalmanSmoother
 
 
-def run(smoother, poses, reliable=None):
+def caps(fps=30):
+    return Caps(VideoStream(640, 360, Fraction(fps), Fraction(1, fps), "yuv420p"))
+
+
+def run(smoother, poses, reliable=None, fps=30):
     reliable = np.ones(len(poses), bool) if reliable is None else reliable
+    smoother.start(caps(fps))
     desired = []
     for pose, ok in zip(poses, reliable):
         out = smoother.push(pose, bool(ok))
@@ -90,6 +101,7 @@ def test_roll_through_pi_does_not_jump():
 def test_windowed_rts_is_one_pass_and_matches_the_whole_path_pass():
     intended, shaken = shaken_pan(seed=3)
     windowed_smoother = KalmanSmoother(mode="rts", window=48)
+    windowed_smoother.start(caps())
     assert windowed_smoother.lookahead == 48 + 12 - 1  # the backward pass runs every 12 frames
     released, held = 0, []
     for pushed, pose in enumerate(shaken, start=1):
@@ -107,8 +119,6 @@ def test_windowed_rts_is_one_pass_and_matches_the_whole_path_pass():
 
 
 def test_window_with_causal_mode_is_refused_not_ignored():
-    from stabflow.errors import ConfigError
-
     with pytest.raises(ConfigError, match=r"stages.smoother.window: only applies to mode: rts"):
         KalmanSmoother(mode="causal", window=10)
 
@@ -116,3 +126,52 @@ def test_window_with_causal_mode_is_refused_not_ignored():
 def test_an_all_zero_model_needs_no_lookahead():
     assert KalmanSmoother(mode="rts", model_x="zero", model_y="zero",
                           model_theta="zero").lookahead == 0
+
+
+def test_the_default_strength_is_the_tuned_noise_at_30_fps_and_follows_the_rate():
+    smoother = KalmanSmoother()
+    smoother.start(caps(30))
+    assert smoother._q("x") == pytest.approx(0.001, rel=0.01)  # the value tuned on real clips
+    smoother.start(caps(60))  # twice the frames per second: a 16th of the noise per frame
+    assert smoother._q("x") == pytest.approx(0.001 / 16, rel=0.01)
+    expert = KalmanSmoother(q_x=0.01)
+    expert.start(caps(30))
+    assert expert._q("x") == 0.01 and expert._q("y") == smoother._q("y") * 16
+
+
+@pytest.mark.parametrize("model", ["constant-velocity", "constant-position"])
+def test_strength_halves_motion_at_the_same_frequency_as_gaussian(model):
+    """The documented mapping: at the same strength, kalman and gaussian both halve the
+    amplitude of a sway at CUTOFF / (strength × fps) radians per frame."""
+    fps, strength = 30, 1.0
+    omega = CUTOFF / (strength * fps)
+    t = np.arange(900)
+    poses = np.column_stack([10 * np.sin(omega * t), np.zeros((900, 2))])
+    middle = slice(300, 600)
+    for smoother in (KalmanSmoother(strength=strength, model_x=model),
+                     GaussianSmoother(strength=strength)):
+        desired = run(smoother, poses, fps=fps)
+        gain = np.sqrt(np.mean(desired[middle, 0] ** 2) / np.mean(poses[middle, 0] ** 2))
+        assert gain == pytest.approx(0.5, abs=0.02), smoother.name
+
+
+def test_settings_without_effect_are_refused():
+    zero = {"model_x": "zero", "model_y": "zero", "model_theta": "zero"}
+    with pytest.raises(ConfigError, match=r"strength: has no effect when every axis is zero"):
+        KalmanSmoother(strength=2.0, **zero)
+    with pytest.raises(ConfigError, match=r"strength: has no effect: q_x, q_y and q_theta"):
+        KalmanSmoother(strength=2.0, q_x=0.1, q_y=0.1, q_theta=1e-8)
+    with pytest.raises(ConfigError, match=r"model_theta: has no effect with horizon_lock"):
+        KalmanSmoother(horizon_lock=True, model_theta="constant-position")
+    with pytest.raises(ConfigError, match=r"stages.smoother.mode: has no effect with tripod"):
+        KalmanSmoother(tripod=True, mode="causal")
+    KalmanSmoother(strength=2.0, q_x=0.1)  # strength still sets y and θ
+
+
+def test_horizon_lock_ahead_adds_to_the_causal_lookahead():
+    smoother = KalmanSmoother(mode="causal", horizon_lock=True, reference=10)
+    smoother.start(caps())
+    assert smoother.lookahead == 10
+    _, shaken = shaken_pan(n=40)
+    desired = run(KalmanSmoother(mode="causal", horizon_lock=True, reference=10), shaken)
+    np.testing.assert_allclose(desired[:, 2], shaken[10, 2], atol=1e-12)
