@@ -41,7 +41,7 @@ __all__ = [
     "SimilarityTransform", "AffineTransform", "Stage", "Source", "Sink", "FeatureBackend",
     "Clusterer", "MotionModel", "Smoother", "Compensator", "Picture", "Frame", "Proxy", "Matches",
     "Clustering", "MotionEstimate", "Caps", "VideoStream", "Colour", "InputStreams",
-    "PassthroughStream", "Analysis", "AnalysisStep", "Pipeline",
+    "PassthroughStream", "Analysis", "AnalysisStep", "PathSmoother", "CropWindow", "Pipeline",
 ]
 
 
@@ -54,4 +54,8 @@ def __getattr__(name):
         from . import analysis
 
         return getattr(analysis, name)
+    if name in ("PathSmoother", "CropWindow"):
+        from . import smoothing
+
+        return getattr(smoothing, name)
     raise AttributeError(name)
