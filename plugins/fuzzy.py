@@ -11,13 +11,42 @@ from stabflow import Clusterer, Clustering, Property, hookimpl
 _KMEANS_STOP = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 10, 1e-6)
 
 
+def paper_membership(values: np.ndarray, dist2: np.ndarray) -> np.ndarray:
+    """Eq. (4), ``1/d²``, times the median squared distance of the values from their
+    (coordinate-wise) median, capped at 1."""
+    spread = np.median(((values - np.median(values, axis=0)) ** 2).sum(axis=1))
+    membership = np.ones_like(dist2)
+    np.divide(spread, dist2, out=membership, where=dist2 > spread)
+    return membership
+
+
+def linear_membership(values: np.ndarray, dist2: np.ndarray) -> np.ndarray:
+    """``1 - d² / max d²`` over every value and centroid (the farthest pair gets 0)."""
+    largest = dist2.max()
+    return 1.0 - dist2 / largest if largest > 0 else np.ones_like(dist2)
+
+
+MEMBERSHIPS = {"paper": paper_membership, "linear": linear_membership}
+
+
 class FuzzyClusterer(Clusterer):
     """k-means for the centroids, then eq. (4) memberships, eq. (5) best cluster, eq. (6) members.
 
-    Eq. (4), ``M = 1 - ||x - c||²``, only lies in [0, 1] once distances are scaled: squared
-    distances are divided by the largest squared distance from any value to any centroid, so
-    ``M(x, c) = 1 - ||x - c||² / max ||x_i - c_j||²``. The value farthest from a centroid gets 0,
-    a value on a centroid gets 1, and the scale adapts to the spread of each frame's data.
+    Eq. (4) as printed, ``M(x, c) = 1 / ||x - c||²``, needs a scale before the threshold t of
+    eq. (6) can mean anything; ``membership`` chooses it:
+
+    - ``paper``: ``M = min(1, s² / ||x - c||²)`` with ``s² = median_i ||x_i - median(x)||²``,
+      the typical squared distance of a value from the data's (coordinate-wise) median. A value
+      within s of a centroid is a full member; farther, its membership falls as 1/d², eq. (4)
+      as printed, and eq. (6) accepts the values within s/√t of the best centroid. A cluster's
+      memberships do not depend on the other clusters, so a value may belong to several (the
+      paper's reason for fuzzy sets when k is too large), and a median is not moved by a few
+      outliers.
+    - ``linear``: ``M = 1 - d² / max d²`` over every value and centroid, the scaling stabflow
+      used before ``paper``. One far value (a mismatched feature) stretches the normaliser:
+      every membership nears 1, the band eq. (6) accepts widens to the whole data, and eq. (5)
+      picks the centroid nearest the mean, which the outlier drags.
+
     OpenCV's k-means++ (``cv2.kmeans``, ten Lloyd iterations) is reseeded with ``seed`` on every
     call, so equal input gives equal output.
     """
@@ -26,14 +55,19 @@ class FuzzyClusterer(Clusterer):
     description = "k-means centroids, fuzzy memberships weighted by trust (Veon et al., eqs 4-6)."
     properties = (
         Property("k", int, 4, "number of k-means clusters", minimum=1),
-        Property("threshold", float, 0.9,
-                 "t of eq. (6): least membership of a representative member", minimum=0.0,
+        Property("threshold", float, 0.3,
+                 "t of eq. (6): least membership of a representative member (paper: the values "
+                 "within s/sqrt(t) of the centroid; linear was tuned at 0.9)", minimum=0.0,
                  maximum=1.0),
+        Property("membership", str, "paper",
+                 "scaling of eq. (4): paper (1/d² times the values' median squared distance "
+                 "from their median, capped at 1) or linear (1 - d²/max d²)",
+                 choices=tuple(MEMBERSHIPS)),
         Property("trust_increment", float, 1.0,
                  "trust a feature gains each time it carries a global estimate", minimum=0.0),
         Property("seed", int, 0, "seed of the k-means initialisation", minimum=0),
     )
-    example = "stages:\n  clusterer: {name: fuzzy, k: 4, threshold: 0.9}"
+    example = "stages:\n  clusterer: {name: fuzzy, k: 4, threshold: 0.3, membership: paper}"
 
     def __init__(self, **props):
         super().__init__(**props)
@@ -50,8 +84,7 @@ class FuzzyClusterer(Clusterer):
 
         centroids = self._centroids(values)
         dist2 = ((values[:, None, :] - centroids[None, :, :]) ** 2).sum(axis=2)
-        largest = dist2.max()
-        membership = 1.0 - dist2 / largest if largest > 0 else np.ones_like(dist2)
+        membership = MEMBERSHIPS[self.props["membership"]](values, dist2)
         best = int(np.argmax(membership.T @ trust))
         members = membership[:, best] >= self.props["threshold"]
         return Clustering(members, centroids[best], membership, best)

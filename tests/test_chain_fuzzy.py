@@ -10,33 +10,77 @@ def two_groups(rng, big=60, small=20):
     return values[:, None], np.arange(big + small) < big
 
 
-def test_membership_lies_in_unit_interval_and_follows_eq4():
+def test_paper_membership_is_eq4_scaled_by_the_median_spread_and_capped():
     rng = np.random.default_rng(0)
     values = rng.normal(size=(200, 2)) * [3.0, 1.0]
     result = FuzzyClusterer(k=5).cluster(values, np.ones(200))
     assert result.membership.shape == (200, 5)
+    assert result.membership.min() >= 0.0 and result.membership.max() == 1.0
+    # Eq. (4), 1/d², times s² = median ||x - median(x)||², wherever that is below 1.
+    spread = np.median(((values - np.median(values, axis=0)) ** 2).sum(1))
+    dist2 = ((values - result.centroid) ** 2).sum(1)
+    np.testing.assert_allclose(result.membership[:, result.best], np.minimum(1, spread / dist2))
+
+
+def test_linear_membership_scales_by_the_largest_distance():
+    rng = np.random.default_rng(0)
+    values = rng.normal(size=(200, 2)) * [3.0, 1.0]
+    result = FuzzyClusterer(k=5, membership="linear").cluster(values, np.ones(200))
     assert result.membership.min() >= 0.0 and result.membership.max() <= 1.0
     assert np.isclose(result.membership.min(), 0.0)  # the farthest value from any centroid
-    # Eq. (4) scaled: 1 - M is the squared distance to the centroid over one common constant.
     dist2 = ((values - result.centroid) ** 2).sum(1)
     ratio = (1 - result.membership[:, result.best]) / dist2
     np.testing.assert_allclose(ratio, ratio[0], rtol=1e-9)
     assert 1 / ratio[0] >= dist2.max() - 1e-9
 
 
-def test_eq5_majority_wins_with_equal_trust():
+@pytest.mark.parametrize("membership", ["paper", "linear"])
+def test_eq5_majority_wins_with_equal_trust(membership):
     values, big = two_groups(np.random.default_rng(1))
-    result = FuzzyClusterer(k=2).cluster(values, np.ones(len(values)))
+    result = FuzzyClusterer(k=2, membership=membership).cluster(values, np.ones(len(values)))
     assert abs(result.centroid[0]) < 1.0
-    np.testing.assert_array_equal(result.members, big)
+    assert not result.members[~big].any() and result.members[big].mean() > 0.8
 
 
-def test_eq5_trust_outweighs_numbers():
+@pytest.mark.parametrize("membership", ["paper", "linear"])
+def test_eq5_trust_outweighs_numbers(membership):
     values, big = two_groups(np.random.default_rng(1))
     trust = np.where(big, 1.0, 10.0)  # the small group has carried many estimates
-    result = FuzzyClusterer(k=2).cluster(values, trust)
+    result = FuzzyClusterer(k=2, membership=membership).cluster(values, trust)
     assert abs(result.centroid[0] - 10.0) < 1.0
-    np.testing.assert_array_equal(result.members, ~big)
+    assert not result.members[big].any() and result.members[~big].mean() > 0.8
+
+
+def test_one_far_outlier_does_not_change_the_paper_members():
+    """Three uniform groups (60 values near 0, 20 near ±10), and the same with a far outlier.
+    The outlier takes a k-means centroid of its own (k-means++ seeds far values first), so it
+    is given one more cluster; the groups keep their centroids."""
+    rng = np.random.default_rng(2)
+    values = np.concatenate([rng.uniform(-0.3, 0.3, 60), rng.uniform(9.7, 10.3, 20),
+                             rng.uniform(-10.3, -9.7, 20)])[:, None]
+    with_outlier = np.vstack([values, [[1000.0]]])
+    trust = np.ones(len(with_outlier))
+    clean = FuzzyClusterer(k=3).cluster(values, trust[:-1])
+    spoilt = FuzzyClusterer(k=4).cluster(with_outlier, trust)
+    assert clean.members[:60].all() and not clean.members[60:].any()
+    np.testing.assert_array_equal(spoilt.members[:-1], clean.members)
+    # linear: the outlier stretches max d², every membership nears 1 and eq. (5) picks the
+    # centroid nearest the mean, which the outlier has dragged towards +10.
+    clean = FuzzyClusterer(k=3, membership="linear").cluster(values, trust[:-1])
+    spoilt = FuzzyClusterer(k=4, membership="linear").cluster(with_outlier, trust)
+    assert abs(clean.centroid[0]) < 1.0 and abs(spoilt.centroid[0] - 10.0) < 1.0
+
+
+def test_a_mismatched_orientation_does_not_widen_the_accepted_band():
+    """β of a frame (degrees): the background near 0, an object turning by 6, one mismatch."""
+    rng = np.random.default_rng(3)
+    beta = np.concatenate([rng.normal(0.0, 0.5, 100), rng.normal(6.0, 0.5, 40), [120.0]])
+    trust = np.ones(len(beta))
+    accepted = FuzzyClusterer().cluster(beta[:, None], trust).members
+    assert accepted[:100].mean() > 0.8 and not accepted[100:].any()
+    assert np.ptp(beta[accepted]) < 3.0
+    stretched = FuzzyClusterer(membership="linear").cluster(beta[:, None], trust).members
+    assert stretched[100:140].all()  # linear: the band reaches the object
 
 
 def test_eq6_threshold_selects_representative_members():
