@@ -1,60 +1,91 @@
-"""Motion model ``rigid``: rotation then translation by fuzzy clustering, eqs (7) and (8)."""
+"""Motion model ``rigid``: rotation then translation by fuzzy clustering, eqs (7) and (8).
+
+Also the parts every clustered motion model shares (:mod:`stabflow_plugins.motion_models`
+builds on them): the screening of cut and weak frames, the paper's selection of the trusted
+matches and the residual bound that picks the matches carrying an estimate.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 
 from stabflow import Clusterer, Matches, MotionEstimate, MotionModel, Property, RigidTransform
-from stabflow import hookimpl
+from stabflow import Transform, hookimpl
+from stabflow.errors import ConfigError
+
+SCREEN_PROPERTIES = (
+    Property("min_matches", int, 8, "fewest matches (and carrying features) for an estimate",
+             minimum=2),
+    Property("cut_fraction", float, 0.08,
+             "below this share of detected features matched, the frame is a scene cut",
+             minimum=0.0, maximum=1.0),
+)
+INLIER_PROPERTIES = (
+    Property("inlier_sigmas", float, 3.0,
+             "residual bound of the final fit, in robust sigmas of the trusted matches' residuals",
+             minimum=0.0, exclusive_minimum=True),
+    Property("min_tolerance_px", float, 0.5,
+             "smallest residual bound of the final fit, full-resolution pixels", minimum=0.0,
+             exclusive_minimum=True),
+)
 
 
-class RigidMotion(MotionModel):
-    """The paper's estimate, then a least-squares refinement on the points.
+class ClusteredMotion(MotionModel):
+    """A motion model fitted to the matches the clusterer trusts (the paper's III-A and III-B).
 
-    1. Cluster the orientation changes β; θ₀ = circular mean β of the representative members.
-    2. Per-member translations by eq. (8), ``d_i = x_t,i − R(θ₀) x_t−1,i``; cluster them (2-D);
-       the best cluster's members carry the estimate (the paper takes their mean translation).
-       A cluster with fewer than ``min_matches`` members is too tight to trust (it happens at a
-       high threshold when θ₀ is off): the step then keeps the previous members.
-    3. Beyond the paper: SIFT orientations are only good to about a degree, while keypoint
-       positions are good to a tenth of a pixel, so (θ, dx, dy) is refitted on the points:
-       starting from θ₀ and the median offset, three least-trimmed-squares steps (a weighted
-       2-D Procrustes fit on the better half of the members; robust while most members are
-       background, as when an object's motion merged with the background's cluster), then one
-       fit on every match within ``inlier_sigmas`` × 1.4826 × the median member residual (at
-       least ``min_tolerance_px``). On synthetic clips (160x120 and 320x240, with and without
-       moving objects, any k in 2-8 and t in 0.5-0.97) this takes the worst per-frame error
-       from 0.2-1.8 px / 0.2-2.4° (paper steps alone) to 0.07 px / 0.045°, and lets every
-       consistent background feature gain trust.
+    ``estimate`` screens the frame, then calls :meth:`fit` (the model's own work) and refuses
+    a fit carried by fewer than ``min_matches`` matches or one :meth:`degenerate` names.
 
-    Hard frames: fewer than ``min_matches`` matches or carrying features → ``weak`` (identity);
-    matched/detected below ``cut_fraction`` with enough features detected → ``cut`` (identity),
-    but only when the previous call had features to match and was not itself a cut: the first
-    frame and the frame after a black one have nothing to match, so they are ``weak``. That
-    memory is this stage's only state.
+    Hard frames: fewer than ``min_matches`` matches → ``weak`` (identity); matched/detected below
+    ``cut_fraction`` with enough features detected → ``cut`` (identity), but only when the
+    previous call had features to match and was not itself a cut: the first frame and the frame
+    after a black one have nothing to match, so they are ``weak``. That memory is the only state.
     """
 
-    name = "rigid"
-    description = "Rotation from clustered SIFT-ME β, translation from clustered eq. (8) offsets."
-    properties = (
-        Property("min_matches", int, 8, "fewest matches (and carrying features) for an estimate",
-                 minimum=2),
-        Property("cut_fraction", float, 0.08,
-                 "below this share of detected features matched, the frame is a scene cut",
-                 minimum=0.0, maximum=1.0),
-        Property("refine", bool, True, "least-squares refit of (θ, dx, dy) on the chosen points"),
-        Property("inlier_sigmas", float, 3.0, "residual bound of the refit, in robust sigmas",
-                 minimum=0.0, exclusive_minimum=True),
-        Property("min_tolerance_px", float, 0.5,
-                 "smallest residual bound of the refit, full-resolution pixels", minimum=0.0),
-    )
-    example = "stages:\n  motion: {name: rigid, min_matches: 8, cut_fraction: 0.08}"
+    properties = SCREEN_PROPERTIES + INLIER_PROPERTIES
 
     def __init__(self, **props):
         super().__init__(**props)
         self._tracks_expected = False  # the last frame had features, and no reset followed it
 
     def estimate(self, matches: Matches, clusterer: Clusterer) -> MotionEstimate:
+        n, min_matches = len(matches), self.props["min_matches"]
+        screened = self._screen(matches)
+        if screened is not None:
+            return screened
+        transform, used = self.fit(matches, clusterer)
+        agreeing = np.count_nonzero(used)
+        if agreeing < min_matches:
+            return MotionEstimate.fallback(
+                n, "weak", f"{agreeing} of {n} matches agree, fewer than {min_matches}")
+        problem = self.degenerate(transform, matches.prev_xy[used])
+        if problem:
+            return MotionEstimate.fallback(n, "weak", problem)
+        return MotionEstimate(self.transform.from_params(transform.params), used)
+
+    def fit(self, matches: Matches, clusterer: Clusterer) -> tuple[Transform, np.ndarray]:
+        """The fitted transform and the (N,) bool mask of matches carrying it. ``estimate``
+        checks the fit as it is (a mirror is visible only there), then projects it onto the
+        kind ``transform``."""
+        raise NotImplementedError
+
+    def degenerate(self, transform: Transform, points: np.ndarray) -> str:
+        """Why ``transform`` is absurd as one frame step over ``points`` (the carrying matches'
+        previous positions), or "" when it is plausible."""
+        return ""
+
+    def sigma(self, residuals: np.ndarray, trusted: np.ndarray) -> float:
+        """Robust sigma of the residuals: 1.4826 × the median residual of the ``trusted``
+        indices, at least ``min_tolerance_px / inlier_sigmas`` (exact data has none)."""
+        floor = self.props["min_tolerance_px"] / self.props["inlier_sigmas"]
+        return max(1.4826 * float(np.median(residuals[trusted])), floor)
+
+    def inliers(self, residuals: np.ndarray, trusted: np.ndarray) -> np.ndarray:
+        """(N,) bool: residuals within ``inlier_sigmas`` robust sigmas (:meth:`sigma`)."""
+        return residuals <= self.props["inlier_sigmas"] * self.sigma(residuals, trusted)
+
+    def _screen(self, matches: Matches) -> MotionEstimate | None:
+        """The ``cut`` or ``weak`` estimate of a frame too poor to fit, else None."""
         n, detected = len(matches), matches.detected
         min_matches = self.props["min_matches"]
         tracks_expected = self._tracks_expected
@@ -66,47 +97,100 @@ class RigidMotion(MotionModel):
                 n, "cut", f"only {n} of {detected} features matched the previous frame")
         if n < min_matches:
             return MotionEstimate.fallback(n, "weak", f"{n} matches, fewer than {min_matches}")
+        return None
 
-        prev, curr, trust = matches.prev_xy, matches.curr_xy, matches.trust
-        members = np.arange(n)
-        beta = matches.sift_me[:, 0]
-        theta = 0.0
-        if np.all(np.isfinite(beta)):
-            rotation = clusterer.cluster(beta[:, None], trust)
-            if np.count_nonzero(rotation.members) >= min_matches:
-                members = members[rotation.members]
-                theta = float(np.angle(np.exp(1j * beta[members]).mean()))
-        offsets = curr[members] - _rotate(prev[members], theta)  # eq. (8)
-        translation = clusterer.cluster(offsets, trust[members])
-        if np.count_nonzero(translation.members) >= min_matches:
-            members = members[translation.members]
-            offsets = offsets[translation.members]
+
+def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
+                    rotation: bool = True) -> tuple[np.ndarray, float, np.ndarray]:
+    """The paper's selection: indices of the representative members, the rotation θ₀ and the
+    members' eq. (8) offsets ``d_i = x_t,i − R(θ₀) x_t−1,i``.
+
+    1. With ``rotation`` (and orientations), cluster the orientation changes β; θ₀ is the
+       circular mean β of the representative members, who go on.
+    2. Cluster their eq. (8) offsets (2-D); the best cluster's members are the trusted matches.
+
+    A cluster with fewer than ``min_matches`` members is too tight to trust (it happens at a
+    high threshold when θ₀ is off): the step then keeps the previous members.
+    """
+    prev, curr, trust = matches.prev_xy, matches.curr_xy, matches.trust
+    members = np.arange(len(matches))
+    theta = 0.0
+    beta = matches.sift_me[:, 0]
+    if rotation and np.all(np.isfinite(beta)):
+        clustering = clusterer.cluster(beta[:, None], trust)
+        if np.count_nonzero(clustering.members) >= min_matches:
+            members = members[clustering.members]
+            theta = float(np.angle(np.exp(1j * beta[members]).mean()))
+    offsets = curr[members] - _rotate(prev[members], theta)  # eq. (8)
+    clustering = clusterer.cluster(offsets, trust[members])
+    if np.count_nonzero(clustering.members) >= min_matches:
+        members, offsets = members[clustering.members], offsets[clustering.members]
+    return members, theta, offsets
+
+
+class RigidMotion(ClusteredMotion):
+    """The paper's rotation and translation (eq. 7); with ``refine`` (the default) the final
+    (θ, dx, dy) is a least-squares refit on the points, not the paper's cluster means.
+
+    1. :func:`trusted_matches`: θ₀ from the best cluster of orientation changes β, then the
+       best cluster of eq. (8) offsets.
+    2. ``refine: false`` is the paper's estimate: θ = θ₀, translation = the members' mean offset;
+       the members carry it.
+    3. ``refine: true`` (beyond the paper): SIFT orientations are only good to about a degree
+       while keypoint positions are good to a tenth of a pixel, so θ₀ and the median offset only
+       start a refit on the points: three least-trimmed-squares steps (a trust-weighted 2-D
+       Procrustes fit on the better half of the members; robust while most members are
+       background, as when an object's motion merged with the background's cluster), then one
+       fit on every match within the residual bound (:meth:`ClusteredMotion.inliers`), which
+       carry the estimate. The final θ comes from the points; β only chose them.
+    """
+
+    name = "rigid"
+    description = ("Rotation + translation (eq. 7) of the matches picked by clustering SIFT-ME β "
+                   "and eq. (8) offsets; final θ, dx, dy from a least-squares refit on their "
+                   "points (refine: true) or the clusters' means (refine: false).")
+    properties = SCREEN_PROPERTIES + (
+        Property("refine", bool, True,
+                 "true: final θ, dx, dy from a trust-weighted least-squares refit on the chosen "
+                 "points (β only picks them); false: the paper's θ (mean β of the best cluster) "
+                 "and mean eq. (8) offset"),
+    ) + INLIER_PROPERTIES
+    example = "stages:\n  motion: {name: rigid, min_matches: 8, cut_fraction: 0.08}"
+
+    @classmethod
+    def check(cls, props: dict, given: frozenset) -> None:
+        if not props["refine"]:
+            for key in ("inlier_sigmas", "min_tolerance_px"):
+                if key in given:
+                    raise ConfigError(f"stages.{cls.kind}.{key}",
+                                      "has no effect with refine: false")
+
+    def fit(self, matches: Matches, clusterer: Clusterer) -> tuple[RigidTransform, np.ndarray]:
+        members, theta, offsets = trusted_matches(matches, clusterer, self.props["min_matches"])
         if self.props["refine"]:
-            transform, used = self._refine(prev, curr, trust, members, theta, offsets)
-        else:
-            transform = RigidTransform(rotation=theta, translation=offsets.mean(axis=0))
-            used = np.zeros(n, bool)
-            used[members] = True
-        if np.count_nonzero(used) < min_matches:
-            agreeing = np.count_nonzero(used)
-            return MotionEstimate.fallback(
-                n, "weak", f"{agreeing} of {n} matches agree, fewer than {min_matches}")
-        return MotionEstimate(transform, used)
+            return self._refine(matches, members, theta, offsets)
+        used = np.zeros(len(matches), bool)
+        used[members] = True
+        return RigidTransform(rotation=theta, translation=offsets.mean(axis=0)), used
 
-    def _refine(self, prev, curr, trust, members, theta, offsets):
+    def _refine(self, matches, members, theta, offsets):
         """Least-trimmed-squares concentration steps on the members (robust while most of them
         are background), then one trust-weighted fit on every match within the residual bound."""
+        prev, curr, trust = matches.prev_xy, matches.curr_xy, matches.trust
         transform = RigidTransform(rotation=theta, translation=np.median(offsets, axis=0))
         for _ in range(3):
             residuals = transform.residuals(prev[members], curr[members])
             core = members[residuals <= np.median(residuals)]
             transform = _fit_rigid(prev[core], curr[core], trust[core])
-        residuals = transform.residuals(prev, curr)
-        sigma = 1.4826 * np.median(residuals[members])
-        used = residuals <= max(self.props["inlier_sigmas"] * sigma, self.props["min_tolerance_px"])
+        used = self.inliers(transform.residuals(prev, curr), members)
         if np.count_nonzero(used) >= 2:
             transform = _fit_rigid(prev[used], curr[used], trust[used])
         return transform, used
+
+
+def fit_weights(trust: np.ndarray) -> np.ndarray:
+    """Trust as least-squares weights, kept positive so a zero nominal trust still counts."""
+    return np.maximum(trust, 1e-9)
 
 
 def _rotate(points: np.ndarray, theta: float) -> np.ndarray:
@@ -118,7 +202,8 @@ def _fit_rigid(src: np.ndarray, dst: np.ndarray, weight: np.ndarray) -> RigidTra
     """Weighted least-squares rotation and translation taking ``src`` to ``dst`` (2-D
     Procrustes); weighting by trust keeps a moving object that slipped into the cluster from
     dragging the fit."""
-    weight = np.maximum(weight, 1e-9)[:, None] / np.maximum(weight, 1e-9).sum()
+    weight = fit_weights(weight)[:, None]
+    weight = weight / weight.sum()
     src_mean, dst_mean = (weight * src).sum(axis=0), (weight * dst).sum(axis=0)
     a, b = (src - src_mean) * weight, dst - dst_mean
     theta = np.arctan2((a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]).sum(), (a * b).sum())

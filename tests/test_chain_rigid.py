@@ -3,10 +3,10 @@ import pytest
 
 from chain_support import analyse, on_objects
 from stabflow import Matches
-from stabflow.synthetic import make_clip, make_proxy, motion_error, trajectory_error
+from stabflow.errors import ConfigError
+from stabflow.synthetic import make_clip, motion_error, trajectory_error
 from stabflow_plugins.fuzzy import FuzzyClusterer
 from stabflow_plugins.rigid import RigidMotion
-from stabflow_plugins.sift import SiftFeatures
 
 # Tolerances: every frame within 0.15 px and 0.05° of the truth (measured: ~0.04 px, ~0.03°).
 MAX_PX, MAX_DEG = 0.15, 0.05
@@ -103,3 +103,25 @@ def test_features_without_orientation_still_give_motion():
     assert estimate.status == "ok"
     assert abs(estimate.transform.theta - theta) < 1e-9
     np.testing.assert_allclose(estimate.transform.translation, shift, atol=1e-9)
+
+
+def test_the_final_rotation_comes_from_the_points_unless_refine_is_off():
+    """Orientations 0.5° off the truth: refine: false keeps the paper's θ, the mean β of the
+    best cluster; refine: true refits θ on the points."""
+    rng = np.random.default_rng(1)
+    prev = rng.uniform(-80, 80, (40, 2))
+    theta, shift = np.radians(2.0), np.array([3.0, -1.0])
+    c, s = np.cos(theta), np.sin(theta)
+    curr = prev @ np.array([[c, s], [-s, c]]) + shift
+    beta = theta + np.radians(0.5) + rng.normal(0.0, 1e-4, 40)
+    matches = Matches(np.arange(40), prev, curr, np.zeros(40), beta, np.ones(40), 40)
+    paper = RigidMotion(refine=False).estimate(matches, FuzzyClusterer())
+    assert paper.status == "ok"
+    assert abs(paper.transform.theta - (theta + np.radians(0.5))) < 1e-4
+    refined = RigidMotion().estimate(matches, FuzzyClusterer())
+    assert abs(refined.transform.theta - theta) < 1e-9
+
+
+def test_refit_settings_without_refine_are_refused():
+    with pytest.raises(ConfigError, match="inlier_sigmas: has no effect with refine: false"):
+        RigidMotion(refine=False, inlier_sigmas=2.0)
