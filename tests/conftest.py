@@ -12,7 +12,7 @@ from media import write_clip  # noqa: E402
 TEST_STAGES = TESTS / "stages_for_tests.py"
 EXAMPLES = TESTS.parent / "examples"
 # A chain made only of the test plugin's stages (source and sink stay the built-in PyAV ones).
-TEST_CHAIN = {"features": "lk", "clusterer": "everyone", "motion": "translation",
+TEST_CHAIN = {"features": "lk", "clusterer": "everyone", "motion": "median-shift",
               "smoother": "still", "compensator": "shift"}
 
 

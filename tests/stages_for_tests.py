@@ -1,7 +1,7 @@
 """Real, simple stages of every kind, loaded as a plugin file the way a user's plugin would be.
 
 ``lk`` tracks a grid with pyramidal Lucas-Kanade; ``everyone`` clusters every value together;
-``translation`` takes the median displacement; ``identity`` asks for the camera path unchanged
+``median-shift`` takes the median displacement; ``identity`` asks for the camera path unchanged
 (no correction) and ``still`` for no motion at all; ``shift`` applies only translation.
 """
 
@@ -46,7 +46,7 @@ class Everyone(stabflow.Clusterer):
 
 
 class Translation(stabflow.MotionModel):
-    name = "translation"
+    name = "median-shift"
     description = "Median displacement of the clustered matches."
     transform = TranslationTransform
 

@@ -25,12 +25,14 @@ def test_inspect_lists_every_stage_by_kind_with_its_plugin():
     result = invoke("inspect")
     assert result.exit_code == 0
     lines = result.output.splitlines()
-    for title, stage in [("Feature backends", "sift"), ("Clusterers", "fuzzy"),
-                         ("Motion models", "rigid"), ("Smoothers", "kalman"),
-                         ("Compensators", "warp"), ("Sources", "av"), ("Sinks", "av")]:
+    for title, stage, plugin in [
+            ("Feature backends", "sift", "sift"), ("Clusterers", "fuzzy", "fuzzy"),
+            ("Motion models", "affine", "motion_models"), ("Smoothers", "gaussian", "gaussian"),
+            ("Compensators", "warp", "warp"), ("Sources", "av", "av"), ("Sinks", "av", "av")]:
         heading = next(i for i, line in enumerate(lines) if line.startswith(title))
-        assert lines[heading + 1].split()[0] == stage
-        assert lines[heading + 1].endswith(f"[plugin: {stage}]")
+        assert lines[heading + 1].split()[0] == stage  # sorted by name
+        assert lines[heading + 1].endswith(f"[plugin: {plugin}]")
+    assert "  kalman " in result.output and "[plugin: kalman]" in result.output
 
 
 def test_inspect_a_stage_shows_properties_with_type_default_range_and_doc():
@@ -47,7 +49,7 @@ def test_inspect_json_for_one_stage_and_all():
     assert one["kind"] == "compensator" and one["plugin"] == "warp"
     assert {"name", "type", "default", "range", "doc"} <= set(one["properties"][0])
     everything = json.loads(invoke("inspect", "--json").output)
-    assert [s["name"] for s in everything["smoother"]] == ["kalman"]
+    assert [s["name"] for s in everything["smoother"]] == ["gaussian", "kalman", "l1"]
 
 
 def test_inspect_unknown_stage_is_a_usage_error_that_suggests():

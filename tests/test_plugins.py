@@ -14,7 +14,10 @@ from stabflow.plugins import PluginSet
 
 BUILTINS = {("source", "av"): "av", ("sink", "av"): "av", ("features", "sift"): "sift",
             ("clusterer", "fuzzy"): "fuzzy", ("motion", "rigid"): "rigid",
-            ("smoother", "kalman"): "kalman", ("compensator", "warp"): "warp"}
+            ("smoother", "kalman"): "kalman", ("smoother", "gaussian"): "gaussian",
+            ("smoother", "l1"): "l1", ("compensator", "warp"): "warp",
+            **{("motion", name): "motion_models"
+               for name in ("translation", "similarity", "affine", "homography")}}
 
 
 def registered(plugins: PluginSet) -> dict:
@@ -36,7 +39,7 @@ def test_autoload_switch_keeps_the_builtins_and_drops_third_party_entry_points(m
     assert registered(PluginSet()) == BUILTINS
     with_file = registered(PluginSet([str(TEST_STAGES)]))
     assert set(with_file) - set(BUILTINS) == {
-        ("features", "lk"), ("clusterer", "everyone"), ("motion", "translation"),
+        ("features", "lk"), ("clusterer", "everyone"), ("motion", "median-shift"),
         ("smoother", "identity"), ("smoother", "still"), ("compensator", "shift")}
 
 

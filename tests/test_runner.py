@@ -185,7 +185,7 @@ def test_proxy_is_grey_downscaled_and_maps_back_to_frame_coordinates():
 
 
 @pytest.mark.parametrize("kind, stage", [
-    ("features", "lk"), ("clusterer", "everyone"), ("motion", "translation"),
+    ("features", "lk"), ("clusterer", "everyone"), ("motion", "median-shift"),
     ("smoother", "identity"), ("compensator", "shift"),
 ])
 def test_each_default_stage_can_be_swapped_alone_for_a_test_stage(tmp_path, clip, kind, stage):
