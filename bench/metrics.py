@@ -94,31 +94,18 @@ def frame_motion(previous: np.ndarray, current: np.ndarray) -> np.ndarray | None
     Frames wider than TRACK_WIDTH are tracked downscaled. Corners are searched inside the MARGIN crop and away from border fill, so the black edges a
     stabilizer leaves do not get tracked as scene points.
     """
-    scale = 1.0
-    if previous.shape[1] > TRACK_WIDTH:
-        scale = previous.shape[1] / TRACK_WIDTH
-        size = (TRACK_WIDTH, round(previous.shape[0] / scale))
-        previous, current = (cv2.resize(im, size, interpolation=cv2.INTER_AREA)
-                             for im in (previous, current))
+    previous, current, scale = _for_tracking(previous, current)
     h, w = previous.shape
     mask = np.zeros_like(previous)
     dy, dx = int(h * MARGIN), int(w * MARGIN)
     mask[dy: h - dy, dx: w - dx] = 255
     mask[cv2.dilate((previous <= BORDER_LUMA).astype(np.uint8), np.ones((15, 15))) > 0] = 0
-    spacing = max(8, round(w / 80))
-    corners = cv2.goodFeaturesToTrack(previous, 400, 0.01, spacing, mask=mask, blockSize=7)
-    if corners is None or len(corners) < 12:
+    tracked = _track(previous, current, mask, 400, max(8, round(w / 80)), window=15, levels=3)
+    if tracked is None:
         return None
-    tracked, status, _ = cv2.calcOpticalFlowPyrLK(previous, current, corners, None,
-                                                  winSize=(15, 15), maxLevel=3)
-    back, back_status, _ = cv2.calcOpticalFlowPyrLK(current, previous, tracked, None,
-                                                    winSize=(15, 15), maxLevel=3)
-    good = (status[:, 0] == 1) & (back_status[:, 0] == 1) & \
-        (np.linalg.norm((back - corners)[:, 0], axis=1) < 0.5)
-    if np.count_nonzero(good) < 12:
-        return None
+    corners, tracked = tracked
     centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0], np.float32)
-    src, dst = corners[good, 0] - centre, tracked[good, 0] - centre
+    src, dst = corners - centre, tracked - centre
     matrix, _ = cv2.estimateAffinePartial2D(src, dst, method=cv2.RANSAC,
                                             ransacReprojThreshold=1.0, maxIters=4000,
                                             confidence=0.999, refineIters=20)
@@ -126,6 +113,34 @@ def frame_motion(previous: np.ndarray, current: np.ndarray) -> np.ndarray | None
         return None
     matrix[:, 2] *= scale  # back to full-resolution pixels (the linear part is scale-free)
     return np.vstack([matrix, [0.0, 0.0, 1.0]])
+
+
+def _for_tracking(a: np.ndarray, b: np.ndarray):
+    """Both frames downscaled (area) to TRACK_WIDTH if wider, and the scale factor undone later."""
+    if a.shape[1] <= TRACK_WIDTH:
+        return a, b, 1.0
+    scale = a.shape[1] / TRACK_WIDTH
+    size = (TRACK_WIDTH, round(a.shape[0] / scale))
+    return (*(cv2.resize(im, size, interpolation=cv2.INTER_AREA) for im in (a, b)), scale)
+
+
+def _track(a: np.ndarray, b: np.ndarray, mask: np.ndarray, count: int, spacing: int,
+           window: int, levels: int):
+    """Corners of ``a`` (inside ``mask``) and where pyramidal Lucas-Kanade finds them in ``b``,
+    kept where tracking back lands within half a pixel; None with fewer than 12."""
+    corners = cv2.goodFeaturesToTrack(a, count, 0.01, spacing, mask=mask, blockSize=7)
+    if corners is None or len(corners) < 12:
+        return None
+    size = (window, window)
+    tracked, status, _ = cv2.calcOpticalFlowPyrLK(a, b, corners, None, winSize=size,
+                                                  maxLevel=levels)
+    back, back_status, _ = cv2.calcOpticalFlowPyrLK(b, a, tracked, None, winSize=size,
+                                                    maxLevel=levels)
+    good = (status[:, 0] == 1) & (back_status[:, 0] == 1) & \
+        (np.linalg.norm((back - corners)[:, 0], axis=1) < 0.5)
+    if np.count_nonzero(good) < 12:
+        return None
+    return corners[good, 0], tracked[good, 0]
 
 
 def moving_average(values: np.ndarray, window: int) -> np.ndarray:
@@ -260,30 +275,16 @@ def framing(source: Path, output: Path, every: int = 1) -> Framing | None:
 def _output_to_input(shown: np.ndarray, original: np.ndarray) -> np.ndarray | None:
     """3x3 similarity taking output pixel coordinates to input pixel coordinates (top-left
     origin), from corners of the output's centre tracked into the input; None if unreliable."""
-    scale = 1.0
-    if shown.shape[1] > TRACK_WIDTH:
-        scale = shown.shape[1] / TRACK_WIDTH
-        size = (TRACK_WIDTH, round(shown.shape[0] / scale))
-        shown, original = (cv2.resize(im, size, interpolation=cv2.INTER_AREA)
-                           for im in (shown, original))
+    shown, original, scale = _for_tracking(shown, original)
     h, w = shown.shape
     mask = np.zeros_like(shown)
     dy, dx = int(h * 0.2), int(w * 0.2)
     mask[dy: h - dy, dx: w - dx] = 255  # the centre: always real picture, whatever the border
-    corners = cv2.goodFeaturesToTrack(shown, 300, 0.01, max(6, round(w / 80)), mask=mask,
-                                      blockSize=7)
-    if corners is None or len(corners) < 12:
+    tracked = _track(shown, original, mask, 300, max(6, round(w / 80)), window=21, levels=4)
+    if tracked is None:
         return None
-    tracked, status, _ = cv2.calcOpticalFlowPyrLK(shown, original, corners, None,
-                                                  winSize=(21, 21), maxLevel=4)
-    back, back_status, _ = cv2.calcOpticalFlowPyrLK(original, shown, tracked, None,
-                                                    winSize=(21, 21), maxLevel=4)
-    good = (status[:, 0] == 1) & (back_status[:, 0] == 1) & \
-        (np.linalg.norm((back - corners)[:, 0], axis=1) < 0.5)
-    if np.count_nonzero(good) < 12:
-        return None
-    matrix, inliers = cv2.estimateAffinePartial2D(corners[good, 0], tracked[good, 0],
-                                                  method=cv2.RANSAC, ransacReprojThreshold=1.0)
+    matrix, inliers = cv2.estimateAffinePartial2D(*tracked, method=cv2.RANSAC,
+                                                  ransacReprojThreshold=1.0)
     if matrix is None or np.count_nonzero(inliers) < 12:
         return None
     to_full = np.diag([scale, scale, 1.0])
