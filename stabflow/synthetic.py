@@ -42,20 +42,26 @@ class SyntheticClip:
     background: np.ndarray = field(repr=False)
     objects: list[MovingObject] = field(default_factory=list, repr=False)
     intended: np.ndarray | None = field(default=None, repr=False)  # (N, 3) pan, no shake
+    kind: type[Transform] = RigidTransform  # what ``poses`` are vectors of
 
     def __len__(self) -> int:
         return len(self.poses)
 
     def frame(self, index: int) -> np.ndarray:
         """Frame ``index`` as (H, W, 3) BGR uint8."""
-        pose = RigidTransform.from_vector(self.poses[index])
+        pose = self.kind.from_vector(self.poses[index])
         # Output pixel p shows the background at pose⁻¹(p); the background's centre is frame 0's.
-        to_frame0 = pose.inverse.to_pixels(self.width, self.height)[:2]
         bh, bw = self.background.shape[:2]
-        to_frame0[:, 2] += [(bw - self.width) / 2.0, (bh - self.height) / 2.0]
-        image = cv2.warpAffine(self.background, to_frame0, (self.width, self.height),
-                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                               borderMode=cv2.BORDER_REFLECT)
+        to_background = np.array([[1.0, 0, (bw - self.width) / 2.0],
+                                  [0, 1.0, (bh - self.height) / 2.0], [0, 0, 1.0]])
+        to_frame0 = to_background @ pose.inverse.to_pixels(self.width, self.height)
+        flags, size = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, (self.width, self.height)
+        if pose.is_affine:
+            image = cv2.warpAffine(self.background, to_frame0[:2], size, flags=flags,
+                                   borderMode=cv2.BORDER_REFLECT)
+        else:
+            image = cv2.warpPerspective(self.background, to_frame0, size, flags=flags,
+                                        borderMode=cv2.BORDER_REFLECT)
         for obj in self.objects:
             self._paste(image, obj, obj.start + obj.velocity * index)
         return image
@@ -118,7 +124,7 @@ def make_clip(width: int = 160, height: int = 120, n_frames: int = 60, shake_px:
     seen = np.concatenate([t.inverse(corners) for t in transforms])
     half = np.abs(seen).max(axis=0) + 8
     background = textured_image(int(2 * half[0]) + 1, int(2 * half[1]) + 1, rng)
-    movers = _moving_objects(width, height, n_frames, objects, object_area, rng)
+    movers = moving_objects(width, height, n_frames, objects, object_area, rng)
     return SyntheticClip(width, height, fps, poses, motions, background, movers, intended)
 
 
@@ -141,7 +147,9 @@ def textured_image(width: int, height: int, rng: np.random.Generator) -> np.ndar
     return cv2.GaussianBlur(image, (0, 0), 0.8)
 
 
-def _moving_objects(width, height, n_frames, count, area, rng) -> list[MovingObject]:
+def moving_objects(width, height, n_frames, count, area, rng) -> list[MovingObject]:
+    """``count`` textured discs and rectangles covering ``area`` of the frame together, each
+    crossing it horizontally during the clip."""
     movers = []
     for index in range(count):
         side = int(np.sqrt(area * width * height / count))

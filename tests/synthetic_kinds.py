@@ -1,48 +1,23 @@
 """Synthetic clips whose camera moves by steps of any transform kind, with ground truth.
 
-:mod:`stabflow.synthetic` films its background with rigid poses only; here each frame-to-frame
-step is a random transform of a chosen kind (translation, rigid, similarity, affine or
+:mod:`stabflow.synthetic` films its background through poses of any kind (``SyntheticClip.kind``);
+here each frame-to-frame step is a random transform of a chosen kind (translation, rigid, similarity, affine or
 homography), so the motion models' recovered steps can be checked against the truth. Poses keep
 the runner's meaning: ``poses[t]`` maps a point of frame 0 to where it is seen in frame t.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-import cv2
 import numpy as np
 
-from stabflow.geometry import RigidTransform, Transform
-from stabflow.synthetic import SyntheticClip, _moving_objects, textured_image
+from stabflow.geometry import Transform
+from stabflow.synthetic import SyntheticClip, moving_objects, textured_image
 
 # Standard deviation of each component of a random step: a handheld camera at 30 fps.
 STEP_SPREAD = {"x": 3.0, "y": 3.0, "theta": np.radians(1.0), "scale": 0.02, "aspect": 0.01,
                "shear": 0.01}
 IDENTITY = {"x": 0.0, "y": 0.0, "theta": 0.0, "scale": 1.0, "aspect": 1.0, "shear": 0.0,
             "px": 0.0, "py": 0.0}
-
-
-@dataclass
-class KindClip(SyntheticClip):
-    """A clip whose ``poses`` are vectors of ``kind`` and ``motions`` transforms of ``kind``."""
-
-    kind: type[Transform] = RigidTransform
-
-    def frame(self, index: int) -> np.ndarray:
-        """Frame ``index`` as (H, W, 3) BGR uint8: output pixel p shows the background at
-        pose⁻¹(p), the background's centre being frame 0's."""
-        pose = self.kind.from_vector(self.poses[index])
-        bh, bw = self.background.shape[:2]
-        to_background = np.array([[1.0, 0, (bw - self.width) / 2.0],
-                                  [0, 1.0, (bh - self.height) / 2.0], [0, 0, 1.0]])
-        to_frame0 = to_background @ pose.inverse.to_pixels(self.width, self.height)
-        image = cv2.warpPerspective(self.background, to_frame0, (self.width, self.height),
-                                    flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                    borderMode=cv2.BORDER_REFLECT)
-        for obj in self.objects:
-            self._paste(image, obj, obj.start + obj.velocity * index)
-        return image
 
 
 def random_step(kind: type[Transform], rng: np.random.Generator, width: int) -> Transform:
@@ -57,7 +32,7 @@ def random_step(kind: type[Transform], rng: np.random.Generator, width: int) -> 
 
 def make_kind_clip(kind: type[Transform], width: int = 160, height: int = 120,
                    n_frames: int = 8, objects: int = 0, object_area: float = 0.15,
-                   seed: int = 0) -> KindClip:
+                   seed: int = 0) -> SyntheticClip:
     """A clip of random ``kind`` steps; ``objects`` textured movers together cover
     ``object_area`` of the frame and cross it during the clip."""
     rng = np.random.default_rng(seed)
@@ -70,9 +45,9 @@ def make_kind_clip(kind: type[Transform], width: int = 160, height: int = 120,
     seen = np.concatenate([t.inverse(corners) for t in transforms])
     half = np.abs(seen).max(axis=0) + 8
     background = textured_image(int(2 * half[0]) + 1, int(2 * half[1]) + 1, rng)
-    movers = _moving_objects(width, height, n_frames, objects, object_area, rng)
+    movers = moving_objects(width, height, n_frames, objects, object_area, rng)
     poses = np.array([t.vector for t in transforms])
-    return KindClip(width, height, 30.0, poses, motions, background, movers, kind=kind)
+    return SyntheticClip(width, height, 30.0, poses, motions, background, movers, kind=kind)
 
 
 def frame_corners(width: int, height: int) -> np.ndarray:
