@@ -1,9 +1,10 @@
-# Handheld footage that may pan: every axis follows intended motion (constant velocity) while
-# the Rauch-Tung-Striebel pass removes shake without lag. A window of at least 48 future frames
-# keeps it to one pass (the same smoothing as the whole-clip pass on the tuning set, and faster
-# end to end); the runner holds 59 frames. Uncovered borders keep the previous frame's
-# content, as vid.stab does. `stabflow run` without a
-# pipeline uses this chain.
+# Handheld footage that may pan: the paper's chain (SIFT-ME features, fuzzy clustering, the
+# rigid model, a Kalman filter on the accumulated motion, the warp), border-free. Every axis
+# follows intended motion (constant velocity) while the Rauch-Tung-Striebel pass removes shake
+# without lag; a window of at least 48 future frames keeps it to one pass (the runner holds 59
+# frames). Corrections stay inside a 10 % crop window, pulled toward the measured path where they
+# would leave it, and the warp zooms into that window: no frame shows a border.
+# `stabflow run` without a pipeline uses this chain.
 analysis:
   width: 240   # SIFT doubles its input internally; 240 measured as accurate as 320, and faster
 stages:
@@ -18,5 +19,6 @@ stages:
     model_x: constant-velocity
     model_y: constant-velocity
     model_theta: constant-velocity
-  compensator: {name: warp, border: keep}
+    max_crop: 0.1
+  compensator: {name: warp, framing: auto, border: blur}
   sink: {name: av, codec: libx264}

@@ -1,10 +1,7 @@
-# The paper's fixed-camera videos: the desired motion is always zero on every axis, so the
-# picture is held still (state model of zeros, eq. 2 with A = 0). Uncovered borders keep the
-# previous frame's content (vid.stab's crop=keep), so the still picture stays still to its edge.
+# A camera meant to be still (the paper's fixed-camera videos; vid.stab's tripod=1): every frame
+# is held at frame 0's view. Corrections then grow with the drift, so the compensator finds the
+# smallest static zoom that hides the border over the whole clip (two passes), up to a 20 % crop;
+# anything beyond that is filled with a blurred edge.
 stages:
-  smoother:
-    name: kalman
-    model_x: zero
-    model_y: zero
-    model_theta: zero
-  compensator: {name: warp, border: keep}
+  smoother: {name: kalman, tripod: true}
+  compensator: {name: warp, framing: auto, max_crop: 0.2, border: blur}

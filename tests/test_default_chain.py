@@ -1,5 +1,7 @@
 """The default chain end to end, through files, against the known shake of generated clips."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -76,3 +78,31 @@ def test_dark_frames_are_flagged_and_do_not_jerk_the_picture(tmp_path):
     # ... and the correction applied to the frames around them moves smoothly.
     correction = summary.path - summary.desired
     assert np.abs(np.diff(correction[:, :2], axis=0)).max() < 15
+
+
+PRESETS = sorted((Path(__file__).parent.parent / "pipelines").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("preset", PRESETS, ids=lambda p: p.stem)
+def test_every_preset_says_when_to_use_it_and_runs(preset, clip, tmp_path):
+    assert preset.read_text().startswith("# "), "a preset starts with a comment saying when"
+    pipeline = Pipeline.from_yaml(preset)
+    stages = {kind: stage.info.name for kind, stage in pipeline.config.stages.items()}
+    assert (stages["features"], stages["clusterer"], stages["motion"]) == ("sift", "fuzzy",
+                                                                          "rigid")
+    summary = pipeline.run(clip, tmp_path / "out.mp4")
+    assert summary.frames == 24
+    if preset.stem == "tripod":  # the test clip pans 23 px: more than its crop budget
+        assert any("need more than max_crop 0.2" in text for text in summary.warnings)
+    elif preset.stem != "basejump":  # the paper's base jump keeps black borders
+        assert summary.border["max"] == 0.0, "the output shows no border on any frame"
+        assert summary.crop is not None
+
+
+def test_the_default_is_the_papers_chain_and_border_free():
+    stages = Pipeline.from_yaml(None).config.stages
+    assert [stages[k].info.name for k in ("features", "clusterer", "motion", "smoother",
+                                          "compensator")] == ["sift", "fuzzy", "rigid", "kalman",
+                                                              "warp"]
+    assert stages["smoother"].props["max_crop"] is not None
+    assert stages["compensator"].props["framing"] == "auto"
