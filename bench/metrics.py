@@ -17,7 +17,7 @@ import av
 import cv2
 import numpy as np
 
-from stabflow.geometry import RigidTransform, wrap_angle
+from stabflow.geometry import RigidTransform, area_inside, wrap_angle
 from stabflow.synthetic import trajectory_error
 
 #: Fraction of width/height left out on every side for the cropped ITF and for feature search.
@@ -293,19 +293,10 @@ def _output_to_input(shown: np.ndarray, original: np.ndarray) -> np.ndarray | No
 
 def _coverage(mapping: np.ndarray, width: int, height: int) -> tuple[float, float]:
     """(border share of the output, share of the input shown) for ``input = mapping(output)``."""
-    frame = np.array([[0, 0], [width, 0], [width, height], [0, height]], np.float32)
-    shown_in_input = cv2.perspectiveTransform(frame[None].astype(np.float64), mapping)[0]
-    input_in_output = cv2.perspectiveTransform(frame[None].astype(np.float64),
-                                               np.linalg.inv(mapping))[0]
+    frame = np.array([[0, 0], [width, 0], [width, height], [0, height]], np.float64)
+    shown_in_input = cv2.perspectiveTransform(frame[None], mapping)[0]
+    input_in_output = cv2.perspectiveTransform(frame[None], np.linalg.inv(mapping))[0]
     area = float(width * height)
-    inside = [_intersection(frame, polygon) / area for polygon in (input_in_output,
-                                                                   shown_in_input)]
-    return max(0.0, 1.0 - inside[0]), min(1.0, inside[1])
-
-
-def _intersection(frame: np.ndarray, polygon: np.ndarray) -> float:
-    polygon = polygon.astype(np.float32)
-    if cv2.contourArea(polygon, oriented=True) < 0:
-        polygon = polygon[::-1].copy()
-    covered, _ = cv2.intersectConvexConvex(frame, polygon)
-    return float(covered)
+    covered = area_inside(input_in_output, width, height) / area
+    shown = area_inside(shown_in_input, width, height) / area
+    return max(0.0, 1.0 - covered), min(1.0, shown)

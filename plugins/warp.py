@@ -12,6 +12,7 @@ import numpy as np
 from stabflow import Compensator, Picture, Property, Transform, hookimpl
 from stabflow.bus import StageData, Warning as BusWarning
 from stabflow.errors import ConfigError
+from stabflow.geometry import area_inside
 
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
                   "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
@@ -168,14 +169,10 @@ def needed_zoom(warps: np.ndarray, width: int, height: int, iterations: int = 40
 def border_share(warp: Transform, width: int, height: int) -> float:
     """The share of the output frame that shows no input: the frame minus the input's outline
     (its corners mapped to the output), intersected with the frame."""
-    frame = np.array([[0, 0], [width, 0], [width, height], [0, height]], np.float32)
+    frame = np.array([[0, 0], [width, 0], [width, height], [0, height]], np.float64)
     to_input = warp.to_pixels(width, height)
-    outline = cv2.perspectiveTransform(frame[None].astype(np.float64),
-                                       np.linalg.inv(to_input))[0].astype(np.float32)
-    if cv2.contourArea(outline, oriented=True) < 0:
-        outline = outline[::-1].copy()
-    covered, _ = cv2.intersectConvexConvex(frame, outline)
-    return float(max(0.0, 1.0 - covered / (width * height)))
+    outline = cv2.perspectiveTransform(frame[None], np.linalg.inv(to_input))[0]
+    return float(max(0.0, 1.0 - area_inside(outline, width, height) / (width * height)))
 
 
 def _rate_limited(needed: np.ndarray, rate: float) -> np.ndarray:

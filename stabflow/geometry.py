@@ -211,6 +211,29 @@ def _decompose(params: np.ndarray) -> np.ndarray:
                      params[2, 0], params[2, 1]])
 
 
+def area_inside(polygon: np.ndarray, width: float, height: float) -> float:
+    """Area of the part of a convex ``polygon`` ((N, 2), any orientation) inside the rectangle
+    ``[0, width] x [0, height]``: Sutherland-Hodgman clipping, then the shoelace formula. Exact
+    when edges coincide with the rectangle's (where OpenCV's intersectConvexConvex can answer 0)."""
+    points = [tuple(p) for p in np.asarray(polygon, dtype=np.float64).reshape(-1, 2)]
+    for axis, limit, keep_below in ((0, 0.0, False), (0, width, True), (1, 0.0, False),
+                                    (1, height, True)):
+        inside = (lambda p: p[axis] <= limit) if keep_below else (lambda p: p[axis] >= limit)
+        clipped = []
+        for i, current in enumerate(points):
+            previous = points[i - 1]
+            if inside(current) != inside(previous):
+                t = (limit - previous[axis]) / (current[axis] - previous[axis])
+                clipped.append(tuple(a + t * (b - a) for a, b in zip(previous, current)))
+            if inside(current):
+                clipped.append(current)
+        points = clipped
+        if not points:
+            return 0.0
+    x, y = np.array(points).T
+    return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2.0)
+
+
 def wrap_angle(angle):
     """Wrap radians to (-π, π]."""
     wrapped = np.mod(np.asarray(angle, dtype=np.float64) + np.pi, 2 * np.pi) - np.pi

@@ -75,3 +75,16 @@ def test_pixel_matrices_are_affine_only_for_affine_kinds():
     # a pure shift moves every pixel by the shift, in chroma planes by half of it
     matrix = TranslationTransform(translation=(4.0, 2.0)).to_pixels(160, 120, 0.5, 0.5)
     np.testing.assert_allclose(matrix @ [10, 10, 1], [12, 11, 1])
+
+
+def test_area_inside_a_rectangle_is_exact_even_on_shared_edges():
+    from stabflow.geometry import area_inside
+
+    frame = [[0, 0], [160, 0], [160, 120], [0, 120]]
+    assert area_inside(frame, 160, 120) == pytest.approx(160 * 120)  # coincident edges
+    assert area_inside(np.array(frame)[::-1], 160, 120) == pytest.approx(160 * 120)
+    shifted = np.array(frame, float) + [20, 0]
+    assert area_inside(shifted, 160, 120) == pytest.approx(140 * 120)
+    assert area_inside(np.array(frame, float) + [500, 0], 160, 120) == 0.0
+    diamond = [[80, -20], [180, 60], [80, 140], [-20, 60]]
+    assert 0 < area_inside(diamond, 160, 120) < 160 * 120
