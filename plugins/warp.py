@@ -172,7 +172,8 @@ def border_share(warp: Transform, width: int, height: int) -> float:
     frame = np.array([[0, 0], [width, 0], [width, height], [0, height]], np.float64)
     to_input = warp.to_pixels(width, height)
     outline = cv2.perspectiveTransform(frame[None], np.linalg.inv(to_input))[0]
-    return float(max(0.0, 1.0 - area_inside(outline, width, height) / (width * height)))
+    share = 1.0 - area_inside(outline, width, height) / (width * height)
+    return float(share) if share > 1e-6 else 0.0  # below: rounding of corners on the edge
 
 
 def _rate_limited(needed: np.ndarray, rate: float) -> np.ndarray:
