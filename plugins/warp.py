@@ -30,10 +30,10 @@ class WarpCompensator(Compensator):
     input at ``warp(p / zoom)``, so a zoom above 1 magnifies about the centre and hides borders.
 
     Framing chooses the zoom: ``none`` (1), ``zoom`` (fixed), ``auto`` (the smallest static zoom
-    that shows no border on any frame, at most ``max_crop``; with a crop-aware smoother, the zoom
-    of its crop window, in one pass) and ``adaptive`` (per frame, the smallest zoom that shows no
-    border, changed by at most ``zoom_rate`` per second so it is not seen breathing). ``auto``
-    without a crop-aware smoother and ``adaptive`` need every warp first (two passes). Where the
+    that shows no border on any frame) and ``adaptive`` (per frame, the smallest zoom that shows
+    no border, changed by at most ``zoom_rate`` per second so it is not seen breathing), both
+    within a budget: a crop-aware smoother's crop window (its corrections never leave it, so no
+    frame shows a border), else ``max_crop``. Both need every warp first (two passes). Where the
     budget is not enough, ``border`` fills what the input does not reach: black (each plane's
     black level), replicate, reflect, keep (the previous output, vid.stab's ``crop=keep``) or
     blur (a blurred, stretched edge). Each frame's crop and border share go on the bus.
@@ -48,12 +48,13 @@ class WarpCompensator(Compensator):
         Property("border", str, "black", "what fills uncovered areas (keep: the previous output "
                  "frame; blur: a blurred, stretched edge)", choices=tuple(BORDERS)),
         Property("framing", str, "none", "none: no zoom; zoom: the fixed `zoom`; auto: the "
-                 "smallest static zoom with no border (or the smoother's crop window); "
-                 "adaptive: per-frame zoom, rate-limited", choices=FRAMINGS),
+                 "smallest static zoom with no border; adaptive: per-frame zoom, rate-limited "
+                 "(both two passes, within the budget)", choices=FRAMINGS),
         Property("zoom", float, 1.0, "framing: zoom only: fixed zoom about the centre",
                  minimum=1.0),
         Property("max_crop", float, 0.15, "auto and adaptive: the largest share of each dimension "
-                 "the zoom may cut", minimum=0.0, maximum=0.5, exclusive_minimum=True),
+                 "the zoom may cut (a crop-aware smoother's crop window takes its place)",
+                 minimum=0.0, maximum=0.5, exclusive_minimum=True),
         Property("zoom_rate", float, 0.05, "adaptive: the largest zoom change per second "
                  "(a share of the zoom)", minimum=0.0, exclusive_minimum=True),
     )
@@ -77,19 +78,17 @@ class WarpCompensator(Compensator):
         self._index = 0
 
     def start(self, caps) -> None:
-        """``auto`` with a crop-aware smoother zooms into its crop window at once; ``auto``
-        without one and ``adaptive`` ask for the whole clip's warps."""
+        """``auto`` and ``adaptive`` ask for the whole clip's warps; with a crop-aware smoother
+        its crop window is the budget (its corrections never leave it), else ``max_crop``."""
         super().start(caps)
-        framing = self.props["framing"]
-        if framing == "auto" and caps.crop is not None:
-            self._zoom = 1.0 / (1.0 - caps.crop)
-        elif framing in ("auto", "adaptive"):
+        if self.props["framing"] in ("auto", "adaptive"):
             self.lookahead = None
+            self._budget = caps.crop if caps.crop is not None else self.props["max_crop"]
 
     def plan(self, warps: np.ndarray) -> None:
         video = self.caps.video
         needed = needed_zoom(warps, video.width, video.height)
-        budget = 1.0 / (1.0 - self.props["max_crop"])
+        budget = 1.0 / (1.0 - self._budget)
         within = np.minimum(needed, budget)
         if self.props["framing"] == "auto":
             self._zooms = np.full(len(warps), within.max() if len(warps) else 1.0)
@@ -98,7 +97,7 @@ class WarpCompensator(Compensator):
         over = np.count_nonzero(needed > budget * (1 + 1e-9))
         if over:
             self.post(BusWarning("compensator", f"{over} of {len(warps)} frames need more than "
-                                 f"max_crop {self.props['max_crop']:g} (up to "
+                                 f"max_crop {self._budget:g} (up to "
                                  f"{1 - 1 / needed.max():.3f}); their borders are filled with "
                                  f"'{self.props['border']}'"))
 

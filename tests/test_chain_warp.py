@@ -172,9 +172,14 @@ def test_auto_framing_zooms_once_for_the_whole_clip_and_shows_no_border():
     assert max(m.data["border"] for m in posted) < 1e-3
 
 
-def test_auto_framing_with_a_crop_aware_smoother_uses_its_window_in_one_pass():
-    compensator = started(WarpCompensator(framing="auto"), crop=0.1)
-    assert compensator.lookahead == 0 and compensator._zoom == pytest.approx(1 / 0.9)
+def test_auto_framing_with_a_crop_aware_smoother_takes_its_window_as_the_budget():
+    compensator = started(WarpCompensator(framing="auto", max_crop=0.3), crop=0.1)
+    assert compensator.lookahead is None
+    small = [RigidTransform(translation=(2.0, 0.0))] * 3
+    compensator.plan(np.stack([w.params for w in small]))
+    assert compensator._zooms[0] == pytest.approx(79.5 / 77.5)  # the need, not the window
+    compensator.plan(np.stack([RigidTransform(translation=(30.0, 0.0)).params]))
+    assert compensator._zooms[0] == pytest.approx(1 / 0.9)  # capped by the window
 
 
 def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns():
