@@ -1,9 +1,10 @@
 # Handheld footage that may pan: the paper's chain (SIFT-ME features, fuzzy clustering, the
 # rigid model, a Kalman filter on the accumulated motion, the warp), border-free. Every axis
 # follows intended motion (constant velocity) while the Rauch-Tung-Striebel pass removes shake
-# without lag, over a window of at least 48 future frames (its memory stays bounded). Corrections stay inside a 10 % crop window, pulled toward the measured path where they
-# would leave it, and the warp zooms by the least the whole clip needs within that window (it
-# analyses the clip first): no frame shows a border, and calm clips keep more of the picture.
+# without lag, over a window of at least 48 future frames (its memory stays bounded).
+# Corrections stay inside a 10 % crop window, pulled toward the measured path where they would
+# leave it, and the warp zooms by the least the whole clip needs within that window (it analyses
+# the clip first): no frame shows a border, and calm clips keep more of the picture.
 # `stabflow run` without a pipeline uses this chain.
 analysis:
   width: 240   # SIFT doubles its input internally; 240 measured as accurate as 320, and faster
