@@ -5,6 +5,7 @@ or ``cv2.warpPerspective`` for a projective camera path), with framing that hide
 from __future__ import annotations
 
 import dataclasses
+from array import array
 
 import cv2
 import numpy as np
@@ -23,6 +24,7 @@ BORDERS = {"black": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE,
            "reflect": cv2.BORDER_REFLECT, "keep": cv2.BORDER_REPLICATE,
            "blur": cv2.BORDER_REPLICATE}
 FRAMINGS = ("none", "zoom", "auto", "adaptive")
+PLAN_BATCH = 1024  # warps surveyed at once when planning (vectorised, bounded memory)
 
 
 class WarpCompensator(Compensator):
@@ -73,7 +75,10 @@ class WarpCompensator(Compensator):
     def __init__(self, **props):
         super().__init__(**props)
         self._previous: Picture | None = None  # the last output, for border: keep
-        self._zooms: np.ndarray | None = None  # per-frame zoom once planned
+        self._zooms: np.ndarray | None = None  # once planned: per frame, or one for all
+        self._batch: list[np.ndarray] = []  # warps not yet surveyed
+        self._needed = array("d")  # adaptive: each frame's needed zoom
+        self._most, self._over, self._planned = 1.0, 0, 0
         self._zoom = self.props["zoom"] if self.props["framing"] == "zoom" else 1.0
         self._index = 0
 
@@ -85,24 +90,46 @@ class WarpCompensator(Compensator):
             self.lookahead = None
             self._budget = caps.crop if caps.crop is not None else self.props["max_crop"]
 
-    def plan(self, warps: np.ndarray) -> None:
-        video = self.caps.video
-        needed = needed_zoom(warps, video.width, video.height)
+    def plan(self, warp: Transform) -> None:
+        """Gather the warps in small batches and keep only each frame's needed zoom (adaptive)
+        or the largest (auto): memory stays flat however long the clip."""
+        self._batch.append(warp.params)
+        if len(self._batch) >= PLAN_BATCH:
+            self._survey()
+
+    def planned(self) -> None:
+        self._survey()
+        needed = np.frombuffer(self._needed, dtype=np.float64) if \
+            self.props["framing"] == "adaptive" else np.array([self._most])
         budget = 1.0 / (1.0 - self._budget)
         within = np.minimum(needed, budget)
         if self.props["framing"] == "auto":
-            self._zooms = np.full(len(warps), within.max() if len(warps) else 1.0)
+            self._zooms = np.full(1, within.max())
         else:
+            video = self.caps.video
             self._zooms = _rate_limited(within, self.props["zoom_rate"] * video.seconds_per_frame)
-        over = np.count_nonzero(needed > budget * (1 + 1e-9))
-        if over:
-            self.post(BusWarning("compensator", f"{over} of {len(warps)} frames need more than "
-                                 f"max_crop {self._budget:g} (up to "
-                                 f"{1 - 1 / needed.max():.3f}); their borders are filled with "
+        if self._over:
+            self.post(BusWarning("compensator", f"{self._over} of {self._planned} frames need more "
+                                 f"than max_crop {self._budget:g} (up to "
+                                 f"{1 - 1 / self._most:.3f}); their borders are filled with "
                                  f"'{self.props['border']}'"))
 
+    def _survey(self) -> None:
+        """The needed zoom of the batch gathered so far."""
+        if not self._batch:
+            return
+        video = self.caps.video
+        needed = needed_zoom(np.stack(self._batch), video.width, video.height)
+        self._batch.clear()
+        self._planned += len(needed)
+        self._most = max(self._most, float(needed.max()))
+        self._over += int(np.count_nonzero(needed > (1 + 1e-9) / (1.0 - self._budget)))
+        if self.props["framing"] == "adaptive":
+            self._needed.extend(needed)
+
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
-        zoom = self._zooms[self._index] if self._zooms is not None else self._zoom
+        zoom = self._zoom if self._zooms is None else \
+            self._zooms[min(self._index, len(self._zooms) - 1)]
         if zoom != 1.0:
             warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
         border = self.props["border"]

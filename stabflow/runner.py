@@ -274,22 +274,31 @@ class _Run:
             released = self._call("smoother", smoother.push, item.frame.index, pose,
                                   step.reliable)
             self._check_release(released, len(path) - len(desired))
-            desired.extend(released)
+            self._plan(path, desired, released)
             progress.step()
         released = self._call("smoother", smoother.finish, len(path))
         self._check_release(released, len(path) - len(desired))
-        desired.extend(released)
+        self._plan(path, desired, released)
         if len(desired) != len(path):
             raise StageError(f"{smoother}: returned {len(desired)} poses for {len(path)} frames")
+        compensator = self.stages["compensator"]
+        if compensator.lookahead is None:
+            call_stage(compensator, "planning", compensator.planned)
         return path.array(), desired.array(), time.perf_counter() - started
 
+    def _plan(self, path: "_Poses", desired: "_Poses", released: list) -> None:
+        """Record the released desired poses and show a planning compensator their warps."""
+        compensator, kind = self.stages["compensator"], self.analysis.kind
+        for wanted in released:
+            index = len(desired)
+            desired.append(wanted)
+            if compensator.lookahead is None:
+                warp = kind.from_vector(path[index]) @ kind.from_vector(wanted).inverse
+                self._call("compensator", compensator.plan, index, warp)
+
     def _render(self, temporary: Path, path: np.ndarray, desired: np.ndarray) -> int:
-        kind, compensator = self.analysis.kind, self.stages["compensator"]
+        kind = self.analysis.kind
         warp = lambda t: kind.from_vector(path[t]) @ kind.from_vector(desired[t]).inverse  # noqa
-        if compensator.lookahead is None:
-            warps = np.stack([warp(t).params for t in range(len(path))]) if len(path) else \
-                np.zeros((0, 3, 3))
-            call_stage(compensator, "planning", compensator.plan, warps)
         written = 0
         # The analysis pass already reported what the source found; decode quietly this time.
         with self._open_source(quiet=True) as reader:
@@ -466,6 +475,10 @@ class _Poses:
 
     def __len__(self) -> int:
         return len(self.values) // self.components
+
+    def __getitem__(self, index: int) -> np.ndarray:
+        start = index * self.components
+        return np.array(self.values[start: start + self.components])
 
     def array(self) -> np.ndarray:
         return np.frombuffer(self.values, dtype=np.float64).reshape(-1, self.components).copy()

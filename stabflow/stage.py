@@ -57,8 +57,9 @@ Kinds and their contracts:
                 point p shows the input at ``warp(p)``; the picture returned has the input's
                 size, planes, dtypes and depth. ``lookahead`` ``None`` (read after ``start``)
                 asks for every frame's warp before the first frame: the runner then analyses
-                the clip in a first pass and calls ``plan(warps)`` before rendering (framing
-                that depends on the whole clip). It may post ``StageData`` with ``crop`` (share
+                the clip in a first pass, calling ``plan(warp)`` with each frame's warp in order
+                and ``planned()`` after the last, then renders (framing that depends on the
+                whole clip; keep what a frame needs, not the warps, so memory stays flat). It may post ``StageData`` with ``crop`` (share
                 of each dimension cut by its zoom) and ``border`` (share of the output showing
                 no input), which the run's summary aggregates.
 ``sink``        ``open(path, streams) -> writer`` with ``write(frame)``, ``passthrough(item)`` and
@@ -430,9 +431,12 @@ class Compensator(Stage):
     kind = "compensator"
     lookahead: int | None = 0
 
-    def plan(self, warps: np.ndarray) -> None:
-        """Every frame's warp as an ``(N, 3, 3)`` array of matrices (``Transform.params``),
-        before the first frame (only when ``lookahead`` is None)."""
+    def plan(self, warp: Transform) -> None:
+        """One frame's warp, in frame order, in the first pass (only when ``lookahead`` is
+        None)."""
+
+    def planned(self) -> None:
+        """Every frame's warp has been planned; rendering starts next."""
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
         raise NotImplementedError

@@ -139,6 +139,13 @@ def started(compensator, width=160, height=120, fps=25, crop=None):
     return compensator
 
 
+def plan(compensator, warps):
+    """Plan ``warps`` as the runner does: one at a time, then planned()."""
+    for warp in warps:
+        compensator.plan(warp)
+    compensator.planned()
+
+
 def test_needed_zoom_is_the_least_zoom_hiding_the_border():
     from stabflow_plugins.warp import border_share, needed_zoom
 
@@ -163,7 +170,7 @@ def test_auto_framing_zooms_once_for_the_whole_clip_and_shows_no_border():
     warps = [RigidTransform(translation=(dx, 0.0)) for dx in (0.0, 5.0, -12.0, 3.0)]
     posted = []
     compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
-    compensator.plan(np.stack([w.params for w in warps]))
+    plan(compensator, warps)
     for warp in warps:
         out = compensator.compensate(bgr_picture(frame), warp).planes[0]
         assert out[:, :3].any() and out[:, -3:].any()  # no black border on either side
@@ -175,11 +182,11 @@ def test_auto_framing_zooms_once_for_the_whole_clip_and_shows_no_border():
 def test_auto_framing_with_a_crop_aware_smoother_takes_its_window_as_the_budget():
     compensator = started(WarpCompensator(framing="auto", max_crop=0.3), crop=0.1)
     assert compensator.lookahead is None
-    small = [RigidTransform(translation=(2.0, 0.0))] * 3
-    compensator.plan(np.stack([w.params for w in small]))
+    plan(compensator, [RigidTransform(translation=(2.0, 0.0))] * 3)
     assert compensator._zooms[0] == pytest.approx(79.5 / 77.5)  # the need, not the window
-    compensator.plan(np.stack([RigidTransform(translation=(30.0, 0.0)).params]))
-    assert compensator._zooms[0] == pytest.approx(1 / 0.9)  # capped by the window
+    again = started(WarpCompensator(framing="auto", max_crop=0.3), crop=0.1)
+    plan(again, [RigidTransform(translation=(30.0, 0.0))])
+    assert again._zooms[0] == pytest.approx(1 / 0.9)  # capped by the window
 
 
 def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns():
@@ -189,7 +196,7 @@ def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns(
         [RigidTransform()] * 20 + [RigidTransform(translation=(60.0, 0.0))]
     posted = []
     compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
-    compensator.plan(np.stack([w.params for w in warps]))
+    plan(compensator, warps)
     zooms = compensator._zooms
     from stabflow_plugins.warp import needed_zoom
     needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
@@ -212,3 +219,16 @@ def test_blur_fills_the_uncovered_edge_with_picture_not_black():
     # smoother than the stretched streaks it replaces
     assert np.abs(np.diff(edge, axis=0)).mean() < np.abs(
         np.diff(replicated[:, -25:].astype(float), axis=0)).mean()
+
+
+def test_planning_in_batches_gives_what_the_whole_clip_gives():
+    from stabflow_plugins.warp import PLAN_BATCH, _rate_limited, needed_zoom
+
+    rng = np.random.default_rng(5)
+    warps = [RigidTransform(rotation=rng.normal() * 0.01, translation=rng.normal(size=2) * 8)
+             for _ in range(2 * PLAN_BATCH + 300)]
+    compensator = started(WarpCompensator(framing="adaptive", max_crop=0.2, zoom_rate=0.5))
+    plan(compensator, warps)
+    needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
+    expected = _rate_limited(np.minimum(needed, 1 / 0.8), 0.5 / 25)
+    np.testing.assert_allclose(compensator._zooms, expected)
