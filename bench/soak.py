@@ -55,6 +55,10 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="cache of the generated input, and the output (default "
                              "bench-out/soak)")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the figures here")
+    parser.add_argument("--container", choices=("mkv", "mp4"), default="mkv",
+                        help="the output's container (default mkv: its muxer keeps an index "
+                             "entry per keyframe; mp4's keeps one per frame until the end, as "
+                             "in ffmpeg, which grows with any encoder's length)")
     args = parser.parse_args(argv)
     if args.frames < REFERENCE:
         parser.error(f"--frames must be at least {REFERENCE} (the reference point)")
@@ -213,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         log(f"generating {source} ({args.frames} frames)")
         generate(source, args.frames)
     log(f"running the default pipeline on {source}")
-    summary, samples = soak(source, args.out / "output.mp4")
+    summary, samples = soak(source, args.out / f"output.{args.container}")
     result = {"command": shlex.join([".venv/bin/python", "bench/soak.py", *argv]),
               "git": revision, "input": str(source), **figures(summary, samples)}
     print_report(result)

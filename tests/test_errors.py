@@ -14,6 +14,8 @@ import yaml
 
 from conftest import TEST_CHAIN, TEST_STAGES
 from media import probe, write_clip
+from stabflow import Pipeline
+from stabflow.errors import MediaError
 
 STABFLOW = str(Path(sys.executable).parent / "stabflow")
 
@@ -203,6 +205,23 @@ def test_existing_output_is_refused_without_overwrite_and_replaced_with_it(work)
     replaced = stabflow_run(pipeline_file(work), source, target, "--overwrite")
     assert replaced.returncode == 0, replaced.stderr
     assert len(probe(target)["pts"]) == 24 and nothing_written(work, work / "none")
+
+
+def test_a_target_that_cannot_be_replaced_is_one_line_and_nothing_changes(work, monkeypatch):
+    """As with an immutable file (chattr +i) or a directory's sticky bit: the rename fails."""
+    source, target = work / "clip.mp4", work / "out" / "result.mp4"
+    write_clip(source)
+    target.write_bytes(b"precious")
+
+    def refuse(old, new):
+        raise PermissionError(1, "Operation not permitted", str(new))
+
+    monkeypatch.setattr(os, "replace", refuse)
+    with pytest.raises(MediaError) as caught:
+        Pipeline.from_yaml(pipeline_file(work)).run(source, target, overwrite=True)
+    assert str(caught.value) == (f"{target}: cannot be written or replaced (Operation not "
+                                 "permitted); nothing was changed")
+    assert target.read_bytes() == b"precious" and nothing_written(work, work / "none")
 
 
 def test_missing_output_directory_is_named(work):
