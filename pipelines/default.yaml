@@ -3,8 +3,9 @@
 # follows intended motion (constant velocity) while the Rauch-Tung-Striebel pass removes shake
 # without lag, over a window of at least 48 future frames (its memory stays bounded).
 # Corrections stay inside a 10 % crop window, pulled toward the measured path where they would
-# leave it, and the warp zooms by the least the whole clip needs within that window (it analyses
-# the clip first): no frame shows a border, and calm clips keep more of the picture.
+# leave it; the warp zooms each frame by the least it needs within that window, changing the
+# zoom by at most 5 % a second so it is not seen breathing (it analyses the clip first): no frame
+# shows a border, and calm passages keep more of the picture.
 # `stabflow run` without a pipeline uses this chain.
 analysis:
   width: 240   # SIFT doubles its input internally; 240 measured as accurate as 320, and faster
@@ -21,5 +22,5 @@ stages:
     model_y: constant-velocity
     model_theta: constant-velocity
     max_crop: 0.1
-  compensator: {name: warp, framing: auto, border: blur}
+  compensator: {name: warp, framing: adaptive, border: blur}
   sink: {name: av, codec: libx264}

@@ -105,4 +105,4 @@ def test_the_default_is_the_papers_chain_and_border_free():
                                           "compensator")] == ["sift", "fuzzy", "rigid", "kalman",
                                                               "warp"]
     assert stages["smoother"].props["max_crop"] is not None
-    assert stages["compensator"].props["framing"] == "auto"
+    assert stages["compensator"].props["framing"] == "adaptive"
