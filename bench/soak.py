@@ -1,13 +1,14 @@
 """Soak benchmark: a long generated stream through the default pipeline; does memory stay flat?
 
 A 160x120 h264 clip of ``--frames`` frames (default 100,000) of a textured scene under camera
-shake is generated once into ``<out>/`` and reused. The default pipeline then runs on it in this
-process, and a subscriber to the bus's ``Progress`` messages samples this process's memory at
-frame 1,000, every 10,000 frames, at the last frame and once more after the run returns (the
-end): VmRSS (resident now) and VmHWM (the peak so far) from ``/proc/self/status``. The target is
-the end's peak within 5 % of the peak at 1,000 frames. The peak can only grow, so RSS is
-reported beside it: a leak shows as RSS that keeps rising, a one-off spike as a peak above a
-flat RSS.
+shake is generated once into ``<out>/`` and reused, and so is a clip of its first 1,000 frames.
+The default pipeline runs on each in a process of its own (a peak cannot be reset, and in a
+two-pass run frame 1,000 of the first pass comes before the encoder exists). A subscriber to
+the bus's ``Progress`` messages samples the process's memory at frame 1,000, every 10,000 frames,
+at the last frame and once more after the run returns (the end): VmRSS (resident now) and VmHWM
+(the peak so far) from ``/proc/self/status``. The target is the long run's end peak within 5 %
+of the 1,000-frame run's. RSS is reported beside the peak: a leak shows as RSS that keeps
+rising, a one-off spike as a peak above a flat RSS.
 
 Run: ``.venv/bin/python bench/soak.py [--frames N] [--out bench-out/soak] [--json FILE]``.
 Prints a table; exits 0 on PASS, 1 on FAIL. Linux only (``/proc``).
@@ -66,7 +67,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
 
 
 def log(text: str) -> None:
-    """Progress on stderr, so stdout holds only the report."""
+    """Progress on stderr, so stdout holds only the report (or a child's JSON)."""
     print(f"[{time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
 
@@ -162,23 +163,40 @@ def soak(source: Path, target: Path) -> tuple[RunSummary, list[Sample]]:
     return summary, sampler.samples
 
 
-def figures(summary: RunSummary, samples: list[Sample]) -> dict:
-    """The report's numbers: the reference is the first pass's sample at frame 1,000."""
-    reference = next(s for s in samples if s.frame == REFERENCE)
-    end = samples[-1]
-    ratio = end.peak_mib / reference.peak_mib
+def child(source: Path, target: Path) -> dict:
+    """One run, in this process (a child of the soak): its figures as JSON-ready data."""
+    summary, samples = soak(source, target)
     return {"frames": summary.frames, "seconds": summary.seconds, "fps": summary.fps,
-            "reference_frame": REFERENCE, "peak_ratio": ratio,
-            "rss_ratio": end.rss_mib / reference.rss_mib, "tolerance": TOLERANCE,
-            "verdict": "PASS" if ratio <= TOLERANCE else "FAIL",
             "samples": [asdict(s) for s in samples]}
 
 
+def run_child(source: Path, target: Path) -> dict:
+    """:func:`child` in a fresh process, so each run's peak is its own (a peak cannot be
+    reset, and a two-pass run's frame 1,000 comes before its encoder exists)."""
+    output = subprocess.run([sys.executable, __file__, "--child", str(source), str(target)],
+                            check=True, capture_output=True, text=True).stdout
+    return json.loads(output)
+
+
+def figures(short: dict, long: dict) -> dict:
+    """The report's numbers: the long run's end peak against the peak of the same pipeline on
+    the stream's first 1,000 frames."""
+    reference, end = short["samples"][-1], long["samples"][-1]
+    ratio = end["peak_mib"] / reference["peak_mib"]
+    return {"frames": long["frames"], "seconds": long["seconds"], "fps": long["fps"],
+            "reference_frames": short["frames"], "reference_peak_mib": reference["peak_mib"],
+            "peak_ratio": ratio, "rss_ratio": end["rss_mib"] / reference["rss_mib"],
+            "tolerance": TOLERANCE, "verdict": "PASS" if ratio <= TOLERANCE else "FAIL",
+            "samples": long["samples"], "reference_samples": short["samples"]}
+
+
 def table(result: dict) -> str:
-    """Markdown table: one row per sample, with RSS and peak relative to frame 1,000's."""
+    """Markdown table: one row per sample of the long run, with RSS and peak relative to the
+    end of the 1,000-frame run."""
     samples = result["samples"]
-    reference = next(s for s in samples if s["frame"] == REFERENCE)
-    lines = ["| phase | frame | s | RSS MiB | RSS / @1000 | peak MiB | peak / @1000 |",
+    reference = result["reference_samples"][-1]
+    lines = ["| phase | frame | s | RSS MiB | RSS / 1000-frame run | peak MiB | peak / 1000-frame "
+             "run |",
              "|---|---|---|---|---|---|---|"]
     for s in samples:
         lines.append(f"| {s['phase']} | {s['frame']} | {s['seconds']:.1f} | {s['rss_mib']:.1f} | "
@@ -193,9 +211,10 @@ def print_report(result: dict) -> None:
           f"{result['input']}\n")
     print(f"{result['frames']} frames in {result['seconds']:.1f} s ({result['fps']:.1f} fps)\n")
     print(table(result))
-    print(f"\nEnd peak / peak at frame {REFERENCE}: {result['peak_ratio']:.3f} "
-          f"(target <= {TOLERANCE:.2f}): {result['verdict']}; end RSS / RSS at frame "
-          f"{REFERENCE}: {result['rss_ratio']:.3f}")
+    print(f"\nEnd peak / peak of the {REFERENCE}-frame run "
+          f"({result['reference_peak_mib']:.1f} MiB): {result['peak_ratio']:.3f} "
+          f"(target <= {TOLERANCE:.2f}): {result['verdict']}; end RSS / its end RSS: "
+          f"{result['rss_ratio']:.3f}")
 
 
 def git_revision() -> str | None:
@@ -209,17 +228,23 @@ def git_revision() -> str | None:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--child"]:
+        print(json.dumps(child(Path(argv[1]), Path(argv[2]))))
+        return 0
     args = parse_args(argv)
     revision = git_revision()  # now: others may commit while a long soak runs
     args.out.mkdir(parents=True, exist_ok=True)
-    source = input_path(args.out, args.frames)
-    if not source.exists():
-        log(f"generating {source} ({args.frames} frames)")
-        generate(source, args.frames)
-    log(f"running the default pipeline on {source}")
-    summary, samples = soak(source, args.out / f"output.{args.container}")
+    runs = {}
+    for frames in (REFERENCE, args.frames):
+        source = input_path(args.out, frames)
+        if not source.exists():
+            log(f"generating {source} ({frames} frames)")
+            generate(source, frames)
+        log(f"running the default pipeline on {source} (a process of its own)")
+        runs[frames] = run_child(source, args.out / f"output-{frames}.{args.container}")
     result = {"command": shlex.join([".venv/bin/python", "bench/soak.py", *argv]),
-              "git": revision, "input": str(source), **figures(summary, samples)}
+              "git": revision, "input": str(source),
+              **figures(runs[REFERENCE], runs[args.frames])}
     print_report(result)
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
