@@ -27,6 +27,7 @@ def linear_membership(values: np.ndarray, dist2: np.ndarray) -> np.ndarray:
 
 
 MEMBERSHIPS = {"paper": paper_membership, "linear": linear_membership}
+THRESHOLDS = {"paper": 0.3, "linear": 0.9}  # eq. (6)'s t where the pipeline gives none
 
 
 class FuzzyClusterer(Clusterer):
@@ -42,10 +43,13 @@ class FuzzyClusterer(Clusterer):
       memberships do not depend on the other clusters, so a value may belong to several (the
       paper's reason for fuzzy sets when k is too large), and a median is not moved by a few
       outliers.
-    - ``linear``: ``M = 1 - d² / max d²`` over every value and centroid, the scaling stabflow
-      used before ``paper``. One far value (a mismatched feature) stretches the normaliser:
-      every membership nears 1, the band eq. (6) accepts widens to the whole data, and eq. (5)
-      picks the centroid nearest the mean, which the outlier drags.
+    - ``linear`` (the default): ``M = 1 - d² / max d²`` over every value and centroid. One far
+      value (a mismatched feature) stretches the normaliser: every membership nears 1, the band
+      eq. (6) accepts widens to the whole data, and eq. (5) picks the centroid nearest the mean,
+      which the outlier drags. The default chain's refit on points (``rigid``) absorbs that,
+      and on the benchmark's panning clip with moving objects it measures the camera path more
+      closely than ``paper`` does (docs/default-chain.md); ``paper`` makes the paper's own
+      estimate (``rigid`` with ``refine: false``) far less often wrong.
 
     OpenCV's k-means++ (``cv2.kmeans``, ten Lloyd iterations) is reseeded with ``seed`` on every
     call, so equal input gives equal output.
@@ -55,11 +59,11 @@ class FuzzyClusterer(Clusterer):
     description = "k-means centroids, fuzzy memberships weighted by trust (Veon et al., eqs 4-6)."
     properties = (
         Property("k", int, 4, "number of k-means clusters", minimum=1),
-        Property("threshold", float, 0.3,
+        Property("threshold", float, None,
                  "t of eq. (6): least membership of a representative member (paper: the values "
-                 "within s/sqrt(t) of the centroid; linear was tuned at 0.9)", minimum=0.0,
-                 maximum=1.0),
-        Property("membership", str, "paper",
+                 "within s/sqrt(t) of the centroid); null: 0.9 for linear, 0.3 for paper",
+                 minimum=0.0, maximum=1.0, nullable=True),
+        Property("membership", str, "linear",
                  "scaling of eq. (4): paper (1/d² times the values' median squared distance "
                  "from their median, capped at 1) or linear (1 - d²/max d²)",
                  choices=tuple(MEMBERSHIPS)),
@@ -67,11 +71,14 @@ class FuzzyClusterer(Clusterer):
                  "trust a feature gains each time it carries a global estimate", minimum=0.0),
         Property("seed", int, 0, "seed of the k-means initialisation", minimum=0),
     )
-    example = "stages:\n  clusterer: {name: fuzzy, k: 4, threshold: 0.3, membership: paper}"
+    example = "stages:\n  clusterer: {name: fuzzy, k: 4, membership: paper, threshold: 0.3}"
 
     def __init__(self, **props):
         super().__init__(**props)
         self.trust_increment = self.props["trust_increment"]
+        self._threshold = self.props["threshold"]
+        if self._threshold is None:
+            self._threshold = THRESHOLDS[self.props["membership"]]
 
     def cluster(self, values: np.ndarray, trust: np.ndarray) -> Clustering:
         values = np.asarray(values, dtype=np.float64)
@@ -86,7 +93,7 @@ class FuzzyClusterer(Clusterer):
         dist2 = ((values[:, None, :] - centroids[None, :, :]) ** 2).sum(axis=2)
         membership = MEMBERSHIPS[self.props["membership"]](values, dist2)
         best = int(np.argmax(membership.T @ trust))
-        members = membership[:, best] >= self.props["threshold"]
+        members = membership[:, best] >= self._threshold
         return Clustering(members, centroids[best], membership, best)
 
     def _centroids(self, values: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ def two_groups(rng, big=60, small=20):
 def test_paper_membership_is_eq4_scaled_by_the_median_spread_and_capped():
     rng = np.random.default_rng(0)
     values = rng.normal(size=(200, 2)) * [3.0, 1.0]
-    result = FuzzyClusterer(k=5).cluster(values, np.ones(200))
+    result = FuzzyClusterer(k=5, membership="paper").cluster(values, np.ones(200))
     assert result.membership.shape == (200, 5)
     assert result.membership.min() >= 0.0 and result.membership.max() == 1.0
     # Eq. (4), 1/d², times s² = median ||x - median(x)||², wherever that is below 1.
@@ -60,8 +60,8 @@ def test_one_far_outlier_does_not_change_the_paper_members():
                              rng.uniform(-10.3, -9.7, 20)])[:, None]
     with_outlier = np.vstack([values, [[1000.0]]])
     trust = np.ones(len(with_outlier))
-    clean = FuzzyClusterer(k=3).cluster(values, trust[:-1])
-    spoilt = FuzzyClusterer(k=4).cluster(with_outlier, trust)
+    clean = FuzzyClusterer(k=3, membership="paper").cluster(values, trust[:-1])
+    spoilt = FuzzyClusterer(k=4, membership="paper").cluster(with_outlier, trust)
     assert clean.members[:60].all() and not clean.members[60:].any()
     np.testing.assert_array_equal(spoilt.members[:-1], clean.members)
     # linear: the outlier stretches max d², every membership nears 1 and eq. (5) picks the
@@ -76,7 +76,7 @@ def test_a_mismatched_orientation_does_not_widen_the_accepted_band():
     rng = np.random.default_rng(3)
     beta = np.concatenate([rng.normal(0.0, 0.5, 100), rng.normal(6.0, 0.5, 40), [120.0]])
     trust = np.ones(len(beta))
-    accepted = FuzzyClusterer().cluster(beta[:, None], trust).members
+    accepted = FuzzyClusterer(membership="paper").cluster(beta[:, None], trust).members
     assert accepted[:100].mean() > 0.8 and not accepted[100:].any()
     assert np.ptp(beta[accepted]) < 3.0
     stretched = FuzzyClusterer(membership="linear").cluster(beta[:, None], trust).members
@@ -117,3 +117,9 @@ def test_degenerate_inputs(values):
 
 def test_trust_increment_is_the_property():
     assert FuzzyClusterer(trust_increment=2.5).trust_increment == 2.5
+
+
+def test_the_threshold_defaults_to_the_one_tuned_for_the_membership():
+    assert FuzzyClusterer()._threshold == 0.9 and FuzzyClusterer().props["membership"] == "linear"
+    assert FuzzyClusterer(membership="paper")._threshold == 0.3
+    assert FuzzyClusterer(membership="paper", threshold=0.5)._threshold == 0.5
