@@ -75,9 +75,11 @@ def log(text: str) -> None:
 
 
 def input_path(folder: Path, frames: int) -> Path:
-    """Where the clip of ``frames`` frames is cached: named by every setting that shapes it."""
+    """Where the clip of ``frames`` frames is cached: named by every setting that shapes it.
+    Matroska, as long recordings are: its index holds the keyframes, where mp4's demuxer loads
+    an entry per frame at open (memory that grows with the input's length, in any reader)."""
     key = hashlib.sha1(repr(sorted(CLIP.items())).encode()).hexdigest()[:8]
-    return folder / f"input-{CLIP['width']}x{CLIP['height']}-{frames}f-{key}.mp4"
+    return folder / f"input-{CLIP['width']}x{CLIP['height']}-{frames}f-{key}.mkv"
 
 
 def generate(path: Path, frames: int) -> None:
@@ -86,7 +88,7 @@ def generate(path: Path, frames: int) -> None:
     scene = make_clip(CLIP["width"], CLIP["height"], CLIP["period"], CLIP["shake_px"],
                       CLIP["shake_deg"], objects=CLIP["objects"], seed=CLIP["seed"],
                       fps=CLIP["fps"])
-    partial = path.with_suffix(".partial.mp4")
+    partial = path.with_suffix(".partial.mkv")
     with av.open(str(partial), "w") as container:
         stream = container.add_stream("libx264", rate=Fraction(CLIP["fps"]))
         stream.width, stream.height, stream.pix_fmt = scene.width, scene.height, "yuv420p"

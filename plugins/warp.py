@@ -77,7 +77,7 @@ class WarpCompensator(Compensator):
         self._previous: Picture | None = None  # the last output, for border: keep
         self._zooms: np.ndarray | None = None  # once planned: per frame, or one for all
         self._batch: list[np.ndarray] = []  # warps not yet surveyed
-        self._needed = array("d")  # adaptive: each frame's needed zoom
+        self._needed = array("f")  # adaptive: each frame's needed zoom (4 bytes a frame)
         self._most, self._over, self._planned = 1.0, 0, 0
         self._zoom = self.props["zoom"] if self.props["framing"] == "zoom" else 1.0
         self._index = 0
@@ -99,7 +99,7 @@ class WarpCompensator(Compensator):
 
     def planned(self) -> None:
         self._survey()
-        needed = np.frombuffer(self._needed, dtype=np.float64) if \
+        needed = np.frombuffer(self._needed, dtype=np.float32).astype(np.float64) if \
             self.props["framing"] == "adaptive" else np.array([self._most])
         budget = 1.0 / (1.0 - self._budget)
         within = np.minimum(needed, budget)
@@ -124,8 +124,8 @@ class WarpCompensator(Compensator):
         self._planned += len(needed)
         self._most = max(self._most, float(needed.max()))
         self._over += int(np.count_nonzero(needed > (1 + 1e-9) / (1.0 - self._budget)))
-        if self.props["framing"] == "adaptive":
-            self._needed.extend(needed)
+        if self.props["framing"] == "adaptive":  # rounded up: never below the need
+            self._needed.extend(np.nextafter(needed.astype(np.float32), np.float32(np.inf)))
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
         zoom = self._zoom if self._zooms is None else \

@@ -481,7 +481,8 @@ class _Poses:
         return np.array(self.values[start: start + self.components])
 
     def array(self) -> np.ndarray:
-        return np.frombuffer(self.values, dtype=np.float64).reshape(-1, self.components).copy()
+        """The poses as an (N, C) array over the same memory (no copy: the run is over)."""
+        return np.frombuffer(self.values, dtype=np.float64).reshape(-1, self.components)
 
 
 class _Framing:

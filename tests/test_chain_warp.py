@@ -231,4 +231,5 @@ def test_planning_in_batches_gives_what_the_whole_clip_gives():
     plan(compensator, warps)
     needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
     expected = _rate_limited(np.minimum(needed, 1 / 0.8), 0.5 / 25)
-    np.testing.assert_allclose(compensator._zooms, expected)
+    np.testing.assert_allclose(compensator._zooms, expected, rtol=1e-6)  # stored as float32
+    assert np.all(compensator._zooms >= np.minimum(needed, 1 / 0.8) - 1e-12)
