@@ -23,7 +23,8 @@ def stabflow_register_stages(registry: StageRegistry) -> None:
 
 @hookspec
 def stabflow_start_pipeline(info: PipelineInfo) -> None:
-    """A run is about to decode its first frame; ``info`` names the stages, input and output."""
+    """A run has opened its input and started its stages, and is about to process frames;
+    ``info`` names the stages, input and output and says whether it takes two passes."""
 
 
 @hookspec
