@@ -98,16 +98,16 @@ class WarpCompensator(Compensator):
             self._survey()
 
     def planned(self) -> None:
+        """The zooms, worked out in place in float32 (4 bytes a frame, adaptive; one, auto)."""
         self._survey()
-        needed = np.frombuffer(self._needed, dtype=np.float32).astype(np.float64) if \
-            self.props["framing"] == "adaptive" else np.array([self._most])
-        budget = 1.0 / (1.0 - self._budget)
-        within = np.minimum(needed, budget)
-        if self.props["framing"] == "auto":
-            self._zooms = np.full(1, within.max())
-        else:
-            video = self.caps.video
-            self._zooms = _rate_limited(within, self.props["zoom_rate"] * video.seconds_per_frame)
+        adaptive = self.props["framing"] == "adaptive"
+        zooms = np.frombuffer(self._needed, dtype=np.float32).copy() if adaptive else \
+            np.array([self._most], dtype=np.float32)
+        self._needed = array("f")
+        np.minimum(zooms, np.float32(1.0 / (1.0 - self._budget)), out=zooms)
+        if adaptive:
+            _rate_limited(zooms, self.props["zoom_rate"] * self.caps.video.seconds_per_frame)
+        self._zooms = zooms
         if self._over:
             self.post(BusWarning("compensator", f"{self._over} of {self._planned} frames need more "
                                  f"than max_crop {self._budget:g} (up to "
@@ -202,17 +202,20 @@ def border_share(warp: Transform, width: int, height: int) -> float:
     return float(share) if share > 1e-6 else 0.0  # below: rounding of corners on the edge
 
 
-def _rate_limited(needed: np.ndarray, rate: float) -> np.ndarray:
-    """The smallest zoom sequence at or above ``needed`` whose relative change between frames
-    is at most ``rate``: a forward and a backward pass of ``z[t] = max(z[t], z[t∓1] (1 - rate))``
-    on the log of the zoom (an exact envelope; it starts changing ahead of the need)."""
+def _rate_limited(zooms: np.ndarray, rate: float) -> np.ndarray:
+    """Raise ``zooms`` (the needed ones, float32, in place) to the smallest sequence at or above
+    them whose relative change between frames is at most ``rate``: a forward and a backward pass
+    of ``z[t] = max(z[t], z[t∓1] (1 - rate))`` on the log of the zoom (an exact envelope; it
+    starts changing ahead of the need), rounded up one step so no zoom falls below its need."""
     step = -np.log1p(-min(rate, 0.999))
-    log = np.log(needed)
+    log = np.log(zooms, out=zooms)
     for order in (range(1, len(log)), range(len(log) - 2, -1, -1)):
         for t in order:
             neighbour = t - 1 if order.step == 1 else t + 1
             log[t] = max(log[t], log[neighbour] - step)
-    return np.exp(log)
+    np.exp(log, out=zooms)
+    np.nextafter(zooms, np.float32(np.inf), out=zooms)
+    return zooms
 
 
 def _blurred(plane: np.ndarray) -> np.ndarray:

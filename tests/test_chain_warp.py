@@ -202,7 +202,8 @@ def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns(
     needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
     budget = 1 / 0.8
     assert np.all(zooms >= np.minimum(needed, budget) - 1e-9)
-    assert np.all(np.abs(np.diff(np.log(zooms))) <= -np.log(1 - 0.25 / 25) + 1e-9)
+    # zooms are float32: the rate holds to their precision
+    assert np.all(np.abs(np.diff(np.log(zooms))) <= -np.log(1 - 0.25 / 25) + 1e-6)
     assert zooms[0] == pytest.approx(1.0) and zooms.max() == pytest.approx(budget)
     (warning,) = [m for m in posted if hasattr(m, "text")]
     assert "1 of 42 frames need more than max_crop 0.2" in warning.text
@@ -230,6 +231,6 @@ def test_planning_in_batches_gives_what_the_whole_clip_gives():
     compensator = started(WarpCompensator(framing="adaptive", max_crop=0.2, zoom_rate=0.5))
     plan(compensator, warps)
     needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
-    expected = _rate_limited(np.minimum(needed, 1 / 0.8), 0.5 / 25)
+    expected = _rate_limited(np.minimum(needed, 1 / 0.8).astype(np.float32), 0.5 / 25)
     np.testing.assert_allclose(compensator._zooms, expected, rtol=1e-6)  # stored as float32
     assert np.all(compensator._zooms >= np.minimum(needed, 1 / 0.8) - 1e-12)
