@@ -124,11 +124,34 @@ def _for_tracking(a: np.ndarray, b: np.ndarray):
     return (*(cv2.resize(im, size, interpolation=cv2.INTER_AREA) for im in (a, b)), scale)
 
 
+TRACK_GRID = 4  # corners are found per cell of a TRACK_GRID x TRACK_GRID grid
+
+
+def _corners(a: np.ndarray, mask: np.ndarray, count: int, spacing: int) -> np.ndarray | None:
+    """Up to ``count`` Shi-Tomasi corners of ``a`` inside ``mask``, an equal share from each
+    cell of a grid, each cell with its own quality threshold: a high-contrast subject cannot
+    push a low-contrast scene's corners below a frame-wide threshold, so RANSAC sees the scene
+    (frame-wide thresholds made the tracker follow the drone of drone_follow_square)."""
+    h, w = a.shape
+    found = []
+    for row in range(TRACK_GRID):
+        for column in range(TRACK_GRID):
+            y0, y1 = row * h // TRACK_GRID, (row + 1) * h // TRACK_GRID
+            x0, x1 = column * w // TRACK_GRID, (column + 1) * w // TRACK_GRID
+            cell = cv2.goodFeaturesToTrack(a[y0:y1, x0:x1], count // TRACK_GRID ** 2, 0.01,
+                                           spacing, mask=np.ascontiguousarray(mask[y0:y1, x0:x1]),
+                                           blockSize=7)
+            if cell is not None:
+                found.append(cell + np.array([x0, y0], np.float32))
+    return np.concatenate(found) if found else None
+
+
 def _track(a: np.ndarray, b: np.ndarray, mask: np.ndarray, count: int, spacing: int,
            window: int, levels: int):
-    """Corners of ``a`` (inside ``mask``) and where pyramidal Lucas-Kanade finds them in ``b``,
-    kept where tracking back lands within half a pixel; None with fewer than 12."""
-    corners = cv2.goodFeaturesToTrack(a, count, 0.01, spacing, mask=mask, blockSize=7)
+    """Corners of ``a`` (inside ``mask``, :func:`_corners`) and where pyramidal Lucas-Kanade
+    finds them in ``b``, kept where tracking back lands within half a pixel; None with fewer
+    than 12."""
+    corners = _corners(a, mask, count, spacing)
     if corners is None or len(corners) < 12:
         return None
     size = (window, window)
