@@ -18,7 +18,7 @@ from stabflow import (AffineTransform, Clusterer, Matches, Property, SimilarityT
                       Transform, TranslationTransform, hookimpl)
 from stabflow.errors import ConfigError
 from stabflow_plugins.rigid import (INLIER_PROPERTIES, SCREEN_PROPERTIES, ClusteredMotion,
-                                    fit_weights, trusted_matches)
+                                    fit_weights)
 
 # OpenCV's MAGSAC++ (USAC) where this build has it; estimateAffinePartial2D takes only RANSAC
 # or LMedS (OpenCV 4 and 5), so the similarity model always uses RANSAC.
@@ -42,8 +42,7 @@ class TranslationMotion(ClusteredMotion):
     example = "stages:\n  motion: {name: translation, min_matches: 8}"
 
     def fit(self, matches: Matches, clusterer: Clusterer):
-        members, _, offsets = trusted_matches(matches, clusterer, self.props["min_matches"],
-                                              rotation=False)
+        members, _, offsets = self.trusted(matches, clusterer, rotation=False)
         weight = fit_weights(matches.trust)
         shift = np.array([_weighted_median(axis, weight[members]) for axis in offsets.T])
         displacement = matches.curr_xy - matches.prev_xy
@@ -81,7 +80,7 @@ class RobustMotion(ClusteredMotion):
 
     def fit(self, matches: Matches, clusterer: Clusterer):
         prev, curr, weight = matches.prev_xy, matches.curr_xy, fit_weights(matches.trust)
-        members, _, _ = trusted_matches(matches, clusterer, self.props["min_matches"])
+        members, _, _ = self.trusted(matches, clusterer)
         params, inlying = self.robust(prev[members].astype(np.float32),
                                       curr[members].astype(np.float32), self.props["threshold_px"])
         used = np.zeros(len(matches), bool)

@@ -12,6 +12,7 @@ import numpy as np
 from stabflow import Clusterer, Matches, MotionEstimate, MotionModel, Property, RigidTransform
 from stabflow import Transform, hookimpl
 from stabflow.errors import ConfigError
+from stabflow.features import cell_weights
 
 SCREEN_PROPERTIES = (
     Property("min_matches", int, 8, "fewest matches (and carrying features) for an estimate",
@@ -19,6 +20,10 @@ SCREEN_PROPERTIES = (
     Property("cut_fraction", float, 0.08,
              "below this share of detected features matched, the frame is a scene cut",
              minimum=0.0, maximum=1.0),
+    Property("scene_grid", int, 6, "columns of the grid whose cells vote once each when the "
+             "camera's cluster is chosen (eq. 5's trust-weighted sum, with each feature's share "
+             "of its cell's trust): the motion most of the frame agrees with wins, so a "
+             "followed subject does not; 0: eq. 5 as printed (trust alone)", minimum=0),
 )
 INLIER_PROPERTIES = (
     Property("inlier_sigmas", float, 3.0,
@@ -69,6 +74,20 @@ class ClusteredMotion(MotionModel):
         kind ``transform``."""
         raise NotImplementedError
 
+    def trusted(self, matches: Matches, clusterer: Clusterer,
+                rotation: bool = True) -> tuple[np.ndarray, float, np.ndarray]:
+        """:func:`trusted_matches` with the scene vote: votes are the matches' trust shared per
+        cell of ``scene_grid`` (:func:`stabflow.features.cell_weights`) over the frame (the
+        stream's, once started; else the matches' extent)."""
+        if self.caps is not None:
+            width, height = self.caps.video.width, self.caps.video.height
+        else:
+            extent = np.abs(matches.curr_xy).max(axis=0) if len(matches) else np.ones(2)
+            width, height = 2 * extent + 1
+        votes = cell_weights(matches.curr_xy, matches.trust, width, height,
+                             self.props["scene_grid"])
+        return trusted_matches(matches, clusterer, self.props["min_matches"], rotation, votes)
+
     def degenerate(self, transform: Transform, points: np.ndarray) -> str:
         """Why ``transform`` is absurd as one frame step over ``points`` (the carrying matches'
         previous positions), or "" when it is plausible."""
@@ -101,9 +120,11 @@ class ClusteredMotion(MotionModel):
 
 
 def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
-                    rotation: bool = True) -> tuple[np.ndarray, float, np.ndarray]:
+                    rotation: bool = True, votes: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, float, np.ndarray]:
     """The paper's selection: indices of the representative members, the rotation θ₀ and the
-    members' eq. (8) offsets ``d_i = x_t,i − R(θ₀) x_t−1,i``.
+    members' eq. (8) offsets ``d_i = x_t,i − R(θ₀) x_t−1,i``. ``votes`` (default: the trust)
+    weigh the matches in eq. (5)'s choice of the best cluster.
 
     1. With ``rotation`` (and orientations), cluster the orientation changes β; θ₀ is the
        circular mean β of the representative members, who go on.
@@ -112,7 +133,8 @@ def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
     A cluster with fewer than ``min_matches`` members is too tight to trust (it happens at a
     high threshold when θ₀ is off): the step then keeps the previous members.
     """
-    prev, curr, trust = matches.prev_xy, matches.curr_xy, matches.trust
+    prev, curr = matches.prev_xy, matches.curr_xy
+    trust = matches.trust if votes is None else votes
     members = np.arange(len(matches))
     theta = 0.0
     beta = matches.sift_me[:, 0]
@@ -166,7 +188,7 @@ class RigidMotion(ClusteredMotion):
                                       "has no effect with refine: false")
 
     def fit(self, matches: Matches, clusterer: Clusterer) -> tuple[RigidTransform, np.ndarray]:
-        members, theta, offsets = trusted_matches(matches, clusterer, self.props["min_matches"])
+        members, theta, offsets = self.trusted(matches, clusterer)
         if self.props["refine"]:
             return self._refine(matches, members, theta, offsets)
         used = np.zeros(len(matches), bool)

@@ -2,7 +2,9 @@
 
 Each frame is detected once (``detect``, which the runner overlaps with the previous frame's
 matching); its keypoints and descriptors become the next frame's reference, so matching costs
-one distance matrix per frame.
+one distance matrix per frame. Keypoints are spread over the frame (:func:`stabflow.features.spread`)
+before their descriptors are computed, so a weak scene behind a well-textured subject keeps its
+features.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import cv2
 import numpy as np
 
 from stabflow import FeatureBackend, Matches, Property, Proxy, hookimpl
+from stabflow.features import spread
 
 
 class SiftFeatures(FeatureBackend):
@@ -32,15 +35,22 @@ class SiftFeatures(FeatureBackend):
                  minimum=0.0, maximum=1.0, exclusive_minimum=True),
         Property("mutual", bool, True, "keep a match only if it is also the best in reverse"),
         Property("nominal_trust", float, 1.0, "trust of a newly seen feature", minimum=0.0),
-        Property("contrast_threshold", float, 0.02,
-                 "SIFT contrast threshold; lower finds more features in flat or dark frames",
+        Property("contrast_threshold", float, 0.005,
+                 "SIFT contrast threshold; lower finds more features in flat, dark or soft "
+                 "regions (the grid quota keeps the strongest of each region)",
                  minimum=0.0, exclusive_minimum=True),
+        Property("grid", int, 8, "columns of the grid keypoints are spread over (rows keep the "
+                 "cells square): each cell keeps its strongest up to an equal share of "
+                 "max_features; 0: the strongest frame-wide", minimum=0),
     )
     example = "stages:\n  features: {name: sift, max_features: 500, ratio: 0.75}"
 
     def __init__(self, **props):
         super().__init__(**props)
-        self._sift = cv2.SIFT_create(nfeatures=self.props["max_features"],
+        # Without a grid SIFT keeps its strongest max_features itself, in one call with the
+        # descriptors; with one, every keypoint is detected and spread before describing.
+        grid = self.props["grid"]
+        self._sift = cv2.SIFT_create(nfeatures=0 if grid else self.props["max_features"],
                                      contrastThreshold=self.props["contrast_threshold"])
         self._next_id = 0  # ids stay unique over the stage's life, across resets
         self._previous: _Features | None = None
@@ -56,7 +66,17 @@ class SiftFeatures(FeatureBackend):
 
     def detect(self, proxy: Proxy) -> _Features:
         """Keypoints and descriptors of one frame (the costly part, and frame-local)."""
-        keypoints, descriptors = self._sift.detectAndCompute(proxy.image, None)
+        if not self.props["grid"]:
+            keypoints, descriptors = self._sift.detectAndCompute(proxy.image, None)
+        else:
+            keypoints = self._sift.detect(proxy.image, None)
+        if keypoints and self.props["grid"]:
+            height, width = proxy.image.shape
+            xy = cv2.KeyPoint_convert(keypoints) - [(width - 1) / 2.0, (height - 1) / 2.0]
+            keep = spread(xy, [kp.response for kp in keypoints], width, height,
+                          self.props["max_features"], self.props["grid"])
+            keypoints = [keypoints[i] for i in keep]
+            keypoints, descriptors = self._sift.compute(proxy.image, keypoints)
         n = len(keypoints)
         if n:
             xy = proxy.to_frame(cv2.KeyPoint_convert(keypoints))

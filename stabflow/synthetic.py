@@ -2,7 +2,8 @@
 
 A static textured background is filmed by a camera whose accumulated pose follows an optional
 linear pan plus random shake in translation and roll; optional textured objects move across the
-frame on their own. Poses use the runner's meaning exactly: ``poses[t]`` is the transform mapping
+frame on their own, and an optional followed subject stays near the frame's centre from the first
+frame to the last (the camera follows it, so its shake is not the camera's). Poses use the runner's meaning exactly: ``poses[t]`` is the transform mapping
 a point of frame 0 to where it is seen in frame t (``path[t] = motion_t @ path[t-1]``,
 ``path[0]`` = identity), in the centre-origin convention of :mod:`stabflow.geometry`.
 """
@@ -99,11 +100,17 @@ class SyntheticClip:
 def make_clip(width: int = 160, height: int = 120, n_frames: int = 60, shake_px: float = 4.0,
               shake_deg: float = 1.0, pan_px_per_frame: tuple[float, float] = (0.0, 0.0),
               objects: int = 0, object_area: float = 0.2, seed: int = 0,
-              fps: float = 30, sway_px: float = 0.0, sway_seconds: float = 4.0) -> SyntheticClip:
+              fps: float = 30, sway_px: float = 0.0, sway_seconds: float = 4.0,
+              subject_area: float = 0.0, subject_busy: bool = True,
+              background_contrast: float = 1.0) -> SyntheticClip:
     """A shaky clip: shake is i.i.d. Gaussian around the intended motion (std ``shake_px`` per
     axis and ``shake_deg``), relative to frame 0. The intended motion is a linear pan plus,
     with ``sway_px``, a slow sway: x swings by ±``sway_px`` (y by half) over ``sway_seconds``.
-    ``objects`` discs/rectangles together cover ``object_area`` of the frame and cross it."""
+    ``objects`` discs/rectangles together cover ``object_area`` of the frame and cross it.
+    ``subject_area`` > 0 adds a followed subject of that share of the frame (busy: textured;
+    else a plain, lightly shaded rectangle) held near the centre with a slow drift, in every
+    frame: it does not share the camera's shake. ``background_contrast`` < 1 scales the
+    background's contrast about its mean and softens it (a weak, low-contrast scene)."""
     rng = np.random.default_rng(seed)
     steps = np.arange(n_frames)[:, None]
     intended = np.zeros((n_frames, 3))
@@ -124,7 +131,11 @@ def make_clip(width: int = 160, height: int = 120, n_frames: int = 60, shake_px:
     seen = np.concatenate([t.inverse(corners) for t in transforms])
     half = np.abs(seen).max(axis=0) + 8
     background = textured_image(int(2 * half[0]) + 1, int(2 * half[1]) + 1, rng)
+    if background_contrast != 1.0:
+        background = weakened(background, background_contrast)
     movers = moving_objects(width, height, n_frames, objects, object_area, rng)
+    if subject_area > 0:
+        movers.append(followed_subject(width, height, n_frames, subject_area, subject_busy, rng))
     return SyntheticClip(width, height, fps, poses, motions, background, movers, intended)
 
 
@@ -169,6 +180,32 @@ def moving_objects(width, height, n_frames, count, area, rng) -> list[MovingObje
         velocity = np.array([direction * travel / max(n_frames - 1, 1), rng.uniform(-0.3, 0.3)])
         movers.append(MovingObject(texture, mask, start, velocity))
     return movers
+
+
+def weakened(image: np.ndarray, contrast: float) -> np.ndarray:
+    """``image`` with its contrast scaled by ``contrast`` about the mean and softened by a blur
+    of 1.2 px: what a low-contrast floor or sky gives a feature detector."""
+    mean = image.reshape(-1, 3).mean(axis=0)
+    scaled = (image.astype(np.float32) - mean) * contrast + mean
+    return cv2.GaussianBlur(np.clip(scaled + 0.5, 0, 255).astype(np.uint8), (0, 0), 1.2)
+
+
+def followed_subject(width, height, n_frames, area, busy, rng) -> MovingObject:
+    """A subject covering ``area`` of the frame near its centre, drifting slowly (a tenth of the
+    frame over the clip): what the camera follows. Busy: strongly textured (more and better
+    features than the scene); plain: a flat colour with a soft shading."""
+    side = np.sqrt(area * width * height)
+    w, h = max(4, int(side * 1.2)), max(4, int(side / 1.2))
+    if busy:
+        texture = textured_image(w, h, rng)
+    else:
+        shade = np.linspace(0.8, 1.0, w, dtype=np.float32)[None, :, None]
+        colour = rng.integers(60, 200, 3).astype(np.float32)
+        texture = np.broadcast_to(shade * colour, (h, w, 3)).astype(np.uint8).copy()
+    mask = np.full((h, w), 255, np.uint8)
+    start = rng.uniform(-0.05, 0.05, 2) * [width, height]
+    velocity = rng.uniform(-1.0, 1.0, 2) * [width, height] * 0.1 / max(n_frames - 1, 1)
+    return MovingObject(texture, mask, start, velocity)
 
 
 def make_proxy(frame: np.ndarray, width: int, index: int = 0) -> Proxy:

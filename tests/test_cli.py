@@ -133,7 +133,8 @@ def test_a_stage_constructor_refusing_a_setting_is_a_pipeline_error(tmp_path):
     target = tmp_path / "x.mp4"
     for command in (["validate", EXAMPLES.parent / "pipelines" / "default.yaml"],
                     ["run", "-i", tmp_path / "clip.mp4", "-o", target]):
-        result = invoke(*command, "--set", "features.max_features=999999999999")
+        result = invoke(*command, "--set", "features.grid=0",
+                        "--set", "features.max_features=999999999999")
         assert result.exit_code == 2 and result.stdout == ""
         assert result.stderr.startswith(
             f"stabflow: error: --set features.max_features=999999999999: {SIFT_OVERFLOW}")

@@ -187,7 +187,7 @@ def test_a_constructor_failing_with_its_defaults_blames_the_stage(write_pipeline
 
 
 def test_opencv_refusing_max_features_is_named_at_validation():
-    message = error_of(None, ["features.max_features=999999999999"])
+    message = error_of(None, ["features.grid=0", "features.max_features=999999999999"])
     assert message.startswith(
         "--set features.max_features=999999999999: stages.features.max_features: features "
         "stage 'sift' (plugin 'sift') refused it: cv2.error: ")

@@ -1,0 +1,76 @@
+"""A followed subject (in every frame, near the centre, not sharing the camera's shake) must not
+become the camera's motion: features are spread over the frame and every cell of the frame votes
+once when the camera's cluster is chosen. Scored against the true camera path of the scene."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stabflow.features import cell_weights, grid_cells, spread
+from stabflow.synthetic import make_clip, trajectory_error
+
+from chain_support import analyse
+
+CAMERA = {"still": {}, "pan": {"pan_px_per_frame": (0.5, 0.125)}, "sway": {"sway_px": 5.0}}
+LIMIT = pytest.mark.xfail(strict=True, reason="a busy subject holding a quarter of a weak frame "
+                          "still holds most of its textured cells (docs/default-chain.md)")
+
+
+@pytest.mark.parametrize("area, busy, contrast, camera", [
+    (0.05, True, 1.0, "still"),
+    (0.25, True, 1.0, "pan"),
+    (0.05, True, 0.33, "sway"),
+    (0.05, False, 0.33, "pan"),
+    (0.1, True, 0.33, "still"),
+    (0.1, False, 0.33, "sway"),
+    (0.25, False, 0.33, "pan"),
+    pytest.param(0.25, True, 0.33, "still", marks=LIMIT),
+])
+def test_the_scene_not_the_subject_is_measured(area, busy, contrast, camera):
+    """160x120, 3 px and 1° of shake, background contrast 1 or ⅓: the strongest-500 features
+    with trust alone (``grid: 0``, ``scene_grid: 0``) measured the subject on every weak case
+    (6 to 21 px of path error)."""
+    clip = make_clip(160, 120, 30, shake_px=3.0, shake_deg=1.0, subject_area=area,
+                     subject_busy=busy, background_contrast=contrast, seed=3, **CAMERA[camera])
+    _, path = analyse(clip)
+    error_px, error_deg = trajectory_error(path, clip.poses)
+    assert error_px < 0.3 and error_deg < 0.2, (error_px, error_deg)
+
+
+def test_the_subject_is_in_every_frame_and_holds_still():
+    clip = make_clip(160, 120, 20, subject_area=0.1, seed=1)
+    covered = [clip.object_mask(index).mean() for index in (0, 19)]
+    assert all(0.07 < share < 0.13 for share in covered)
+    # The subject stays put in the frame while the scene shakes: frame-fixed.
+    centre = [np.argwhere(clip.object_mask(index)).mean(axis=0) for index in (0, 19)]
+    assert np.linalg.norm(centre[1] - centre[0]) < 0.15 * 160
+
+
+def test_weakened_background_has_less_contrast():
+    strong = make_clip(160, 120, 2, seed=1).frame(0).std()
+    weak = make_clip(160, 120, 2, seed=1, background_contrast=0.33).frame(0).std()
+    assert weak < 0.45 * strong
+
+
+def test_spread_keeps_a_quota_in_every_cell():
+    rng = np.random.default_rng(0)
+    # 400 strong points crowded in one corner cell, 40 weak ones over the rest of the frame.
+    crowded = rng.uniform(-50, -30, (400, 2))
+    scattered = rng.uniform(-50, 50, (40, 2))
+    points = np.vstack([crowded, scattered])
+    strength = np.concatenate([np.full(400, 10.0), np.full(40, 1.0)])
+    kept = spread(points, strength, 100, 100, 80, 4)
+    assert len(kept) == 80 and len(set(kept)) == 80
+    cells = grid_cells(points[kept], 100, 100, 4)
+    assert len(np.unique(cells)) >= 12  # the weak points' cells are represented
+    assert np.count_nonzero(kept >= 400) >= 30
+    # No grid: the strongest frame-wide, which are all in the crowded corner.
+    assert np.all(spread(points, strength, 100, 100, 80, 0) < 400)
+
+
+def test_cell_weights_give_each_cell_one_vote():
+    points = np.array([[-40.0, -40.0]] * 9 + [[40.0, 40.0]])
+    weights = cell_weights(points, np.ones(10), 100, 100, 2)
+    assert weights[:9].sum() == pytest.approx(1.0) and weights[9] == pytest.approx(1.0)
+    assert np.array_equal(cell_weights(points, np.ones(10), 100, 100, 0), np.ones(10))
