@@ -129,6 +129,8 @@ def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
     1. With ``rotation`` (and orientations), cluster the orientation changes β; θ₀ is the
        circular mean β of the representative members, who go on.
     2. Cluster their eq. (8) offsets (2-D); the best cluster's members are the trusted matches.
+       With ``votes`` (the scene vote), a cluster whose rigid motion explains more of the frame
+       replaces it (:func:`_scene_cluster`).
 
     A cluster with fewer than ``min_matches`` members is too tight to trust (it happens at a
     high threshold when θ₀ is off): the step then keeps the previous members.
@@ -145,9 +147,40 @@ def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
             theta = float(np.angle(np.exp(1j * beta[members]).mean()))
     offsets = curr[members] - _rotate(prev[members], theta)  # eq. (8)
     clustering = clusterer.cluster(offsets, trust[members])
-    if np.count_nonzero(clustering.members) >= min_matches:
-        members, offsets = members[clustering.members], offsets[clustering.members]
+    chosen = clustering.members
+    if votes is not None:
+        chosen = _scene_cluster(matches, members, clustering, votes, min_matches)
+    if np.count_nonzero(chosen) >= min_matches:
+        members, offsets = members[chosen], offsets[chosen]
     return members, theta, offsets
+
+
+def _scene_cluster(matches: Matches, members: np.ndarray, clustering, votes: np.ndarray,
+                   min_matches: int) -> np.ndarray:
+    """Which of ``members`` to keep: the eq. (6) members of the best cluster, unless another
+    cluster's motion explains more of the frame. Each cluster (its values' nearest centroid)
+    proposes the rigid motion fitted to its points; a proposal scores the ``votes`` of every
+    match it moves to within a pixel-scale bound (its own members' residual spread), so the
+    motion most of the frame's regions follow wins over a compact subject's, however tightly
+    its offsets cluster (a wrong θ₀ fans the scene's offsets out over several clusters)."""
+    prev, curr = matches.prev_xy, matches.curr_xy
+    nearest = np.argmax(clustering.membership, axis=1)
+    best_score, chosen = -1.0, clustering.members
+    for group in range(clustering.membership.shape[1]):
+        held = nearest == group
+        if np.count_nonzero(held) < min_matches:
+            continue
+        fit = _fit_rigid(prev[members[held]], curr[members[held]], np.ones(np.count_nonzero(held)))
+        residuals = fit.residuals(prev, curr)
+        bound = max(3.0 * 1.4826 * float(np.median(residuals[members[held]])), 1.0)
+        explained = residuals <= bound
+        points = curr[explained]
+        spread = np.sqrt(((points - points.mean(axis=0)) ** 2).sum(axis=1).mean())
+        score = float(votes[explained].sum()) * spread
+        if score > best_score:
+            best_score = score
+            chosen = residuals[members] <= bound
+    return chosen
 
 
 class RigidMotion(ClusteredMotion):

@@ -7,10 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from stabflow import Exclusion
 from stabflow.features import cell_weights, grid_cells, spread
-from stabflow.synthetic import make_clip, trajectory_error
+from stabflow.synthetic import make_clip, make_proxy, trajectory_error
 
-from chain_support import analyse
+from chain_support import analyse, default_analysis
 
 CAMERA = {"still": {}, "pan": {"pan_px_per_frame": (0.5, 0.125)}, "sway": {"sway_px": 5.0}}
 LIMIT = pytest.mark.xfail(strict=True, reason="a busy subject holding a quarter of a weak frame "
@@ -74,3 +75,43 @@ def test_cell_weights_give_each_cell_one_vote():
     weights = cell_weights(points, np.ones(10), 100, 100, 2)
     assert weights[:9].sum() == pytest.approx(1.0) and weights[9] == pytest.approx(1.0)
     assert np.array_equal(cell_weights(points, np.ones(10), 100, 100, 0), np.ones(10))
+
+
+# -- regions the user excludes -----------------------------------------------------------------
+
+def test_an_excluded_region_is_never_used_for_motion():
+    """A burned-in overlay (frame-fixed, textured, a quarter of the frame) over a weak scene: the
+    chain follows the overlay unless its region is excluded."""
+    clip = make_clip(160, 120, 30, shake_px=3.0, shake_deg=1.0, subject_area=0.25, seed=3,
+                     background_contrast=0.33)
+    _, followed = analyse(clip)
+    box = np.argwhere(clip.object_mask(0))
+    (top, left), (bottom, right) = box.min(axis=0), box.max(axis=0) + 1
+    region = [left / 160, top / 120, (right - left) / 160, (bottom - top) / 120]
+    analysis = default_analysis(exclude=Exclusion([region]))
+    excluded = [analysis.step(make_proxy(frame, 160, index)).pose.vector
+                for index, frame in enumerate(clip.frames())]
+    assert trajectory_error(followed, clip.poses)[0] > 2.0
+    assert trajectory_error(np.array(excluded), clip.poses)[0] < 0.3
+
+
+def test_an_exclusion_mask_covers_what_its_light_pixels_cover():
+    mask = np.zeros((10, 20), bool)
+    mask[:5, 10:] = True  # the top-right quarter
+    exclusion = Exclusion([[0.0, 0.5, 0.25, 0.5]], mask)
+    points = np.array([[30.0, -20.0], [-30.0, -20.0], [-30.0, 20.0], [30.0, 20.0]])
+    assert exclusion.covers(points, 100, 60).tolist() == [True, False, True, False]
+
+
+def test_a_pipeline_excludes_what_analysis_exclude_names(tmp_path, clip):
+    """End to end, through ``--set``: excluding the left half leaves the motion to the right
+    half; excluding the whole frame leaves nothing to measure, so every frame is weak."""
+    from stabflow import Pipeline
+
+    runs = {}
+    for label, region in (("none", "[]"), ("half", "[[0, 0, 0.5, 1]]"), ("all", "[[0, 0, 1, 1]]")):
+        pipeline = Pipeline.from_yaml(None, overrides=[f"analysis.exclude={region}"])
+        runs[label] = pipeline.run(clip, tmp_path / f"{label}.mp4")
+    assert runs["none"].weak_frames == runs["half"].weak_frames == 0
+    assert runs["all"].weak_frames == runs["all"].frames - 1
+    assert np.abs(runs["half"].path - runs["none"].path).max() < 1.0
