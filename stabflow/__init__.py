@@ -41,7 +41,8 @@ __all__ = [
     "SimilarityTransform", "AffineTransform", "Stage", "Source", "Sink", "FeatureBackend",
     "Clusterer", "MotionModel", "Smoother", "Compensator", "Picture", "Frame", "Proxy", "Matches",
     "Clustering", "MotionEstimate", "Caps", "VideoStream", "Colour", "InputStreams",
-    "PassthroughStream", "Analysis", "AnalysisStep", "PathSmoother", "CropWindow", "Pipeline",
+    "PassthroughStream", "Analysis", "AnalysisStep", "Exclusion", "PathSmoother", "CropWindow",
+    "Pipeline",
 ]
 
 
@@ -50,7 +51,7 @@ def __getattr__(name):
         from .runner import Pipeline
 
         return Pipeline
-    if name in ("Analysis", "AnalysisStep"):
+    if name in ("Analysis", "AnalysisStep", "Exclusion"):
         from . import analysis
 
         return getattr(analysis, name)

@@ -11,7 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from . import bus as messages
+from .config import read_mask
 from .errors import StageError
 from .geometry import Transform
 from .stage import (Clusterer, FeatureBackend, Matches, MotionEstimate, MotionModel, Proxy,
@@ -35,6 +38,39 @@ class AnalysisStep:
         return self.estimate is None or self.estimate.reliable
 
 
+class Exclusion:
+    """Regions of the frame never used for motion: rectangles ``[x, y, width, height]`` in
+    shares of the frame from its top-left corner, and/or a mask (an (h, w) bool array, True:
+    excluded) stretched over the frame. Points are centre-origin, as everywhere."""
+
+    def __init__(self, regions=(), mask: np.ndarray | None = None):
+        self.regions = np.array(regions, dtype=np.float64).reshape(-1, 4)
+        self.mask = mask
+
+    @classmethod
+    def from_analysis(cls, analysis: dict) -> "Exclusion | None":
+        """From a pipeline's ``analysis`` section; None when it excludes nothing."""
+        path = analysis.get("exclude_mask")
+        mask = read_mask(path, "analysis.exclude_mask") if path else None
+        regions = analysis.get("exclude") or ()
+        return cls(regions, mask) if len(regions) or mask is not None else None
+
+    def covers(self, points: np.ndarray, width: int, height: int) -> np.ndarray:
+        """(N,) bool: which points of a ``width`` x ``height`` frame lie in an excluded region."""
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        share = (points + [width / 2.0, height / 2.0]) / [width, height]  # 0..1 from top-left
+        covered = np.zeros(len(points), bool)
+        for x, y, w, h in self.regions:
+            covered |= ((share[:, 0] >= x) & (share[:, 0] < x + w) &
+                        (share[:, 1] >= y) & (share[:, 1] < y + h))
+        if self.mask is not None:
+            rows, columns = self.mask.shape
+            column = np.clip((share[:, 0] * columns).astype(np.int64), 0, columns - 1)
+            row = np.clip((share[:, 1] * rows).astype(np.int64), 0, rows - 1)
+            covered |= self.mask[row, column]
+        return covered
+
+
 class Analysis:
     """The sequential part of motion measurement, one frame at a time.
 
@@ -42,13 +78,16 @@ class Analysis:
     do) or from a pipeline (:meth:`from_pipeline`); with a ``bus`` it posts a Warning for every
     weak or cut frame and a StageData message with each frame's pose. Stage failures are
     re-raised as :class:`~stabflow.errors.StageError` naming the stage, its plugin and the frame.
-    The path is of the motion model's transform kind (``motion.transform``).
+    The path is of the motion model's transform kind (``motion.transform``). With ``exclude``
+    (an :class:`Exclusion`), matches starting or ending in an excluded region are dropped
+    before the motion model sees them, whatever the feature backend.
     """
 
     def __init__(self, features: FeatureBackend, clusterer: Clusterer, motion: MotionModel,
-                 bus: messages.Bus | None = None):
+                 bus: messages.Bus | None = None, exclude: Exclusion | None = None):
         self.features, self.clusterer, self.motion = features, clusterer, motion
         self.bus = bus
+        self.exclude = exclude
         self.kind: type[Transform] = motion.transform
         self.pose: Transform = self.kind.from_params(Transform().params)
         self.weak = self.cuts = 0
@@ -56,8 +95,10 @@ class Analysis:
 
     @classmethod
     def from_pipeline(cls, pipeline, bus: messages.Bus | None = None) -> "Analysis":
-        """Fresh instances of a :class:`stabflow.Pipeline`'s analysis stages."""
-        return cls(*(pipeline.build(kind) for kind in ("features", "clusterer", "motion")), bus)
+        """Fresh instances of a :class:`stabflow.Pipeline`'s analysis stages, with its
+        ``analysis.exclude`` and ``analysis.exclude_mask``."""
+        stages = (pipeline.build(kind) for kind in ("features", "clusterer", "motion"))
+        return cls(*stages, bus, Exclusion.from_analysis(pipeline.config.analysis))
 
     def detect(self, proxy: Proxy) -> Any:
         """The feature backend's frame-local work; may run on another thread, ahead of step."""
@@ -71,6 +112,10 @@ class Analysis:
         index, features = proxy.index, self.features
         when = f"frame {index}"
         matches = call_stage(features, when, features.match, proxy, detected)
+        if self.exclude is not None and len(matches):
+            size = proxy.frame_width, proxy.frame_height
+            matches = matches.subset(~(self.exclude.covers(matches.prev_xy, *size) |
+                                       self.exclude.covers(matches.curr_xy, *size)))
         if self._first:
             self._first = False
             return AnalysisStep(index, matches, None, self.pose)

@@ -15,6 +15,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import cv2
+import numpy as np
 import yaml
 
 from .errors import ConfigError
@@ -40,6 +42,12 @@ ANALYSIS_PROPERTIES = (
              "(never upscaled; motion is scaled back to full resolution)", minimum=32),
     Property("queue", int, 8, "frames buffered between the decode, detect, process and encode "
              "threads", minimum=1, maximum=256),
+    Property("exclude", list, [], "regions never used for motion (a burned-in overlay, a "
+             "car's bonnet, landing gear): [x, y, width, height] each, in shares of the frame's "
+             "width and height from its top-left corner (0 to 1)"),
+    Property("exclude_mask", str, None, "image whose light pixels (above half grey) are never "
+             "used for motion, stretched to the frame; relative to the pipeline file",
+             nullable=True),
 )
 
 TOP_LEVEL_KEYS = {
@@ -280,6 +288,11 @@ def _build(raw, base_dir, extra_plugins, file_plugins, note) -> PipelineConfig:
     if not isinstance(analysis, dict):
         raise ConfigError("analysis", "must be a mapping")
     analysis = validate_properties(ANALYSIS_PROPERTIES, analysis, "analysis", "analysis")
+    check_regions(analysis["exclude"], "analysis.exclude")
+    if analysis["exclude_mask"] is not None:
+        analysis["exclude_mask"] = str(_path(analysis["exclude_mask"], "analysis.exclude_mask",
+                                             base_dir))
+        read_mask(analysis["exclude_mask"], "analysis.exclude_mask")
 
     declared = raw.get("stages") or {}
     if not isinstance(declared, dict):
@@ -295,6 +308,33 @@ def _build(raw, base_dir, extra_plugins, file_plugins, note) -> PipelineConfig:
     return PipelineConfig(stages, analysis, plugins, paths["input"], paths["output"], raw=raw,
                           base_dir=base_dir, extra_plugins=extra_plugins,
                           file_plugins=file_plugins)
+
+
+def check_regions(regions: list, path: str) -> None:
+    """Each region must be ``[x, y, width, height]``, numbers in shares of the frame: x and y in
+    [0, 1), width and height in (0, 1]."""
+    for index, region in enumerate(regions):
+        where = f"{path}[{index}]"
+        if not isinstance(region, list) or len(region) != 4 or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) for v in region):
+            raise ConfigError(where, f"must be [x, y, width, height] (numbers), got "
+                              f"{shown(region)}")
+        x, y, width, height = region
+        if not (0 <= x < 1 and 0 <= y < 1 and 0 < width <= 1 and 0 < height <= 1):
+            raise ConfigError(where, "x and y must be in [0, 1) and width and height in (0, 1] "
+                              f"(shares of the frame), got {shown(region)}")
+
+
+def read_mask(path: str, key: str) -> np.ndarray:
+    """The mask image as an (h, w) bool array (light pixels: excluded), or a ConfigError."""
+    try:
+        data = np.fromfile(path, np.uint8)  # imdecode: any path, and no OpenCV log line
+    except OSError as error:
+        raise ConfigError(key, f"cannot read '{path}': {error.strerror or error}") from None
+    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if len(data) else None
+    if image is None:
+        raise ConfigError(key, f"cannot read '{path}' as an image")
+    return image > 127
 
 
 def _check_path_kind(motion: StageInfo, smoother: StageInfo) -> None:
@@ -342,7 +382,8 @@ def _found_only_here(module: str) -> bool:
 
 
 def _path(value, key: str, base_dir: Path | None) -> Path | None:
-    """``input`` or ``output``: relative to the pipeline file (to ``base_dir``) unless absolute."""
+    """A path the pipeline gives (``input``, ``output``, ``analysis.exclude_mask``): relative to
+    the pipeline file (to ``base_dir``) unless absolute."""
     if value is not None and (not isinstance(value, str) or not value.isprintable()):
         raise ConfigError(key, f"must be a path, got {shown(value)}")
     if not value:

@@ -30,7 +30,7 @@ from threadpoolctl import threadpool_limits
 
 from . import bus as messages
 from .config import PipelineConfig, build_config, load_pipeline
-from .analysis import Analysis
+from .analysis import Analysis, Exclusion
 from .errors import MediaError, StabflowError, StageError, UsageError
 from .geometry import Transform
 from .stage import Caps, Frame, Picture, Proxy, Stage, call_stage
@@ -160,7 +160,7 @@ class _Run:
             self.stages[kind] = _build(kind, stage_config)
             self.stages[kind].bus = bus
         self.analysis = Analysis(*(self.stages[k] for k in ("features", "clusterer", "motion")),
-                                 bus)
+                                 bus, Exclusion.from_analysis(config.analysis))
         self.warnings: list[str] = []
         self._framing = _Framing()
         self._started = False

@@ -305,6 +305,14 @@ class Matches:
     def __len__(self) -> int:
         return len(self.ids)
 
+    def subset(self, keep: np.ndarray) -> "Matches":
+        """The matches where ``keep`` (an (N,) bool) is true. ``detected`` shrinks in the same
+        proportion, so a frame whose matches were mostly dropped is not taken for a cut."""
+        share = np.count_nonzero(keep) / len(self) if len(self) else 1.0
+        return Matches(self.ids[keep], self.prev_xy[keep], self.curr_xy[keep],
+                       self.prev_angle[keep], self.curr_angle[keep], self.trust[keep],
+                       round(self.detected * share))
+
     @property
     def sift_me(self) -> np.ndarray:
         """``(N, 3)`` SIFT-ME vectors ``<β, ρ, α>``: orientation change wrapped to (-π, π],

@@ -16,9 +16,9 @@ def track(features, proxy):
     return features.match(proxy, features.detect(proxy))
 
 
-def default_analysis(seed: int = 0) -> Analysis:
+def default_analysis(seed: int = 0, exclude=None) -> Analysis:
     """The default chain's analysis stages, built on their own."""
-    return Analysis(SiftFeatures(), FuzzyClusterer(seed=seed), RigidMotion())
+    return Analysis(SiftFeatures(), FuzzyClusterer(seed=seed), RigidMotion(), exclude=exclude)
 
 
 def analyse(clip: SyntheticClip, proxy_width: int | None = None, frames=None, seed: int = 0):

@@ -24,6 +24,34 @@ def test_omitted_stages_get_their_kinds_default(tmp_path):
     assert config.analysis["width"] == 320
 
 
+@pytest.mark.parametrize("value, message", [
+    ("[[0.1, 0.2, 0.3]]", "analysis.exclude[0]: must be [x, y, width, height] (numbers), got "
+                          "[0.1, 0.2, 0.3]"),
+    ("[[0.1, 0.2, 0.3, 0.4], [0, 0, 1.5, 0.1]]", "analysis.exclude[1]: x and y must be in "
+                                                "[0, 1) and width and height in (0, 1]"),
+    ("[[0, 0, 0.5, yes]]", "analysis.exclude[0]: must be [x, y, width, height] (numbers)"),
+])
+def test_excluded_regions_are_checked_naming_the_region(tmp_path, value, message):
+    path = tmp_path / "p.yaml"
+    path.write_text(f"analysis: {{exclude: {value}}}\n")
+    assert error_of(path).startswith(f"{path}: {message}")
+
+
+def test_an_exclusion_mask_is_read_at_validation_relative_to_the_pipeline(tmp_path):
+    import cv2
+    import numpy as np
+
+    path = tmp_path / "p.yaml"
+    path.write_text("analysis: {exclude_mask: mask.png}\n")
+    assert error_of(path).startswith(f"{path}: analysis.exclude_mask: cannot read "
+                                     f"'{tmp_path / 'mask.png'}': ")
+    (tmp_path / "mask.png").write_text("not an image")
+    assert error_of(path) == (f"{path}: analysis.exclude_mask: cannot read "
+                              f"'{tmp_path / 'mask.png'}' as an image")
+    cv2.imwrite(str(tmp_path / "mask.png"), np.full((4, 4), 255, np.uint8))
+    assert load_pipeline(path).analysis["exclude_mask"] == str(tmp_path / "mask.png")
+
+
 def test_stage_given_as_mapping_gets_properties_and_defaults(write_pipeline):
     config = load_pipeline(write_pipeline(stages={"features": {"name": "lk", "step": 4}}))
     assert config.stages["features"].props == {"step": 4}
