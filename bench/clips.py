@@ -7,13 +7,14 @@ against it. They are encoded nearly losslessly (x264 crf 12) so the codec barely
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from stabflow.synthetic import make_clip
+from stabflow.synthetic import SyntheticClip, make_clip
 
 #: Real clips whose camera is meant to be still: the tripod pipeline's case.
 FIXED_CAMERA = ("sculpture_hold", "dog_lawn_1080p", "desk_roll_cif")
@@ -35,6 +36,9 @@ class BenchClip:
     true_poses: np.ndarray | None = field(default=None, repr=False)  # (N, 3), generated only
     intended: str | None = None  # "still", "pan" or "sway": the ideal output motion (generated)
     role: str = ""  # what the clip is for in the report
+    clean: SyntheticClip | None = field(default=None, repr=False)  # the scene at the intended
+    # motion, without shake, subject or objects (followed-subject clips: background residual)
+    subject_boxes: np.ndarray | None = field(default=None, repr=False)  # (N, 4) x0 y0 x1 y1
 
 
 def real_clips(folder: Path) -> list[BenchClip]:
@@ -82,6 +86,9 @@ class GeneratedSpec:
     objects: int = 2
     seed: int = 0
     role: str = "ground truth"
+    subject_area: float = 0.0  # a followed subject of this share of the frame (0: none)
+    subject_busy: bool = True
+    background_contrast: float = 1.0
 
 
 def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
@@ -96,6 +103,16 @@ def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
         GeneratedSpec("gen_static_objects_long", "still", frames=long, seed=1,
                       role="memory vs length"),
     ]
+    follow = dict(frames=short, objects=0, role="followed subject")
+    specs += [
+        GeneratedSpec("gen_follow_busy", "still", subject_area=0.1, seed=5, **follow),
+        GeneratedSpec("gen_follow_weak", "still", subject_area=0.1, background_contrast=1 / 3,
+                      seed=6, **follow),
+        GeneratedSpec("gen_follow_pan_weak", "pan", pan=(2.0, 0.5), subject_area=0.05,
+                      subject_busy=False, background_contrast=1 / 3, seed=7, **follow),
+        GeneratedSpec("gen_follow_large_sway", "sway", sway_px=40.0, subject_area=0.25,
+                      subject_busy=False, seed=8, **follow),
+    ]
     if need_1080p:
         specs.append(GeneratedSpec("gen_static_1080p", "still", 1920, 1080,
                                    frames=60 if quick else 120, shake_px=12.0, seed=3,
@@ -106,14 +123,27 @@ def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
 def generate(spec: GeneratedSpec, folder: Path) -> BenchClip:
     """Render ``spec`` to ``folder/<name>.mp4`` (reused if already there) with its ground truth."""
     synthetic = make_clip(spec.width, spec.height, spec.frames, spec.shake_px, spec.shake_deg,
-                          spec.pan, objects=spec.objects, seed=spec.seed, sway_px=spec.sway_px)
+                          spec.pan, objects=spec.objects, seed=spec.seed, sway_px=spec.sway_px,
+                          subject_area=spec.subject_area, subject_busy=spec.subject_busy,
+                          background_contrast=spec.background_contrast)
     path = folder / f"{spec.name}.mp4"
     if not path.exists():
         folder.mkdir(parents=True, exist_ok=True)
         _encode_frames(synthetic, path)
+    clean = boxes = None
+    if spec.subject_area:
+        clean = dataclasses.replace(synthetic, poses=synthetic.intended, objects=[])
+        boxes = np.array([_box(synthetic.object_mask(index)) for index in range(len(synthetic))])
     return BenchClip(spec.name, path, synthetic.fps, spec.width, spec.height, len(synthetic),
                      fixed_camera=spec.intended == "still", generated=True,
-                     true_poses=synthetic.poses, intended=spec.intended, role=spec.role)
+                     true_poses=synthetic.poses, intended=spec.intended, role=spec.role,
+                     clean=clean, subject_boxes=boxes)
+
+
+def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
+    """(x0, y0, x1, y1) of a mask's true pixels."""
+    rows, columns = np.nonzero(mask)
+    return int(columns.min()), int(rows.min()), int(columns.max()) + 1, int(rows.max()) + 1
 
 
 def _encode_frames(synthetic, path: Path) -> None:

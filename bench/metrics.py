@@ -166,6 +166,38 @@ def _track(a: np.ndarray, b: np.ndarray, mask: np.ndarray, count: int, spacing: 
     return corners[good, 0], tracked[good, 0]
 
 
+def background_residual(video: Path, clean, subject_boxes: np.ndarray, fps: float) -> float:
+    """Shake left on the scene behind a followed subject, px: each frame of ``video`` is
+    registered to the clean rendering of the same frame (``clean``: the scene at the intended
+    motion, no shake, no subject) on background pixels only (corners outside the subject's
+    box, grown by a tenth of the frame for what a stabilizer moves it), and the jitter of
+    that registration (:func:`jitter`) is the residual. The input scores its whole shake; a
+    perfect stabilizer, 0."""
+    poses = []
+    for index, shown in enumerate(_luma_frames(video)):
+        if index >= len(clean):
+            break
+        reference = cv2.cvtColor(clean.frame(index), cv2.COLOR_BGR2GRAY)
+        h, w = reference.shape
+        mask = np.zeros_like(reference)
+        dy, dx = int(h * MARGIN), int(w * MARGIN)
+        mask[dy: h - dy, dx: w - dx] = 255
+        x0, y0, x1, y1 = subject_boxes[index]
+        grow = w // 10
+        mask[max(0, y0 - grow): y1 + grow, max(0, x0 - grow): x1 + grow] = 0
+        tracked = _track(reference, shown, mask, 400, max(8, round(w / 80)), window=21, levels=4)
+        matrix = None
+        if tracked is not None:
+            centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0], np.float32)
+            matrix, _ = cv2.estimateAffinePartial2D(tracked[0] - centre, tracked[1] - centre,
+                                                    method=cv2.RANSAC, ransacReprojThreshold=1.0)
+        if matrix is None:
+            poses.append(poses[-1] if poses else np.zeros(3))
+            continue
+        poses.append([matrix[0, 2], matrix[1, 2], np.arctan2(matrix[1, 0], matrix[0, 0])])
+    return jitter(np.array(poses), fps)[0]
+
+
 def moving_average(values: np.ndarray, window: int) -> np.ndarray:
     """Centred moving average along axis 0. The ends are padded by point reflection, which
     continues a straight line exactly, so a steady pan is not mistaken for jitter at the ends."""

@@ -45,6 +45,7 @@ class Row:
     border_max: float | None = None
     fov_mean: float | None = None  # neutral tracker: share of the input frame shown
     fov_min: float | None = None
+    background_px: float | None = None  # followed-subject clips: shake left on the scene
     identical_pairs: int = 0
     lost_pairs: int = 0
     commands: list[str] = field(default_factory=list)
@@ -74,8 +75,8 @@ def _pair(a, b, digits=2) -> str:
 
 COLUMNS = ("clip", "tool", "frames", "ITF in → out dB", "ITF gain dB", "gain crop dB",
            "jitter in → out px", "border own max / tracked mean / max %", "FOV mean / min",
-           "GT path px / °", "GT step px", "out resid px / °", "analysis fps", "e2e fps",
-           "× transcode", "peak MiB")
+           "GT path px / °", "GT step px", "out resid px / °", "background px",
+           "analysis fps", "e2e fps", "× transcode", "peak MiB")
 
 
 def _border(row: Row) -> str:
@@ -98,7 +99,8 @@ def table(rows: list[Row]) -> str:
                  _f(row.itf_crop_gain, signed=True), jitter, _border(row),
                  _pair(row.fov_mean, row.fov_min), _pair(row.gt_path_px, row.gt_path_deg),
                  _f(row.gt_step_px),
-                 _pair(row.residual_px, row.residual_deg), _f(row.analysis_fps, 1),
+                 _pair(row.residual_px, row.residual_deg), _f(row.background_px),
+                 _f(row.analysis_fps, 1),
                  _f(row.e2e_fps, 1), _f(row.vs_transcode), _f(row.peak_mib, 0)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -110,8 +112,8 @@ Legend (all figures from the same run; every output measured by the same neutral
   bit-identical consecutive pairs (duplicated frames, PSNR infinite) are skipped. "gain" =
   ITF(output) − ITF(input). "gain crop": the same on the centre crop with {MARGIN:.0%} cut off
   every side (discounts black borders and zoom).
-- Neutral motion estimator (not stabflow's): OpenCV goodFeaturesToTrack (centre crop, away from
-  black fill) + pyramidal Lucas-Kanade with a forward-backward check + RANSAC similarity
+- Neutral motion estimator (not stabflow's): OpenCV goodFeaturesToTrack, per cell of a 4x4
+  grid (centre crop, away from black fill) + pyramidal Lucas-Kanade with a forward-backward check + RANSAC similarity
   (estimateAffinePartial2D), frames > 960 px wide tracked downscaled; accumulated into a path
   (x, y, θ), centre origin. jitter = RMS over frames of |path − 1 s centred moving average| (px).
 - border: share of output pixels that do not show the current input frame (black, replicated,
@@ -125,6 +127,9 @@ Legend (all figures from the same run; every output measured by the same neutral
   global_motions.trf, debug=1, accumulated). GT step: RMS px error of the frame-to-frame
   motions (no accumulation, so no drift). On the "{TRANSCODE}" row these columns give the
   neutral estimator on the input against the truth: the measurement's own noise floor.
+- background: followed-subject clips only: each output frame registered (corners outside the
+  subject's box, Lucas-Kanade, RANSAC similarity) to the clean rendering of the scene at the
+  intended motion, and the jitter of that registration, px: the shake left on the scene.
 - out resid: the neutral estimator's path of the stabilized output minus the best fit of the
   intended motion (a constant for a still camera, a straight line for a linear pan), RMS px / °:
   0 is a perfectly still output or perfectly uniform pan.
@@ -149,7 +154,26 @@ def verdicts(rows: list[Row]) -> list[dict]:
             _border_free(by, clips),
             _framing_against(by, clips, "stabflow default", "vid.stab"),
             _framing_against(by, clips, "stabflow smooth", "vid.stab smoothing=30"),
-            _framing_against(by, clips, "stabflow tripod", "vid.stab tripod=1", strict=True)]
+            _framing_against(by, clips, "stabflow tripod", "vid.stab tripod=1", strict=True),
+            _followed_subject(by, clips)]
+
+
+MAX_BACKGROUND_PX = 0.5
+
+
+def _followed_subject(by, clips) -> dict:
+    checks = []
+    for clip in clips:
+        row, vs = by.get((clip, "stabflow default")), by.get((clip, "vid.stab"))
+        if row is None or row.background_px is None:
+            continue
+        source = by.get((clip, TRANSCODE))
+        checks.append((row.background_px <= MAX_BACKGROUND_PX,
+                       f"{clip}: {row.background_px:.2f} px left on the scene of "
+                       f"{_f(source.background_px if source else None)} (vid.stab "
+                       f"{_f(vs.background_px if vs else None)}; limit {MAX_BACKGROUND_PX})"))
+    return _verdict("default pipeline: background residual ≤ 0.5 px on every followed-subject "
+                    "clip", checks)
 
 
 def _verdict(target: str, checks: list[tuple[bool, str]]) -> dict:

@@ -123,6 +123,9 @@ def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.To
     if clip.true_poses is not None:
         row.gt_path_px, row.gt_path_deg = metrics.path_error(source.path, clip.true_poses)
         row.gt_step_px = metrics.step_error(source.path, clip.true_poses)
+    if clip.clean is not None:
+        row.background_px = metrics.background_residual(clip.path, clip.clean,
+                                                        clip.subject_boxes, clip.fps)
     return row
 
 
@@ -156,6 +159,9 @@ def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.Vid
         if clip.intended in ("still", "pan"):
             row.residual_px, row.residual_deg = metrics.residual_motion(output.path,
                                                                         clip.intended)
+    if clip.clean is not None:
+        row.background_px = metrics.background_residual(run.output, clip.clean,
+                                                        clip.subject_boxes, clip.fps)
     return row
 
 
