@@ -239,3 +239,36 @@ def wrap_angle(angle):
     wrapped = np.mod(np.asarray(angle, dtype=np.float64) + np.pi, 2 * np.pi) - np.pi
     wrapped = np.where(wrapped == -np.pi, np.pi, wrapped)
     return wrapped if wrapped.ndim else float(wrapped)
+
+
+def needed_zoom(warps: np.ndarray, width: int, height: int, iterations: int = 40):
+    """(N,) the smallest zoom at which each warp (an (N, 3, 3) array of matrices) shows no
+    border: the output at p samples the
+    input at ``warp(p / zoom)``, so every output corner must land inside the input. The points
+    whose image lies inside the frame form a convex set around 0 (where the warp maps a point
+    inside), so bisection on the zoom finds the least one; a warp that sends the centre outside
+    the frame needs an infinite zoom."""
+    matrices = np.asarray(warps, dtype=np.float64).reshape(-1, 3, 3)
+    if not len(matrices):
+        return np.ones(0)
+    half = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
+    corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
+
+    def inside(zoom: np.ndarray) -> np.ndarray:
+        points = np.concatenate([corners[None] / zoom[:, None, None],
+                                 np.ones((len(zoom), 4, 1))], axis=2)
+        mapped = np.einsum("nij,nkj->nki", matrices, points)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xy = mapped[..., :2] / mapped[..., 2:]
+        ok = (mapped[..., 2] > 0) & np.all(np.abs(xy) <= half + 1e-6, axis=2)
+        return ok.all(axis=1)
+
+    low, high = np.ones(len(warps)), np.full(len(warps), 64.0)
+    done = inside(low)
+    reachable = inside(high)
+    for _ in range(iterations):
+        middle = (low + high) / 2
+        fits = inside(middle)
+        high = np.where(fits, middle, high)
+        low = np.where(fits, low, middle)
+    return np.where(done, 1.0, np.where(reachable, high, np.inf))

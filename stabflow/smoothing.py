@@ -6,6 +6,7 @@ base turns each smoothed pose into the released one, the same way for every smoo
     smoothed  -> horizon_lock (θ := the reference frame's) -> blend with the measured pose
               -> max_shift / max_angle (clip desired − measured) -> max_crop (CropWindow.fit)
 
+With ``auto_crop`` the crop window changes over time (:class:`CropBudget`).
 ``tripod`` replaces the smoothing by the reference frame's pose. Strength is in seconds and
 turned into frames with the stream's rate (:meth:`PathSmoother.frames`), so the same motion in
 seconds is smoothed the same at any frame rate. θ is unwrapped against the previous pose before
@@ -24,7 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ConfigError
-from .geometry import RigidTransform, Transform, wrap_angle
+from .geometry import RigidTransform, Transform, needed_zoom, wrap_angle
 from .properties import Property
 from .stage import Smoother
 
@@ -33,8 +34,8 @@ from .stage import Smoother
 CUTOFF = 4.0 * math.sqrt(math.log(2.0))
 
 # What the base turns a smoothed pose into; with tripod on, only these still have an effect.
-SHARED_STEPS = ("blend", "max_shift", "max_angle", "max_crop", "tripod", "horizon_lock",
-                "reference")
+SHARED_STEPS = ("blend", "max_shift", "max_angle", "max_crop", "auto_crop", "tripod",
+                "horizon_lock", "reference")
 
 
 @dataclass
@@ -106,6 +107,94 @@ class CropWindow:
         return jacobian
 
 
+class CropBudget:
+    """The crop window of ``auto_crop``, frame by frame: ``FACTOR`` times the crop that 9 frames
+    in 10 within ±``SPAN`` seconds need under a light smoothing (a Gaussian of ``sigma``
+    seconds on the measured path; vid.stab's ``smoothing=N`` is σ = N / (2√2) frames), between
+    ``FLOOR`` and the ceiling ``max_crop``. Light smoothing removes only the fast shake, so its
+    need measures how much room this passage's shake takes: calm passages get a small window
+    (more of the picture shown), violent ones the room they need.
+
+    Streaming: poses go in with :meth:`push`; frame i's budget is known once frame
+    ``i + SPAN + 3 SIGMA`` (in frames) has arrived (``lookahead`` frames at most, as needs are
+    worked out in batches), or at the end (``budgets(final=True)``). Memory is bounded by that
+    span."""
+
+    SPAN = 5.0  # s each side
+    FACTOR = 2.5
+    PERCENTILE = 90
+    FLOOR = 0.02
+    BATCH = 32  # needs worked out at once (vectorised)
+
+    def __init__(self, kind: type[Transform], width: int, height: int, ceiling: float,
+                 sigma_seconds: float, frames_per_second: float):
+        self.kind, self.width, self.height, self.ceiling = kind, width, height, ceiling
+        sigma = sigma_seconds * frames_per_second
+        self.reach = max(1, math.ceil(3 * sigma))  # frames of the kernel each side
+        offsets = np.arange(-self.reach, self.reach + 1)
+        self.kernel = np.exp(-0.5 * (offsets / sigma) ** 2)
+        self.span = max(1, round(self.SPAN * frames_per_second))
+        # Needs are worked out BATCH frames at a time, once the kernel's reach has arrived.
+        self.lookahead = self.span + self.reach + self.BATCH - 1
+        self._poses: deque[np.ndarray] = deque()  # measured, from frame _first_pose on
+        self._first_pose = 0
+        self._needs: deque[float] = deque()  # light smoothing's need, from frame _first_need on
+        self._first_need = 0
+        self._pushed = 0
+        self._next_budget = 0
+
+    def push(self, pose: np.ndarray) -> None:
+        self._poses.append(pose)
+        self._pushed += 1
+        if self._pushed - self._next_need() - self.reach >= self.BATCH:
+            self._work_out_needs(self._pushed - self.reach)
+
+    def budgets(self, final: bool = False) -> list[float]:
+        """The budgets that have become known, in frame order (all of them when ``final``)."""
+        if final:
+            self._work_out_needs(self._pushed)
+        known = self._next_need() if final else self._next_need() - self.span
+        budgets = []
+        while self._next_budget < known:
+            index = self._next_budget
+            low = max(index - self.span, self._first_need) - self._first_need
+            high = min(index + self.span + 1, self._next_need()) - self._first_need
+            window = np.fromiter((self._needs[k] for k in range(low, high)), float)
+            budget = self.FACTOR * float(np.percentile(window, self.PERCENTILE))
+            budgets.append(min(self.ceiling, max(self.FLOOR, budget)))
+            self._next_budget += 1
+        while self._needs and self._first_need < self._next_budget - self.span:
+            self._needs.popleft()
+            self._first_need += 1
+        return budgets
+
+    def _next_need(self) -> int:
+        return self._first_need + len(self._needs)
+
+    def _work_out_needs(self, end: int) -> None:
+        """The light smoothing's need of frames up to ``end`` (exclusive), at the path's ends
+        with the kernel cut to the frames there are."""
+        start = self._next_need()
+        if end <= start:
+            return
+        poses = np.array(self._poses)
+        first = self._first_pose
+        light = []
+        for index in range(start, end):
+            low, high = max(index - self.reach, 0), min(index + self.reach + 1, self._pushed)
+            weights = self.kernel[low - index + self.reach: high - index + self.reach]
+            light.append(weights @ poses[low - first: high - first] / weights.sum())
+        warps = np.stack([self.kind.from_vector(poses[index - first]).params @
+                          np.linalg.inv(self.kind.from_vector(smooth).params)
+                          for index, smooth in zip(range(start, end), light)])
+        with np.errstate(divide="ignore"):
+            needs = 1.0 - 1.0 / needed_zoom(warps, self.width, self.height)
+        self._needs.extend(needs.tolist())
+        while self._poses and self._first_pose < end - self.reach:
+            self._poses.popleft()
+            self._first_pose += 1
+
+
 def _warp(kind: type[Transform], measured: np.ndarray, desired: np.ndarray) -> np.ndarray:
     """The 3x3 matrix of ``pose @ inverse(desired)``, as the runner composes it."""
     return kind.from_vector(measured).params @ np.linalg.inv(kind.from_vector(desired).params)
@@ -146,6 +235,12 @@ class PathSmoother(Smoother):
                  "a compensator zooming by 1 / (1 − max_crop) shows no border; null: corrections "
                  "are not limited (borders may show)", minimum=0.0, exclusive_minimum=True,
                  maximum=0.5, nullable=True),
+        Property("auto_crop", float, None, "seconds: the crop window changes over time, up "
+                 "to max_crop: 2.5 × the crop that 9 frames in 10 within ±5 s need under a "
+                 "Gaussian smoothing of this σ (vid.stab's smoothing=N at 30 fps: N / 85 s), "
+                 "at least 0.02, so calm passages keep more of the picture; null: max_crop "
+                 "throughout", minimum=0.0, exclusive_minimum=True, maximum=10.0,
+                 nullable=True),
         Property("tripod", bool, False, "hold the pose of frame `reference` throughout: a "
                  "camera meant to be still (vid.stab's tripod)"),
         Property("horizon_lock", bool, False, "hold roll θ at frame `reference`'s"),
@@ -178,6 +273,9 @@ class PathSmoother(Smoother):
                                   "(it holds roll too)")
         elif "reference" in given and not props["horizon_lock"]:
             raise ConfigError(f"{path}.reference", "only applies to tripod or horizon_lock")
+        if props["auto_crop"] is not None and props["max_crop"] is None:
+            raise ConfigError(f"{path}.auto_crop", "needs max_crop (the largest crop it may "
+                              "choose)")
 
     def __init__(self, **props):
         super().__init__(**props)
@@ -241,6 +339,8 @@ class PathSmoother(Smoother):
         self._pushed += 1
         self._measured.append(pose)
         self._waiting.append((pose, reliable))
+        if self._budget is not None:
+            self._budget.push(pose)
         if self._wants_reference and self._reference is None:
             return []
         return self._release(self._drain())
@@ -254,7 +354,7 @@ class PathSmoother(Smoother):
         desired = self._drain()
         if not self.props["tripod"]:
             desired += self.smooth_finish()
-        return self._release(desired)
+        return self._release(desired, final=True)
 
     # -- inside ------------------------------------------------------------------------------
 
@@ -268,18 +368,25 @@ class PathSmoother(Smoother):
                 raise ConfigError(f"stages.{self.kind}.{key}", f"has no effect on a "
                                   f"{self.transform.kind} path (it has no roll θ)")
         self.bounds = self._bounds()
-        self._window = None
+        self._window = self._budget = None
         if self.crop is not None and self.caps is not None:
-            self._window = CropWindow(self.caps.video.width, self.caps.video.height, self.crop)
+            video = self.caps.video
+            self._window = CropWindow(video.width, video.height, self.crop)
+            if self.props["auto_crop"] is not None:
+                self._budget = CropBudget(self.transform, video.width, video.height, self.crop,
+                                          self.props["auto_crop"], 1.0 / video.seconds_per_frame)
         self._wants_reference = self.props["tripod"] or self.props["horizon_lock"]
         wait = self.props["reference"] if self._wants_reference else 0
         smoothing = 0 if self.props["tripod"] else self.prepare()
-        self._lookahead = None if smoothing is None else max(smoothing, wait)
+        budgeting = self._budget.lookahead if self._budget is not None else 0
+        self._lookahead = None if smoothing is None else max(smoothing, wait, budgeting)
         self._reference = None
         self._pushed = 0
         self._previous_theta = 0.0
         self._measured: deque[np.ndarray] = deque()  # every pose not yet released
         self._waiting: deque[tuple[np.ndarray, bool]] = deque()  # not yet smoothed
+        self._awaiting: deque[np.ndarray] = deque()  # auto_crop: smoothed, awaiting a budget
+        self._budgets: deque[float] = deque()  # auto_crop: budgets, awaiting a smoothed pose
         self._ready = True
 
     def _bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -308,18 +415,31 @@ class PathSmoother(Smoother):
             smoothed += [self._reference] if self.props["tripod"] else self.smooth(pose, reliable)
         return smoothed
 
-    def _release(self, smoothed: list[np.ndarray]) -> list[np.ndarray]:
-        return [self._correct(self._measured.popleft(), np.array(pose, dtype=np.float64))
-                for pose in smoothed]
+    def _release(self, smoothed: list[np.ndarray], final: bool = False) -> list[np.ndarray]:
+        """The smoothed poses corrected, in order; with ``auto_crop`` each waits for its
+        frame's crop window."""
+        if self._budget is None:
+            return [self._correct(self._measured.popleft(), np.array(pose, dtype=np.float64))
+                    for pose in smoothed]
+        self._awaiting.extend(np.array(pose, dtype=np.float64) for pose in smoothed)
+        self._budgets.extend(self._budget.budgets(final))
+        video = self.caps.video
+        released = []
+        while self._awaiting and self._budgets:
+            window = CropWindow(video.width, video.height, self._budgets.popleft())
+            released.append(self._correct(self._measured.popleft(), self._awaiting.popleft(),
+                                          window))
+        return released
 
-    def _correct(self, measured: np.ndarray, desired: np.ndarray) -> np.ndarray:
+    def _correct(self, measured: np.ndarray, desired: np.ndarray,
+                 window: CropWindow | None = None) -> np.ndarray:
         """The shared steps, in order, from a smoothed pose to the released one."""
         if self.props["horizon_lock"]:
             desired[self._theta] = self._reference[self._theta]
         desired = measured + self.props["blend"] * (desired - measured)
         desired = measured + np.clip(desired - measured, *self.bounds)
         if self.crop is not None:
-            desired = self.window.fit(self.transform, measured, desired)
+            desired = (window or self.window).fit(self.transform, measured, desired)
         if self._theta is not None:
             desired[self._theta] = wrap_angle(desired[self._theta])
         return desired

@@ -156,6 +156,52 @@ def test_a_pipeline_keeps_every_frame_inside_the_smoothers_crop_window(clip, tmp
     assert inside(summary.desired, summary.path, 0.1, size=(160, 120))
 
 
+@pytest.mark.parametrize("name", SMOOTHERS)
+def test_auto_crop_gives_calm_passages_a_smaller_window_and_violent_ones_more(name):
+    """Ten calm seconds (1 px of shake), then ten violent ones (12 px, 1.5°): with auto_crop
+    every frame stays inside max_crop's window, the calm half inside a much smaller one."""
+    calm = shaken(pan(300), seed=5, shake=(1.0, 1.0, np.radians(0.05)))
+    violent = shaken(pan(600)[300:], seed=6, shake=(12.0, 12.0, np.radians(1.5)))
+    measured = np.vstack([calm, violent])
+    desired = run(SMOOTHERS[name](max_crop=0.15, auto_crop=0.12), measured)
+    assert inside(desired, measured, 0.15)
+    # The window follows the passage: the calm half's corrections (after the first second, where
+    # a pan starts the smoothing, and 5 s before the violent half) fit a 2.5 % window; the
+    # violent half's need more than 5 %.
+    assert inside(desired[30:140], measured[30:140], 0.025)
+    assert not inside(desired[300:], measured[300:], 0.05)
+    fixed = run(SMOOTHERS[name](max_crop=0.15), measured)
+    assert np.abs(desired[:140] - measured[:140]).max() <= \
+        np.abs(fixed[:140] - measured[:140]).max() + 1e-9
+
+
+def test_auto_crop_budget_between_floor_and_ceiling():
+    from stabflow.smoothing import CropBudget
+
+    still = np.zeros((200, 3))
+    budget = CropBudget(RigidTransform, WIDTH, HEIGHT, 0.1, 0.12, 30.0)
+    for pose in still:
+        budget.push(pose)
+    assert budget.budgets(final=True) == [CropBudget.FLOOR] * 200
+    wild = shaken(np.zeros((200, 3)), seed=2, shake=(60.0, 60.0, np.radians(5)))
+    budget = CropBudget(RigidTransform, WIDTH, HEIGHT, 0.1, 0.12, 30.0)
+    released = []
+    for pose in wild:
+        budget.push(pose)
+        released += budget.budgets()
+    assert len(released) < 200 - budget.span  # each waits for span + the kernel's reach
+    released += budget.budgets(final=True)
+    assert released == [0.1] * 200
+
+
+def test_auto_crop_needs_max_crop():
+    for cls in SMOOTHERS.values():
+        if cls is L1Smoother:  # l1 always has a crop window
+            continue
+        with pytest.raises(ConfigError, match=r"stages.smoother.auto_crop: needs max_crop"):
+            cls(auto_crop=0.12)
+
+
 def test_smoothers_tell_the_runner_their_crop():
     assert GaussianSmoother(max_crop=0.1).crop == 0.1 and KalmanSmoother().crop is None
     assert L1Smoother().crop == 0.1  # l1 always works inside a crop window
