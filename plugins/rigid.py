@@ -22,7 +22,8 @@ SCREEN_PROPERTIES = (
              minimum=0.0, maximum=1.0),
     Property("scene_grid", int, 6, "columns of the grid whose cells vote once each when the "
              "camera's cluster is chosen (eq. 5's trust-weighted sum, with each feature's share "
-             "of its cell's trust): the motion most of the frame agrees with wins, so a "
+             "of its cell's trust, then the cluster whose fitted motion explains the most "
+             "widely spread votes): the motion most of the frame agrees with wins, so a "
              "followed subject does not; 0: eq. 5 as printed (trust alone)", minimum=0),
 )
 INLIER_PROPERTIES = (
@@ -79,13 +80,15 @@ class ClusteredMotion(MotionModel):
         """:func:`trusted_matches` with the scene vote: votes are the matches' trust shared per
         cell of ``scene_grid`` (:func:`stabflow.features.cell_weights`) over the frame (the
         stream's, once started; else the matches' extent)."""
-        if self.caps is not None:
-            width, height = self.caps.video.width, self.caps.video.height
-        else:
-            extent = np.abs(matches.curr_xy).max(axis=0) if len(matches) else np.ones(2)
-            width, height = 2 * extent + 1
-        votes = cell_weights(matches.curr_xy, matches.trust, width, height,
-                             self.props["scene_grid"])
+        votes = None  # scene_grid 0: the paper's choice, by trust alone
+        if self.props["scene_grid"]:
+            if self.caps is not None:
+                width, height = self.caps.video.width, self.caps.video.height
+            else:
+                extent = np.abs(matches.curr_xy).max(axis=0) if len(matches) else np.ones(2)
+                width, height = 2 * extent + 1
+            votes = cell_weights(matches.curr_xy, matches.trust, width, height,
+                                 self.props["scene_grid"])
         return trusted_matches(matches, clusterer, self.props["min_matches"], rotation, votes)
 
     def degenerate(self, transform: Transform, points: np.ndarray) -> str:

@@ -115,3 +115,31 @@ def test_a_pipeline_excludes_what_analysis_exclude_names(tmp_path, clip):
     assert runs["none"].weak_frames == runs["half"].weak_frames == 0
     assert runs["all"].weak_frames == runs["all"].frames - 1
     assert np.abs(runs["half"].path - runs["none"].path).max() < 1.0
+
+
+def test_the_output_holds_the_scene_still_behind_a_followed_subject(tmp_path):
+    """End to end, scored as the benchmark scores it: each output frame registered to the clean
+    rendering of the scene (no shake, no subject) on background pixels only. Following the
+    subject would leave the scene all its shake; the benchmark holds the absolute target
+    (0.5 px) on near-lossless 640x360 clips, where this clip's encoding and size leave a floor
+    of about 0.2 px."""
+    import dataclasses
+
+    from bench.metrics import background_residual
+    from media import write_clip
+    from stabflow import Pipeline
+
+    clip = make_clip(320, 180, 60, shake_px=4.0, shake_deg=0.3, subject_area=0.1, seed=6,
+                     background_contrast=0.33)
+    source, target = tmp_path / "follow.mp4", tmp_path / "stable.mp4"
+    write_clip(source, n_frames=len(clip), frames=list(clip.frames()), vfr=False, audio=None,
+               width=320, height=180, rate=30)
+    Pipeline.from_yaml(None).run(source, target)
+    clean = dataclasses.replace(clip, poses=clip.intended, objects=[])
+    boxes = []
+    for index in range(len(clip)):
+        rows, columns = np.nonzero(clip.object_mask(index))
+        boxes.append((columns.min(), rows.min(), columns.max() + 1, rows.max() + 1))
+    before = background_residual(source, clean, np.array(boxes), clip.fps)
+    after = background_residual(target, clean, np.array(boxes), clip.fps)
+    assert before > 4.0 and after < 0.2 * before, (before, after)
