@@ -19,10 +19,15 @@ from __future__ import annotations
 import numpy as np
 
 
+def grid_rows(width: float, height: float, cells: int) -> int:
+    """Rows of a grid of ``cells`` columns whose cells are about square: at least 1."""
+    return max(1, round(cells * height / width))
+
+
 def grid_cells(points: np.ndarray, width: float, height: float, cells: int) -> np.ndarray:
-    """(N,) int: the cell of each point in a grid of ``cells`` columns over a ``width`` x
-    ``height`` frame (rows: ``round(cells * height / width)``, at least 1)."""
-    rows = max(1, round(cells * height / width))
+    """(N,) int: the cell of each point in a grid of ``cells`` columns (and
+    :func:`grid_rows` rows) over a ``width`` x ``height`` frame."""
+    rows = grid_rows(width, height, cells)
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     column = np.clip(((points[:, 0] / width) + 0.5) * cells, 0, cells - 1).astype(np.int64)
     row = np.clip(((points[:, 1] / height) + 0.5) * rows, 0, rows - 1).astype(np.int64)
@@ -42,7 +47,7 @@ def spread(points: np.ndarray, strength: np.ndarray, width: float, height: float
     if cells <= 0:
         return order[:count]
     cell = grid_cells(points, width, height, cells)[order]
-    quota = max(1, count // (cells * max(1, round(cells * height / width))))
+    quota = max(1, count // (cells * grid_rows(width, height, cells)))
     # Rank of each point within its cell, strongest first (order is by strength already).
     sort = np.argsort(cell, kind="stable")
     first = np.searchsorted(cell[sort], cell[sort])
