@@ -117,7 +117,34 @@ def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
         specs.append(GeneratedSpec("gen_static_1080p", "still", 1920, 1080,
                                    frames=60 if quick else 120, shake_px=12.0, seed=3,
                                    role="1080p speed"))
+    if not quick:
+        specs.append(GeneratedSpec("gen_static_4k", "still", 3840, 2160, frames=60,
+                                   shake_px=24.0, seed=9, role=UHD))
     return specs
+
+
+UHD = "4K speed and memory"  # the role of the 3840x2160 clip: only the speed presets run on it
+
+
+def stabflow_pipelines(clip: BenchClip) -> list[str]:
+    """The presets the bench runs on ``clip``: the default, fast and smooth ones everywhere
+    (default and fast only at 4K, where every encode is slow), tripod on real fixed-camera
+    clips."""
+    if clip.role == UHD:
+        return ["default", "fast"]
+    return ["default", "fast", "smooth"] + (["tripod"] if _fixed_real(clip) else [])
+
+
+def vidstab_variants(clip: BenchClip) -> list[str]:
+    """The vid.stab variants compared on ``clip`` (:data:`bench.tools.VIDSTAB_VARIANTS`)."""
+    if clip.role == UHD:
+        return ["vid.stab"]
+    return ["vid.stab", "vid.stab smoothing=30"] + (["vid.stab tripod=1"] if _fixed_real(clip)
+                                                    else [])
+
+
+def _fixed_real(clip: BenchClip) -> bool:
+    return clip.fixed_camera and not clip.generated
 
 
 def generate(spec: GeneratedSpec, folder: Path) -> BenchClip:

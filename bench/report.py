@@ -13,6 +13,12 @@ MAX_ERROR_PX = 0.5
 MAX_RATIO_1080P = 1.4
 MAX_MEMORY_GROWTH = 1.10
 MAX_TRACKED_BORDER = 0.005
+# Issue 9's speed and memory targets: × the plain transcode, by preset and frame size.
+MAX_RATIO = {("stabflow fast", "480x360"): 1.2, ("stabflow fast", "1080p"): 1.2,
+             ("stabflow default", "480x360"): 2.0, ("stabflow default", "1080p"): 1.25}
+MIN_FAST_ANALYSIS_FPS = 300  # the fast preset's analysis alone at 640x360
+MAX_FAST_LOSS = 0.15  # fast's jitter and path error at most this much above the default's
+MAX_EXTRA_MIB = {"1080p": 150, "4K": 400}  # peak memory above the transcode's
 
 
 @dataclass
@@ -138,7 +144,9 @@ Legend (all figures from the same run; every output measured by the same neutral
   whole child process(es) (vid.stab: detect + transform), median over --repeat.
 - × transcode: end-to-end wall time / ffmpeg's plain transcode of the same clip with the same
   encoder settings (libx264 preset medium crf 18 yuv420p, audio copied), measured in this run.
-  The plain transcode is the baseline for every tool.
+  The plain transcode is the baseline for every tool. Paired: each of the --repeat rounds runs
+  the transcode and every tool back to back, and the figure is the median of the rounds'
+  ratios.
 - peak MiB: max resident set size of the tool's own process(es), from rusage of a child forked
   by a small launcher (bench/peak_rss.py, floor ≈ 7 MiB); vid.stab: the larger of its two
   ffmpeg processes; max over --repeat.
@@ -155,7 +163,76 @@ def verdicts(rows: list[Row]) -> list[dict]:
             _framing_against(by, clips, "stabflow default", "vid.stab"),
             _framing_against(by, clips, "stabflow smooth", "vid.stab smoothing=30"),
             _framing_against(by, clips, "stabflow tripod", "vid.stab tripod=1", strict=True),
-            _followed_subject(by, clips)]
+            _followed_subject(by, clips), _speed_targets(by, rows), _fast_analysis(rows),
+            _fast_quality(by, clips), _memory_targets(by, rows)]
+
+
+def _size_class(size: str) -> str | None:
+    """The size classes the speed and memory targets name: 480x360, 1080p, 4K."""
+    width, height = (int(v) for v in size.split("x"))
+    return {360: "480x360" if width == 480 else None, 1080: "1080p", 2160: "4K"}.get(height)
+
+
+def _speed_targets(by, rows) -> dict:
+    checks = []
+    for row in rows:
+        limit = MAX_RATIO.get((row.tool, _size_class(row.size)))
+        if limit is None or row.vs_transcode is None:
+            continue
+        vs = by.get((row.clip, "vid.stab"))
+        checks.append((row.vs_transcode <= limit,
+                       f"{row.clip} ({row.size}): {row.tool} {row.vs_transcode:.2f}× the "
+                       f"transcode (limit {limit}; vid.stab "
+                       f"{_f(vs.vs_transcode if vs else None)}×)"))
+    return _verdict("end-to-end time against the transcode: fast ≤ 1.2× at 480x360 and "
+                    "1080p; default ≤ 2.0× at 480x360 and ≤ 1.25× at 1080p", checks)
+
+
+def _fast_analysis(rows) -> dict:
+    checks = [(row.analysis_fps >= MIN_FAST_ANALYSIS_FPS,
+               f"{row.clip}: {row.analysis_fps:.0f} fps (limit {MIN_FAST_ANALYSIS_FPS})")
+              for row in rows if row.tool == "stabflow fast" and row.size == "640x360"
+              and row.analysis_fps]
+    return _verdict(f"fast preset: analysis alone ≥ {MIN_FAST_ANALYSIS_FPS} fps at 640x360",
+                    checks)
+
+
+def _fast_quality(by, clips) -> dict:
+    """fast's jitter, and its path error where the truth is known, within MAX_FAST_LOSS of the
+    default's on every clip."""
+    checks = []
+    for clip in clips:
+        fast, default = by.get((clip, "stabflow fast")), by.get((clip, "stabflow default"))
+        if fast is None or default is None or None in (fast.jitter_out_px,
+                                                        default.jitter_out_px):
+            continue
+        bound = 1 + MAX_FAST_LOSS
+        ok = fast.jitter_out_px <= bound * default.jitter_out_px
+        text = f"{clip}: jitter {fast.jitter_out_px:.2f} vs {default.jitter_out_px:.2f} px"
+        if fast.gt_path_px is not None and default.gt_path_px is not None:
+            ok &= fast.gt_path_px <= bound * default.gt_path_px
+            text += f", path error {fast.gt_path_px:.3f} vs {default.gt_path_px:.3f} px"
+        checks.append((ok, text))
+    return _verdict(f"fast preset: jitter and path error within {MAX_FAST_LOSS:.0%} of the "
+                    "default's on every clip", checks)
+
+
+def _memory_targets(by, rows) -> dict:
+    checks = []
+    for row in rows:
+        size = _size_class(row.size)
+        if size not in MAX_EXTRA_MIB or not row.tool.startswith("stabflow ") or \
+                row.peak_mib is None:
+            continue
+        plain = by.get((row.clip, TRANSCODE))
+        if plain is None or plain.peak_mib is None:
+            continue
+        extra = row.peak_mib - plain.peak_mib
+        checks.append((extra <= MAX_EXTRA_MIB[size],
+                       f"{row.clip} ({row.size}): {row.tool} {row.peak_mib:.0f} MiB, transcode "
+                       f"{plain.peak_mib:.0f} MiB: +{extra:.0f} (limit +{MAX_EXTRA_MIB[size]})"))
+    return _verdict("peak memory ≤ the transcode's + 150 MiB at 1080p and + 400 MiB at 4K",
+                    checks)
 
 
 MAX_BACKGROUND_PX = 0.5

@@ -21,6 +21,7 @@ import subprocess
 import sys
 import time
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # `bench` as a package
@@ -90,24 +91,26 @@ def bench_clip(clip: BenchClip, args, have_vidstab: bool) -> list[Row]:
     (work / "log.txt").unlink(missing_ok=True)
     log(f"{clip.name}: measuring input")
     source = metrics.measure_video(clip.path)
-    log(f"{clip.name}: plain transcode")
-    plain = tools.plain_transcode(clip.path, work, args.repeat)
-    rows = [transcode_row(clip, source, plain)]
-    fixed = clip.fixed_camera and not clip.generated
-    pipelines = ["default", "smooth"] + (["tripod"] if fixed else [])
-    runs = []
-    for pipeline in pipelines:
-        log(f"{clip.name}: stabflow {pipeline}")
-        runs.append((f"stabflow {pipeline}", tools.stabflow(pipeline, clip.path, work,
-                                                             args.repeat)))
+    tools_here = {report.TRANSCODE: lambda: tools.plain_transcode(clip.path, work)}
+    for pipeline in clip_sources.stabflow_pipelines(clip):
+        tools_here[f"stabflow {pipeline}"] = partial(tools.stabflow, pipeline, clip.path, work)
     if have_vidstab:
-        variants = ["vid.stab", "vid.stab smoothing=30"] + (["vid.stab tripod=1"] if fixed else [])
-        for variant in variants:
-            log(f"{clip.name}: {variant}")
-            runs.append((variant, tools.vidstab(clip.path, work, args.repeat, variant)))
-    for tool, run in runs:
+        for variant in clip_sources.vidstab_variants(clip):
+            tools_here[variant] = partial(tools.vidstab, clip.path, work, variant)
+    # Paired rounds: every round runs the transcode and each tool back to back, and a tool's
+    # ratio to the transcode is the median of its rounds' ratios.
+    rounds = {tool: [] for tool in tools_here}
+    for round_index in range(args.repeat):
+        for tool, call in tools_here.items():
+            log(f"{clip.name}: {tool} (round {round_index + 1} of {args.repeat})")
+            rounds[tool].append(call())
+    baselines = rounds.pop(report.TRANSCODE)
+    plain = tools.combined(baselines)
+    rows = [transcode_row(clip, source, plain)]
+    for tool, runs in rounds.items():
         log(f"{clip.name}: measuring {tool} output")
-        rows.append(tool_row(clip, tool, run, source, plain))
+        rows.append(tool_row(clip, tool, tools.combined(runs), source,
+                             tools.paired_ratio(runs, baselines)))
     return rows
 
 
@@ -130,7 +133,7 @@ def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.To
 
 
 def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.VideoMeasure,
-             plain: tools.ToolRun) -> Row:
+             vs_transcode: float) -> Row:
     output = metrics.measure_video(run.output)
     jitter_px, jitter_deg = metrics.jitter(output.path, clip.fps)
     row = Row(clip.name, tool, output.frames, f"{clip.width}x{clip.height}",
@@ -139,7 +142,7 @@ def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.Vid
               jitter_out_px=jitter_px, jitter_out_deg=jitter_deg,
               analysis_fps=source.frames / run.analysis_seconds if run.analysis_seconds else None,
               e2e_fps=source.frames / run.seconds, e2e_seconds=run.seconds,
-              vs_transcode=run.seconds / plain.seconds, peak_mib=run.peak_mib,
+              vs_transcode=vs_transcode, peak_mib=run.peak_mib,
               identical_pairs=output.identical_pairs, lost_pairs=output.lost,
               commands=run.commands)
     summary = run.extra.get("summary", {})

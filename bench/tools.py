@@ -36,7 +36,8 @@ class Process:
 
 @dataclass
 class ToolRun:
-    """A tool's run on one clip (median wall time over repeats, max peak memory)."""
+    """A tool's run on one clip: wall time and peak memory of its processes (or, combined over
+    rounds by :func:`combined`, the median time and the largest peak)."""
 
     output: Path
     seconds: float  # end to end, all its processes
@@ -45,6 +46,23 @@ class ToolRun:
     commands: list[str]
     path: np.ndarray | None = field(default=None, repr=False)  # its camera-path estimate
     extra: dict = field(default_factory=dict)
+
+
+def combined(runs: list[ToolRun]) -> ToolRun:
+    """One tool's rounds as one run: median seconds (and analysis seconds), the largest peak,
+    the last round's output, path and details."""
+    last = runs[-1]
+    analysis = [run.analysis_seconds for run in runs if run.analysis_seconds is not None]
+    return ToolRun(last.output, statistics.median(run.seconds for run in runs),
+                   statistics.median(analysis) if analysis else None,
+                   max(run.peak_mib for run in runs), last.commands, last.path, last.extra)
+
+
+def paired_ratio(runs: list[ToolRun], baselines: list[ToolRun]) -> float:
+    """The median over rounds of a tool's time over the baseline's in the same round: each
+    round runs the baseline and every tool back to back, so a slow spell of the machine
+    weighs on both sides of a ratio."""
+    return statistics.median(run.seconds / base.seconds for run, base in zip(runs, baselines))
 
 
 def run_process(command: list[str], cwd: Path, log: Path) -> Process:
@@ -63,19 +81,17 @@ def run_process(command: list[str], cwd: Path, log: Path) -> Process:
     return Process(command, figures["seconds"], figures["peak_kib"] / 1024.0)
 
 
-def repeated(make_processes, repeat: int) -> tuple[list[list[Process]], float, float]:
-    """Call ``make_processes()`` ``repeat`` times: all runs, median total seconds, max peak."""
-    runs = [make_processes() for _ in range(repeat)]
-    totals = [sum(p.seconds for p in run) for run in runs]
-    return runs, statistics.median(totals), max(p.peak_mib for run in runs for p in run)
+def total(processes: list[Process]) -> tuple[float, float]:
+    """Wall seconds of processes run one after another, and the largest peak (MiB)."""
+    return sum(p.seconds for p in processes), max(p.peak_mib for p in processes)
 
 
-def plain_transcode(source: Path, work: Path, repeat: int) -> ToolRun:
+def plain_transcode(source: Path, work: Path) -> ToolRun:
     """The baseline: decode and re-encode with the shared settings, nothing else."""
     output = work / "plain.mp4"
     command = ["ffmpeg", "-v", "error", "-y", "-i", str(source), *X264, "-c:a", "copy",
                str(output)]
-    _, seconds, peak = repeated(lambda: [run_process(command, work, work / "log.txt")], repeat)
+    seconds, peak = total([run_process(command, work, work / "log.txt")])
     return ToolRun(output, seconds, None, peak, [shlex.join(command)])
 
 
@@ -85,7 +101,7 @@ VIDSTAB_VARIANTS = {"vid.stab": "", "vid.stab smoothing=30": "smoothing=30",
                     "vid.stab tripod=1": "tripod=1"}
 
 
-def vidstab(source: Path, work: Path, repeat: int, variant: str = "vid.stab") -> ToolRun:
+def vidstab(source: Path, work: Path, variant: str = "vid.stab") -> ToolRun:
     """ffmpeg vid.stab: vidstabdetect, then vidstabtransform (``debug=1`` makes it write
     ``global_motions.trf``, its per-frame global motion, in the cwd), with the options of
     ``VIDSTAB_VARIANTS[variant]``."""
@@ -100,38 +116,29 @@ def vidstab(source: Path, work: Path, repeat: int, variant: str = "vid.stab") ->
                  f"vidstabtransform=input=transforms.trf:debug=1{transform_options}", *X264,
                  "-c:a", "copy", str(output)]
     log = work / "log.txt"
-    runs, seconds, peak = repeated(lambda: [run_process(detect, work, log),
-                                            run_process(transform, work, log)], repeat)
-    analysis = statistics.median(run[0].seconds for run in runs)
-    return ToolRun(output, seconds, analysis, peak, [shlex.join(detect), shlex.join(transform)],
+    processes = [run_process(detect, work, log), run_process(transform, work, log)]
+    seconds, peak = total(processes)
+    return ToolRun(output, seconds, processes[0].seconds, peak,
+                   [shlex.join(detect), shlex.join(transform)],
                    read_vidstab_motions(work / "global_motions.trf"))
 
 
-def stabflow(pipeline: str, source: Path, work: Path, repeat: int) -> ToolRun:
+def stabflow(pipeline: str, source: Path, work: Path) -> ToolRun:
     """A stabflow pipeline (``pipelines/<pipeline>.yaml``) through ``bench/stabflow_job.py``."""
     output = work / f"stabflow_{pipeline}.mp4"
     result = work / f"stabflow_{pipeline}.json"
     yaml = PIPELINES / f"{pipeline}.yaml"
     command = [sys.executable, str(HERE / "stabflow_job.py"), str(yaml), str(source),
                str(output), str(result), *STABFLOW_SINK]
-    summaries = []
-
-    def once():
-        process = run_process(command, work, work / "log.txt")
-        summaries.append(json.loads(result.read_text()))
-        return [process]
-
-    _, seconds, peak = repeated(once, repeat)
-    summary = summaries[-1]
-    analysis = statistics.median(s["frames"] / s["analysis_fps"] if s["analysis_fps"] else 0
-                                 for s in summaries)
+    seconds, peak = total([run_process(command, work, work / "log.txt")])
+    summary = json.loads(result.read_text())
+    analysis = summary["frames"] / summary["analysis_fps"] if summary["analysis_fps"] else None
     cli = shlex.join(["stabflow", "run", str(yaml.relative_to(HERE.parent)), "-i", str(source),
                       "-o", str(output), "--overwrite",
                       *[part for s in STABFLOW_SINK for part in ("--set", s)]])
     return ToolRun(output, seconds, analysis, peak, [cli],
                    np.array(summary["path"]) if summary.get("path") else None,
-                   {"summary": {k: v for k, v in summary.items() if k not in ("path", "desired")},
-                    "in_process_seconds": statistics.median(s["seconds"] for s in summaries)})
+                   {"summary": {k: v for k, v in summary.items() if k not in ("path", "desired")}})
 
 
 def vidstab_available() -> bool:

@@ -129,6 +129,9 @@ def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
     members' eq. (8) offsets ``d_i = x_t,i − R(θ₀) x_t−1,i``. ``votes`` (default: the trust)
     weigh the matches in eq. (5)'s choice of the best cluster.
 
+    A clusterer that chooses on point geometry (:meth:`~stabflow.Clusterer.consensus`, such
+    as ``ransac``) replaces both clusterings: its matches are the members.
+
     1. With ``rotation`` (and orientations), cluster the orientation changes β; θ₀ is the
        circular mean β of the representative members, who go on.
     2. Cluster their eq. (8) offsets (2-D); the best cluster's members are the trusted matches.
@@ -139,6 +142,9 @@ def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
     high threshold when θ₀ is off): the step then keeps the previous members.
     """
     prev, curr = matches.prev_xy, matches.curr_xy
+    agree = clusterer.consensus(matches)
+    if agree is not None:
+        return _consensus_matches(matches, agree, min_matches, rotation)
     trust = matches.trust if votes is None else votes
     members = np.arange(len(matches))
     theta = 0.0
@@ -156,6 +162,19 @@ def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
     if np.count_nonzero(chosen) >= min_matches:
         members, offsets = members[chosen], offsets[chosen]
     return members, theta, offsets
+
+
+def _consensus_matches(matches: Matches, agree: np.ndarray, min_matches: int, rotation: bool
+                       ) -> tuple[np.ndarray, float, np.ndarray]:
+    """:func:`trusted_matches` for a clusterer that chose on point geometry: its ``agree``
+    matches (all of them if fewer than ``min_matches`` agree) are the members, θ₀ the rotation
+    of a trust-weighted rigid fit to them (0 without ``rotation``)."""
+    members = np.flatnonzero(agree)
+    if len(members) < min_matches:
+        members = np.arange(len(matches))
+    prev, curr = matches.prev_xy[members], matches.curr_xy[members]
+    theta = _fit_rigid(prev, curr, matches.trust[members]).theta if rotation else 0.0
+    return members, theta, curr - _rotate(prev, theta)
 
 
 def _scene_cluster(matches: Matches, members: np.ndarray, clustering, votes: np.ndarray,

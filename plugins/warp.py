@@ -12,7 +12,7 @@ import numpy as np
 
 from stabflow import Compensator, Picture, Property, Transform, hookimpl
 from stabflow.bus import StageData, Warning as BusWarning
-from stabflow.errors import ConfigError
+from stabflow.errors import ConfigError, StageError
 from stabflow.geometry import area_inside, needed_zoom
 
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
@@ -23,7 +23,7 @@ INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
 BORDERS = {"black": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE,
            "reflect": cv2.BORDER_REFLECT, "keep": cv2.BORDER_REPLICATE,
            "blur": cv2.BORDER_REPLICATE}
-FRAMINGS = ("none", "zoom", "auto", "adaptive")
+FRAMINGS = ("none", "zoom", "window", "auto", "adaptive")
 PLAN_BATCH = 1024  # warps surveyed at once when planning (vectorised, bounded memory)
 
 
@@ -31,7 +31,9 @@ class WarpCompensator(Compensator):
     """Resamples each plane in its own format (no colour conversion): the output at p shows the
     input at ``warp(p / zoom)``, so a zoom above 1 magnifies about the centre and hides borders.
 
-    Framing chooses the zoom: ``none`` (1), ``zoom`` (fixed), ``auto`` (the smallest static zoom
+    Framing chooses the zoom: ``none`` (1), ``zoom`` (fixed), ``window`` (fixed, the one that
+    hides a crop-aware smoother's crop window: no border, in one pass), ``auto`` (the smallest
+    static zoom
     that shows no border on any frame) and ``adaptive`` (per frame, the smallest zoom that shows
     no border, changed by at most ``zoom_rate`` per second so it is not seen breathing), both
     within a budget: a crop-aware smoother's crop window (its corrections never leave it, so no
@@ -49,9 +51,10 @@ class WarpCompensator(Compensator):
                  choices=tuple(INTERPOLATIONS)),
         Property("border", str, "black", "what fills uncovered areas (keep: the previous output "
                  "frame; blur: a blurred, stretched edge)", choices=tuple(BORDERS)),
-        Property("framing", str, "none", "none: no zoom; zoom: the fixed `zoom`; auto: the "
-                 "smallest static zoom with no border; adaptive: per-frame zoom, rate-limited "
-                 "(both two passes, within the budget)", choices=FRAMINGS),
+        Property("framing", str, "none", "none: no zoom; zoom: the fixed `zoom`; window: the "
+                 "fixed zoom that hides the crop-aware smoother's crop window (one pass); auto: "
+                 "the smallest static zoom with no border; adaptive: per-frame zoom, "
+                 "rate-limited (both two passes, within the budget)", choices=FRAMINGS),
         Property("zoom", float, 1.0, "framing: zoom only: fixed zoom about the centre",
                  minimum=1.0),
         Property("max_crop", float, 0.15, "auto and adaptive: the largest share of each dimension "
@@ -83,9 +86,15 @@ class WarpCompensator(Compensator):
         self._index = 0
 
     def start(self, caps) -> None:
-        """``auto`` and ``adaptive`` ask for the whole clip's warps; with a crop-aware smoother
-        its crop window is the budget (its corrections never leave it), else ``max_crop``."""
+        """``window`` zooms by the crop-aware smoother's window. ``auto`` and ``adaptive`` ask
+        for the whole clip's warps; with a crop-aware smoother its crop window is the budget
+        (its corrections never leave it), else ``max_crop``."""
         super().start(caps)
+        if self.props["framing"] == "window":
+            if caps.crop is None:
+                raise StageError(f"{self}: framing: window needs a crop-aware smoother "
+                                 "(set the smoother's max_crop)")
+            self._zoom = 1.0 / (1.0 - caps.crop)
         if self.props["framing"] in ("auto", "adaptive"):
             self.lookahead = None
             self._budget = caps.crop if caps.crop is not None else self.props["max_crop"]

@@ -286,6 +286,8 @@ def _describe_stage(info) -> str:
         lines.append(f"      {prop.doc}")
     if not cls.properties:
         lines.append("  (none)")
+    for trait, text in cls.traits().items():
+        lines += ["", f"{trait.capitalize()}: {text}"]
     if cls.example:
         lines += ["", "Example:"] + ["  " + line for line in cls.example.splitlines()]
     return "\n".join(lines)
@@ -310,6 +312,8 @@ def reference_markdown(by_kind) -> str:
             if info.cls.properties:
                 out += ["| key | type | default | range | doc |", "|---|---|---|---|---|"]
                 out += [_row(prop) for prop in info.cls.properties]
+            for trait, text in info.cls.traits().items():
+                out += ["", f"{trait.capitalize()}: {text}"]
             if info.cls.example:
                 out += ["", "```yaml", info.cls.example, "```"]
     return "\n".join(out) + "\n"

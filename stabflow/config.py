@@ -109,8 +109,10 @@ class Override:
         return ".".join(self.parts)
 
 
-def default_pipeline_path() -> Path:
-    return Path(str(resources.files("stabflow_pipelines") / "default.yaml"))
+def preset_path(name: str = "default") -> Path:
+    """The pipeline file of a built-in preset (``pipelines/NAME.yaml``; ``default`` is what
+    ``stabflow run`` uses without a pipeline)."""
+    return Path(str(resources.files("stabflow_pipelines") / f"{name}.yaml"))
 
 
 def load_yaml(path: Path) -> dict:
@@ -455,6 +457,6 @@ def load_pipeline(path: Path | None = None, overrides=(), extra_plugins=(), *,
     the keywords are :func:`build_config`'s."""
     # Relative paths in a user's file are relative to it; in the built-in one, to here.
     base_dir = Path(path).parent.resolve() if path is not None else Path.cwd()
-    path = Path(path) if path is not None else default_pipeline_path()
+    path = Path(path) if path is not None else preset_path()
     return build_config(load_yaml(path), str(path), base_dir, extra_plugins, overrides,
                         file_plugins=file_plugins, note=note)

@@ -41,8 +41,12 @@ Kinds and their contracts:
                 Matches``: matches them to the previous frame's, tracks them with ids and trust.
                 State: last frame's features and the trust table. ``reward(ids, amount)`` raises
                 trust; ``reset()`` (scene cut) restarts every track at nominal trust under a new
-                id. The first frame returns empty matches.
+                id. The first frame returns empty matches. ``orientation`` says whether matches
+                carry feature orientations (else their angles are NaN).
 ``clusterer``   ``cluster(values (N, D), trust (N,)) -> Clustering``: picks the most trusted group.
+                ``consensus(matches) -> (N,) bool or None``: a clusterer choosing on point
+                geometry returns the matches following the dominant motion, which the motion
+                models then trust instead of clustering values (None: they cluster values).
                 Stateless apart from its seed; ``trust_increment`` says what a use is worth.
 ``motion``      ``estimate(matches, clusterer) -> MotionEstimate``: the frame-to-frame transform
                 (previous -> current) of kind ``transform``, the features it used, and whether it
@@ -128,6 +132,12 @@ class Stage:
         """Publish a message on the bus the runner attached (dropped when used standalone)."""
         if self.bus is not None:
             self.bus.post(message)
+
+    @classmethod
+    def traits(cls) -> dict[str, str]:
+        """What the kind's API lets the stage differ in (a feature backend's orientations),
+        for ``stabflow inspect``: name -> a short sentence."""
+        return {}
 
     def __repr__(self) -> str:
         return f"<{self.kind} {self.name} {self.props}>"
@@ -380,6 +390,15 @@ class Sink(Stage):
 
 class FeatureBackend(Stage):
     kind = "features"
+    # True when matches carry each feature's orientation (SIFT-ME's β); else their angles are
+    # NaN and the motion models work from point geometry alone.
+    orientation: ClassVar[bool] = False
+
+    @classmethod
+    def traits(cls) -> dict[str, str]:
+        if cls.orientation:
+            return {"orientation": "yes (matches carry each feature's orientation: SIFT-ME's β)"}
+        return {"orientation": "no (motion models work from point geometry alone)"}
 
     def detect(self, proxy: Proxy) -> Any:
         """Frame-local work, run ahead on a thread of its own; its result is ``match``'s
@@ -402,6 +421,12 @@ class Clusterer(Stage):
 
     def cluster(self, values: np.ndarray, trust: np.ndarray) -> Clustering:
         raise NotImplementedError
+
+    def consensus(self, matches: Matches) -> np.ndarray | None:
+        """(N,) bool: the matches that follow the frame's dominant motion, chosen from their
+        point geometry. None (the default): the clusterer works on values, and the motion
+        models cluster orientation changes and offsets with :meth:`cluster` (the paper's way)."""
+        return None
 
 
 class MotionModel(Stage):
@@ -472,5 +497,6 @@ class StageInfo:
             "plugin": self.plugin,
             "description": self.cls.description,
             "properties": [prop.describe() for prop in self.cls.properties],
+            "traits": self.cls.traits(),
             "example": self.cls.example,
         }

@@ -21,9 +21,11 @@ def default_analysis(seed: int = 0, exclude=None) -> Analysis:
     return Analysis(SiftFeatures(), FuzzyClusterer(seed=seed), RigidMotion(), exclude=exclude)
 
 
-def analyse(clip: SyntheticClip, proxy_width: int | None = None, frames=None, seed: int = 0):
-    """Per frame after the first: (Matches, MotionEstimate); and the accumulated path, (N, 3)."""
-    analysis = default_analysis(seed)
+def analyse(clip: SyntheticClip, proxy_width: int | None = None, frames=None, seed: int = 0,
+            analysis: Analysis | None = None):
+    """Per frame after the first: (Matches, MotionEstimate); and the accumulated path, (N, 3).
+    ``analysis`` defaults to the default chain's (:func:`default_analysis`)."""
+    analysis = analysis or default_analysis(seed)
     frames = clip.frames() if frames is None else frames
     results, path = [], []
     for index, frame in enumerate(frames):

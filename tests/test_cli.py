@@ -26,13 +26,21 @@ def test_inspect_lists_every_stage_by_kind_with_its_plugin():
     assert result.exit_code == 0
     lines = result.output.splitlines()
     for title, stage, plugin in [
-            ("Feature backends", "sift", "sift"), ("Clusterers", "fuzzy", "fuzzy"),
+            ("Feature backends", "klt", "klt"), ("Clusterers", "fuzzy", "fuzzy"),
             ("Motion models", "affine", "motion_models"), ("Smoothers", "gaussian", "gaussian"),
             ("Compensators", "warp", "warp"), ("Sources", "av", "av"), ("Sinks", "av", "av")]:
         heading = next(i for i, line in enumerate(lines) if line.startswith(title))
         assert lines[heading + 1].split()[0] == stage  # sorted by name
         assert lines[heading + 1].endswith(f"[plugin: {plugin}]")
     assert "  kalman " in result.output and "[plugin: kalman]" in result.output
+
+
+@pytest.mark.parametrize("backend, gives", [("sift", "yes"), ("orb", "yes"), ("klt", "no")])
+def test_inspect_says_whether_a_feature_backend_gives_orientation(backend, gives):
+    result = invoke("inspect", backend)
+    assert result.exit_code == 0 and f"\nOrientation: {gives} (" in result.output
+    described = json.loads(invoke("inspect", backend, "--json").output)
+    assert described["traits"]["orientation"].startswith(gives)
 
 
 def test_inspect_a_stage_shows_properties_with_type_default_range_and_doc():

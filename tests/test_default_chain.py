@@ -7,11 +7,11 @@ import pytest
 
 from media import probe
 from stabflow import Pipeline, bus
-from stabflow.config import default_pipeline_path
+from stabflow.config import preset_path
 from stabflow.demo import write_clip
 from stabflow.synthetic import make_clip, trajectory_error
 
-PIPELINES = default_pipeline_path().parent
+PIPELINES = preset_path().parent
 
 
 @pytest.fixture(scope="module")
@@ -88,8 +88,8 @@ def test_every_preset_says_when_to_use_it_and_runs(preset, clip, tmp_path):
     assert preset.read_text().startswith("# "), "a preset starts with a comment saying when"
     pipeline = Pipeline.from_yaml(preset)
     stages = {kind: stage.info.name for kind, stage in pipeline.config.stages.items()}
-    assert (stages["features"], stages["clusterer"], stages["motion"]) == ("sift", "fuzzy",
-                                                                          "rigid")
+    analysis = ("klt", "ransac", "rigid") if preset.stem == "fast" else ("sift", "fuzzy", "rigid")
+    assert (stages["features"], stages["clusterer"], stages["motion"]) == analysis
     summary = pipeline.run(clip, tmp_path / "out.mp4")
     assert summary.frames == 24
     if preset.stem == "tripod":  # the test clip pans 23 px: more than its crop budget

@@ -13,7 +13,9 @@ from stabflow.errors import PluginError, StabflowError
 from stabflow.plugins import PluginSet
 
 BUILTINS = {("source", "av"): "av", ("sink", "av"): "av", ("features", "sift"): "sift",
-            ("clusterer", "fuzzy"): "fuzzy", ("motion", "rigid"): "rigid",
+            ("features", "orb"): "orb", ("features", "klt"): "klt",
+            ("clusterer", "fuzzy"): "fuzzy", ("clusterer", "ransac"): "clusterers",
+            ("clusterer", "none"): "clusterers", ("motion", "rigid"): "rigid",
             ("smoother", "kalman"): "kalman", ("smoother", "gaussian"): "gaussian",
             ("smoother", "l1"): "l1", ("compensator", "warp"): "warp",
             **{("motion", name): "motion_models"

@@ -1,0 +1,79 @@
+"""Analysis alone: frames per second of the motion measurement, without decoding, smoothing,
+warping or encoding (issue 9's "analysis alone" target is in these units).
+
+Every frame of a clip is decoded first (the product's own source stage); then each pipeline's
+analysis stages run over them through the public per-frame step (``Analysis.detect`` and
+``Analysis.step``, as the runner calls them, the proxy built from each decoded picture as the
+runner builds it). Prints the median of ``--repeat`` runs per pipeline, and each one's ratio to
+the first pipeline given.
+
+Usage: ``python bench/analysis_speed.py CLIP [--repeat 3] [--frames 300] PIPELINE[:key=value,...] ...``
+where PIPELINE is a preset name (``default``, ``fast``, ...) or a YAML file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from stabflow import Analysis, Caps, Pipeline, Proxy  # noqa: E402
+from stabflow.config import preset_path  # noqa: E402
+
+
+def decoded(pipeline: Pipeline, clip: Path, limit: int):
+    """The clip's first ``limit`` frames and its video stream, decoded by the source stage."""
+    source = pipeline.build("source")
+    reader = source.open(clip, video_only=True)
+    frames = []
+    for item in reader:
+        if hasattr(item, "picture"):
+            frames.append(item)
+            if len(frames) >= limit:
+                break
+    video = reader.streams.video
+    reader.close()
+    return frames, video
+
+
+def analysis_seconds(pipeline: Pipeline, frames, video) -> float:
+    """Wall time of one pass of the pipeline's analysis over ``frames``."""
+    analysis = Analysis.from_pipeline(pipeline)
+    caps = Caps(video, analysis.kind)
+    for stage in (analysis.features, analysis.clusterer, analysis.motion):
+        stage.start(caps)
+    width = pipeline.config.analysis["width"]
+    started = time.perf_counter()
+    for frame in frames:
+        proxy = Proxy.from_picture(frame.picture, width, frame.index)
+        analysis.step(proxy, analysis.detect(proxy))
+    return time.perf_counter() - started
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("clip", type=Path)
+    parser.add_argument("pipelines", nargs="+")
+    parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=300)
+    args = parser.parse_args(argv)
+    base = None
+    for spec in args.pipelines:
+        name, _, settings = spec.partition(":")
+        path = Path(name) if name.endswith((".yaml", ".yml")) else preset_path(name)
+        pipeline = Pipeline.from_yaml(path, overrides=[s for s in settings.split(",") if s])
+        frames, video = decoded(pipeline, args.clip, args.frames)
+        seconds = statistics.median(analysis_seconds(pipeline, frames, video)
+                                    for _ in range(args.repeat))
+        fps = len(frames) / seconds
+        base = base or fps
+        print(f"{spec:60s} {video.width}x{video.height} {len(frames)} frames: analysis "
+              f"{fps:7.1f} fps (median of {args.repeat}), {fps / base:.2f}x the first")
+
+
+if __name__ == "__main__":
+    main()
