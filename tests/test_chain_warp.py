@@ -234,3 +234,22 @@ def test_planning_in_batches_gives_what_the_whole_clip_gives():
     expected = _rate_limited(np.minimum(needed, 1 / 0.8).astype(np.float32), 0.5 / 25)
     np.testing.assert_allclose(compensator._zooms, expected, rtol=1e-6)  # stored as float32
     assert np.all(compensator._zooms >= np.minimum(needed, 1 / 0.8) - 1e-12)
+
+
+def test_window_framing_hides_the_smoothers_crop_window_in_one_pass():
+    from stabflow.errors import StageError
+
+    with pytest.raises(StageError, match="framing: window needs a crop-aware smoother"):
+        started(WarpCompensator(framing="window"))
+    compensator = started(WarpCompensator(framing="window"), crop=0.08)
+    assert compensator.lookahead == 0  # no first pass
+    frame = make_clip(160, 120, n_frames=1).frame(0)
+    posted = []
+    compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
+    # A correction at the edge of the window (4 % of the pixel-centre extent, ±(W - 1) / 2, each
+    # way: smoothing.CropWindow's limit) shows no border.
+    for warp in (RigidTransform(), RigidTransform(translation=(0.04 * 159, -0.04 * 119))):
+        out = compensator.compensate(bgr_picture(frame), warp).planes[0]
+        assert out[:, :2].any() and out[:, -2:].any() and out[:2].any() and out[-2:].any()
+    assert {round(m.data["crop"], 6) for m in posted} == {0.08}
+    assert max(m.data["border"] for m in posted) == 0.0

@@ -24,9 +24,10 @@ def shaky(tmp_path_factory):
     return clip, path
 
 
-def test_default_pipeline_recovers_the_known_shake_and_keeps_the_audio(shaky, tmp_path):
+@pytest.mark.parametrize("preset", [None, PIPELINES / "fast.yaml"], ids=["default", "fast"])
+def test_default_and_fast_recover_the_known_shake_and_keep_the_audio(shaky, tmp_path, preset):
     clip, source = shaky
-    summary = Pipeline.from_yaml(None).run(source, tmp_path / "stable.mp4")
+    summary = Pipeline.from_yaml(preset).run(source, tmp_path / "stable.mp4")
     px, deg = trajectory_error(summary.path, clip.poses)
     assert px < 0.5 and deg < 0.1  # camera path RMS over the clip, full-resolution pixels
     steps = np.diff(summary.path, axis=0) - np.diff(clip.poses, axis=0)
