@@ -3,6 +3,7 @@ are one line and a non-zero exit code (a traceback only with ``--debug``)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import signal
 import sys
@@ -15,6 +16,7 @@ import click
 
 from . import __version__
 from . import bus as messages
+from .batch import DEFAULT_TEMPLATE, EXECUTORS
 from .config import (ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, file_plugins_allowed, load_pipeline,
                      resolve_plugin)
 from .errors import StabflowError, UsageError
@@ -213,6 +215,117 @@ def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, ove
         click.echo(json.dumps(summary.as_dict(), indent=2))
     elif not quiet:
         click.echo(summary.line())
+
+
+@main.command("batch")
+@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] INPUTS...")
+@click.option("-o", "--output-dir", type=click.Path(file_okay=False, path_type=Path),
+              required=True, help="Where the outputs go (created if missing).")
+@click.option("-r", "--recursive", is_flag=True,
+              help="Search folders' subfolders too (and let ** in globs cross folders).")
+@click.option("--name", "template", default=DEFAULT_TEMPLATE, show_default=True,
+              help="Output name below the output folder, from {dir} (the input's folder "
+                   "below its root), {stem}, {suffix} and {name}, e.g. '{dir}/{stem}.mkv'.")
+@_set_option
+@_plugin_option
+@_no_file_plugins_option
+@click.option("-j", "--jobs", type=click.IntRange(min=1),
+              help="Files at once (default: the number of cores).")
+@click.option("--resume", is_flag=True,
+              help="Skip files whose outputs are complete and up to date for these settings.")
+@click.option("--dry-run", is_flag=True, help="List what would be done, and do nothing.")
+@click.option("--executor", type=click.Choice(EXECUTORS), default="local", show_default=True,
+              help="local: a process pool; dask: a dask.distributed cluster.")
+@click.option("--scheduler", metavar="tcp://HOST:PORT",
+              help="With --executor dask: the scheduler of an existing cluster (default: "
+                   "start a LocalCluster of --jobs workers).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar or per-file lines.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the report as JSON. " + _JSON_ERRORS)
+@click.option("--json-progress", is_flag=True,
+              help="One JSON object per event on stdout (file started, fps, file finished).")
+@_debug_option
+def batch_command(arguments, output_dir, recursive, template, overrides, plugins, file_plugins,
+                  jobs, resume, dry_run, executor, scheduler, quiet, as_json, json_progress,
+                  debug):
+    """Stabilize many videos with one pipeline: files, globs or folders into OUTPUT_DIR.
+
+    A failing file never stops the others; the exit code is 1 if any failed. Every file's
+    result goes to OUTPUT_DIR/stabflow-report.json."""
+    from .batch import batch
+
+    pipeline, inputs = None, list(arguments)
+    if inputs and Path(inputs[0]).suffix.lower() in (".yaml", ".yml"):
+        pipeline = inputs.pop(0)
+    if not inputs:
+        raise click.UsageError("no INPUTS: give files, globs or folders after the pipeline")
+    display = _BatchDisplay(quiet or as_json, json_progress)
+
+    def work():
+        bus = messages.Bus()
+        display.attach(bus)
+        return batch(inputs, output_dir, pipeline, overrides, plugins, jobs=jobs,
+                     recursive=recursive, template=template, resume=resume,
+                     dry_run=dry_run, executor=executor, scheduler=scheduler,
+                     file_plugins=file_plugins, bus=bus)
+
+    report = _guarded(work, debug, as_json, display.close)
+    display.close()
+    if as_json:
+        click.echo(json.dumps(report.as_dict(), indent=2))
+    elif dry_run and not quiet:
+        for result in report.files:
+            click.echo(f"{result.input} -> {result.output}")
+    if not quiet and not as_json:
+        click.echo(report.line(), err=json_progress)
+    if report.failed:
+        sys.exit(1)
+
+
+class _BatchDisplay:
+    """What ``stabflow batch`` shows: a tqdm bar of files (with the running files' fps and the
+    ETA) and a line per failed file on stderr, or with ``--json-progress`` a JSON object per
+    event on stdout."""
+
+    def __init__(self, quiet: bool, json_progress: bool):
+        self.quiet, self.json_progress = quiet, json_progress
+        self._bar = None
+
+    def attach(self, bus: messages.Bus) -> None:
+        from .batch import FileProgress
+
+        if self.json_progress:
+            bus.subscribe(self._json, FileProgress)
+        elif not self.quiet:
+            bus.subscribe(self._draw, FileProgress)
+
+    def _json(self, message) -> None:
+        event = {"done": message.done, "total": message.total, "failed": message.failed,
+                 "fps": message.current, "eta": message.eta}
+        if message.finished is not None:
+            event["finished"] = dataclasses.asdict(message.finished)
+        click.echo(json.dumps(event))
+
+    def _draw(self, message) -> None:
+        from tqdm import tqdm
+
+        if self._bar is None:
+            self._bar = tqdm(total=message.total, unit="file", file=sys.stderr,
+                             disable=None, dynamic_ncols=True)
+        self._bar.n = message.done
+        fps = ", ".join(f"{name} {fps:.0f} fps" for name, fps in message.current.items())
+        self._bar.set_postfix_str(fps[:60], refresh=False)
+        self._bar.refresh()
+        finished = message.finished
+        if finished is not None and finished.status == "failed":
+            text = finished.error if finished.input in finished.error else \
+                f"{finished.input}: {finished.error}"
+            self._bar.write(f"failed: {text}", file=sys.stderr)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 @main.command()

@@ -1,0 +1,162 @@
+"""stabflow batch: many files, one pipeline; failures kept, resume, signals, executors."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import TEST_STAGES
+from media import leftovers, probe, write_clip
+from stabflow import batch as batching
+from stabflow.cli import main
+
+# A compensator that takes its time, so a batch can be stopped while a file is being written.
+SLOW = '''
+import time
+import stabflow
+from stabflow_plugins.warp import WarpCompensator
+
+
+class Slow(WarpCompensator):
+    name = "slow"
+    description = "warp, 0.1 s a frame"
+
+    def compensate(self, picture, warp):
+        time.sleep(0.1)
+        return super().compensate(picture, warp)
+
+
+@stabflow.hookimpl
+def stabflow_register_stages(registry):
+    registry.register(Slow)
+'''
+
+
+@pytest.fixture
+def tree(tmp_path):
+    """An input tree: two good clips (one in a folder with a space and a non-ASCII name, in
+    Matroska), an undecodable file and a text file a folder search must pass over."""
+    root = tmp_path / "trip"
+    (root / "day 2").mkdir(parents=True)
+    write_clip(root / "beach.mp4")
+    write_clip(root / "day 2" / "café.mkv", n_frames=12)
+    (root / "broken.mp4").write_bytes(b"not a video at all" * 20)
+    (root / "notes.txt").write_text("not a video")
+    return root
+
+
+def run_cli(*args):
+    return CliRunner().invoke(main, ["batch", *map(str, args)], catch_exceptions=False)
+
+
+def statuses(report: dict) -> dict:
+    return {Path(f["input"]).name: f["status"] for f in report["files"]}
+
+
+def test_a_tree_is_stabilized_and_a_bad_file_does_not_stop_the_others(tree, tmp_path,
+                                                                       write_pipeline):
+    out = tmp_path / "out"
+    result = run_cli(write_pipeline(), tree, "--recursive", "-o", out, "-j", "2", "--json")
+    assert result.exit_code == 1  # one file failed
+    report = json.loads(result.output)
+    assert statuses(report) == {"beach.mp4": "done", "café.mkv": "done", "broken.mp4": "failed"}
+    failed = next(f for f in report["files"] if f["status"] == "failed")
+    assert "broken.mp4" in failed["error"] and failed["output"].endswith("broken.mp4")
+    done = next(f for f in report["files"] if f["input"].endswith("beach.mp4"))
+    assert done["frames"] == 24 and done["fps"] > 0 and done["seconds"] > 0
+    # The relative path and the container are kept; audio and every frame survive.
+    mkv = probe(out / "day 2" / "café.mkv")
+    assert mkv["format"] == "matroska,webm" and len(mkv["pts"]) == 12
+    assert probe(out / "beach.mp4")["audio_samples"] == probe(tree / "beach.mp4")["audio_samples"]
+    assert not (out / "broken.mp4").exists() and not leftovers(out)
+    assert json.loads((out / batching.REPORT_NAME).read_text())["failed"] == 1
+
+
+def test_resume_skips_what_is_up_to_date_and_redoes_the_rest(tree, tmp_path, write_pipeline):
+    out, pipeline = tmp_path / "out", write_pipeline()
+    first = batching.batch([tree], out, pipeline, recursive=True, jobs=1)
+    assert first.count("done") == 2 and first.count("failed") == 1
+    again = batching.batch([tree], out, pipeline, recursive=True, jobs=1, resume=True)
+    assert {Path(f.input).name: f.status for f in again.files} == {
+        "beach.mp4": "skipped", "café.mkv": "skipped", "broken.mp4": "failed"}
+    os.utime(tree / "beach.mp4")  # a changed input is done again
+    (out / "day 2" / "café.mkv").write_bytes(b"truncated")  # so is a damaged output
+    changed = batching.batch([tree], out, pipeline, recursive=True, jobs=1, resume=True)
+    assert {Path(f.input).name: f.status for f in changed.files} == {
+        "beach.mp4": "done", "café.mkv": "done", "broken.mp4": "failed"}
+    other = batching.batch([tree], out, pipeline, ["smoother.name=identity"], recursive=True,
+                           jobs=1, resume=True)  # other settings: everything again
+    assert other.count("skipped") == 0 and other.count("done") == 2
+
+
+def test_an_output_folder_inside_the_input_tree_is_never_an_input(tree, write_pipeline):
+    out = tree / "stable"
+    for _ in range(2):
+        report = batching.batch([tree], out, write_pipeline(), recursive=True, jobs=1)
+        assert sorted(Path(f.input).name for f in report.files) == [
+            "beach.mp4", "broken.mp4", "café.mkv"]
+
+
+def test_dry_run_lists_and_writes_nothing_and_names_follow_the_template(tree, tmp_path,
+                                                                        write_pipeline):
+    out = tmp_path / "out"
+    result = run_cli(write_pipeline(), tree / "*.mp4", "-o", out, "--dry-run",
+                     "--name", "{stem}_stable.mkv")
+    assert result.exit_code == 0
+    assert f"{tree / 'beach.mp4'} -> {out / 'beach_stable.mkv'}" in result.output
+    assert "café" not in result.output  # the glob does not cross folders
+    assert not out.exists()
+
+
+def test_clashing_names_and_bad_templates_are_refused_before_any_work(tree, tmp_path):
+    (tree / "day 2" / "beach.mp4").write_bytes(b"x")
+    out = tmp_path / "o"
+    result = CliRunner().invoke(main, ["batch", str(tree), "-r", "-o", str(out), "--name",
+                                       "{name}"])
+    assert result.exit_code == 2 and "would both be written to" in result.output
+    assert not out.exists()
+    with pytest.raises(batching.UsageError, match=r"--name '\{size\}': KeyError"):
+        batching.plan([tree], out, "{size}")
+    with pytest.raises(batching.UsageError, match="no such file or folder"):
+        batching.plan([tmp_path / "missing"], out)
+
+
+def test_sigterm_stops_the_batch_and_leaves_no_partial_output(tree, tmp_path, write_pipeline):
+    plugin = tmp_path / "slow.py"
+    plugin.write_text(SLOW)
+    out = tmp_path / "out"
+    pipeline = write_pipeline(stages={"compensator": "slow"},
+                              plugins=[str(TEST_STAGES), str(plugin)])
+    process = subprocess.Popen(
+        [sys.executable, "-m", "stabflow", "batch", str(pipeline), str(tree / "beach.mp4"),
+         str(tree / "day 2" / "café.mkv"), "-o", str(out), "-j", "1", "-q"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while not (out.exists() and leftovers(out)) and time.monotonic() < deadline:
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.05)  # until the first file's temporary output exists
+    process.send_signal(signal.SIGTERM)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 128 + signal.SIGTERM, stderr
+    assert "terminated (SIGTERM)" in stderr
+    assert sorted(p.name for p in out.iterdir()) == [batching.REPORT_NAME]
+    report = json.loads((out / batching.REPORT_NAME).read_text())
+    assert set(statuses(report).values()) == {"interrupted"}
+
+
+def test_a_dask_local_cluster_runs_the_same_jobs(tree, tmp_path, write_pipeline):
+    pytest.importorskip("distributed")
+    out = tmp_path / "out"
+    report = batching.batch([tree], out, write_pipeline(), recursive=True, jobs=2,
+                            executor="dask")
+    assert {Path(f.input).name: f.status for f in report.files} == {
+        "beach.mp4": "done", "café.mkv": "done", "broken.mp4": "failed"}
+    assert len(probe(out / "beach.mp4")["pts"]) == 24
