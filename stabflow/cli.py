@@ -329,6 +329,39 @@ class _BatchDisplay:
 
 
 @main.command()
+@click.argument("source", metavar="IN", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("output", metavar="OUT", type=click.Path(dir_okay=False, path_type=Path))
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the figures as JSON. " + _JSON_ERRORS)
+@_debug_option
+def metrics(source, output, as_json, debug):
+    """Measure how much shake OUT (a stabilized IN) removed and how much picture it kept.
+
+    ITF, residual jitter, Liu et al.'s stability score, cropping, border and distortion, all
+    from a neutral tracker (not stabflow's estimator), so any tool's output can be compared."""
+    from . import metrics as measures
+    from .errors import MediaError
+
+    def work():
+        for path in (source, output):
+            if not path.is_file():
+                raise MediaError(f"{path}: no such file")
+        try:
+            return measures.compare(source, output)
+        except av.error.FFmpegError as error:
+            raise MediaError(f"{getattr(error, 'filename', None) or source}: not a video "
+                             f"FFmpeg can read ({error.strerror})") from None
+
+    import av
+
+    figures = _guarded(work, debug, as_json)
+    if as_json:
+        click.echo(json.dumps(figures.as_dict(), indent=2))
+    else:
+        click.echo("\n".join(figures.lines()))
+
+
+@main.command()
 @click.argument("pipeline", type=click.Path(dir_okay=False, path_type=Path))
 @_set_option
 @_plugin_option

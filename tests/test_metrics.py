@@ -1,0 +1,45 @@
+"""stabflow metrics: the neutral measures, against clips whose motion is known."""
+
+import dataclasses
+import json
+
+from click.testing import CliRunner
+
+from media import write_clip
+from stabflow import metrics
+from stabflow.cli import main
+from stabflow.synthetic import make_clip
+
+
+def test_a_smooth_output_of_a_shaky_input_scores_smooth_still_and_uncropped(tmp_path):
+    """The shaky clip against its own clean rendering (the intended slow sway, no shake): what a
+    perfect stabilizer would output."""
+    shaky = make_clip(320, 240, 90, shake_px=3.0, shake_deg=0.5, sway_px=8.0,
+                      sway_seconds=6.0, seed=5)
+    clean = dataclasses.replace(shaky, poses=shaky.intended)
+    source, output = tmp_path / "shaky.mp4", tmp_path / "clean.mp4"
+    for path, clip in ((source, shaky), (output, clean)):
+        write_clip(path, n_frames=len(clip), frames=list(clip.frames()), vfr=False, audio=None,
+                   width=clip.width, height=clip.height, rate=30)
+    figures = metrics.compare(source, output)
+    assert figures.frames_in == figures.frames_out == 90
+    assert figures.itf_out > figures.itf_in
+    assert figures.jitter_in_px > 3.0 and figures.jitter_out_px < 0.5
+    assert min(figures.stability_out) > 0.7 and max(figures.stability_in) < 0.5
+    # Each output frame is its input frame moved by the shake only: nearly all of it is shown,
+    # undistorted.
+    assert figures.framing.fov_mean > 0.9 and figures.framing.distortion_min > 0.98
+
+    result = CliRunner().invoke(main, ["metrics", str(source), str(output), "--json"])
+    assert result.exit_code == 0
+    assert json.loads(result.output)["jitter_out_px"] == figures.jitter_out_px
+
+
+def test_a_missing_or_unreadable_file_is_one_line_naming_it(tmp_path, clip):
+    bad = tmp_path / "bad.mp4"
+    bad.write_bytes(b"nothing here" * 50)
+    for args, named in (([clip, tmp_path / "none.mp4"], "none.mp4: no such file"),
+                        ([clip, bad], "bad.mp4: not a video FFmpeg can read")):
+        result = CliRunner().invoke(main, ["metrics", *map(str, args)])
+        assert result.exit_code != 0 and named in result.output
+        assert "Traceback" not in result.output
