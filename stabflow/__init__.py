@@ -42,11 +42,15 @@ __all__ = [
     "Clusterer", "MotionModel", "Smoother", "Compensator", "Picture", "Frame", "Proxy", "Matches",
     "Clustering", "MotionEstimate", "Caps", "VideoStream", "Colour", "InputStreams",
     "PassthroughStream", "Analysis", "AnalysisStep", "Exclusion", "PathSmoother", "CropWindow",
-    "Pipeline",
+    "Pipeline", "batch",
 ]
 
 
 def __getattr__(name):
+    if name == "batch":
+        from .batching import batch
+
+        return batch
     if name == "Pipeline":
         from .runner import Pipeline
 

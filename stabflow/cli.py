@@ -16,7 +16,7 @@ import click
 
 from . import __version__
 from . import bus as messages
-from .batch import DEFAULT_TEMPLATE, EXECUTORS
+from .batching import DEFAULT_TEMPLATE, EXECUTORS
 from .config import (ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, file_plugins_allowed, load_pipeline,
                      resolve_plugin)
 from .errors import StabflowError, UsageError
@@ -252,7 +252,7 @@ def batch_command(arguments, output_dir, recursive, template, overrides, plugins
 
     A failing file never stops the others; the exit code is 1 if any failed. Every file's
     result goes to OUTPUT_DIR/stabflow-report.json."""
-    from .batch import batch
+    from .batching import batch
 
     pipeline, inputs = None, list(arguments)
     if inputs and Path(inputs[0]).suffix.lower() in (".yaml", ".yml"):
@@ -292,7 +292,7 @@ class _BatchDisplay:
         self._bar = None
 
     def attach(self, bus: messages.Bus) -> None:
-        from .batch import FileProgress
+        from .batching import FileProgress
 
         if self.json_progress:
             bus.subscribe(self._json, FileProgress)

@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from conftest import TEST_STAGES
 from media import leftovers, probe, write_clip
-from stabflow import batch as batching
+from stabflow import batching
 from stabflow.cli import main
 
 # A compensator that takes its time, so a batch can be stopped while a file is being written.
@@ -160,3 +160,21 @@ def test_a_dask_local_cluster_runs_the_same_jobs(tree, tmp_path, write_pipeline)
     assert {Path(f.input).name: f.status for f in report.files} == {
         "beach.mp4": "done", "café.mkv": "done", "broken.mp4": "failed"}
     assert len(probe(out / "beach.mp4")["pts"]) == 24
+
+
+def test_the_example_script_writes_h265_with_the_audio_copied(tree, tmp_path):
+    import runpy
+
+    from media import require_encoders
+
+    require_encoders("libx265")
+    (tree / "broken.mp4").unlink()
+    example = runpy.run_path(str(Path(__file__).parent.parent / "examples" / "batch_h265.py"))
+    out = tmp_path / "stable"
+    assert example["main"]([str(tree), str(out), "--jobs", "2"]) == 0
+    written = probe(out / "day 2" / "café.mkv")
+    assert ("video", "hevc") in written["streams"] and ("audio", "aac") in written["streams"]
+    assert written["audio_samples"] == probe(tree / "day 2" / "café.mkv")["audio_samples"]
+    assert example["main"]([str(tree), str(out)]) == 0  # again: everything skipped
+    report = json.loads((out / batching.REPORT_NAME).read_text())
+    assert report["skipped"] == 2
