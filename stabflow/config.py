@@ -40,8 +40,13 @@ DEFAULT_STAGES = {
 ANALYSIS_PROPERTIES = (
     Property("width", int, 240, "width in pixels of the grey proxy frames motion is measured on "
              "(never upscaled; motion is scaled back to full resolution)", minimum=32),
-    Property("queue", int, 8, "frames buffered between the decode, detect, process and encode "
-             "threads", minimum=1, maximum=256),
+    Property("queue", int, 8, "most frames buffered between the decode, detect, process and "
+             "encode threads (fewer where `memory` says)", minimum=1, maximum=256),
+    Property("memory", float, 64.0, "MiB of decoded pictures the runner may hold: each queue "
+             "between its threads up to an eighth (at least one frame), the smoother's lookahead "
+             "up to half; a lookahead needing more makes the run decode the clip twice "
+             "(analyse, then render) instead of holding its frames", minimum=0.0,
+             exclusive_minimum=True),
     Property("exclude", list, [], "regions never used for motion (a burned-in overlay, a "
              "car's bonnet, landing gear): [x, y, width, height] each, in shares of the frame's "
              "width and height from its top-left corner (0 to 1)"),

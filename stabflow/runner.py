@@ -7,6 +7,12 @@ work overlaps decoding and the sequential analysis of the frames before it; it r
 priority, so that it takes the encoder's idle moments rather than its cores. A smoother
 with ``lookahead = None`` needs the whole camera path: the runner then analyses the clip in a
 first pass, keeping only the path (three floats a frame), and renders in a second pass.
+
+What the runner holds of decoded pictures is bounded in bytes, not frames (:class:`FrameBudget`,
+``analysis.memory``): a queue takes fewer frames the larger they are, and a smoother whose
+lookahead would hold more than the budget allows gets two passes instead (the clip is decoded
+twice; nothing but the path is kept in between). The first pass of a two-pass run queues only
+the proxies, not the frames.
 """
 
 from __future__ import annotations
@@ -36,13 +42,66 @@ from .geometry import Transform
 from .stage import Caps, Frame, Picture, Proxy, Stage, call_stage
 
 _END = object()
+MIB = 1 << 20
+
+
+@dataclass(frozen=True)
+class FrameBudget:
+    """The bytes of decoded pictures a run may hold (``analysis.memory`` MiB), and their shares:
+    each queue between the run's threads up to :attr:`queue` bytes (an eighth; an empty queue
+    takes one item however large, so frames larger than that pass one at a time), and the
+    smoother's lookahead up to :attr:`lookahead` (half). Besides, each thread holds the item it
+    works on. A single-pass run holds at most three queues and the lookahead: the budget. In a
+    two-pass run the first pass queues frames in one queue and proxies in the other, the second
+    pass frames in two queues.
+
+    At the default 64 MiB a queue takes the ``analysis.queue`` frames (8) up to 960x720
+    yuv420p, two 1080p frames (3 MiB each), one 4K frame (12 MiB); a lookahead of 48 frames
+    stays in one pass up to 720x576, at 1080p it takes two passes."""
+
+    total: int
+
+    @classmethod
+    def from_analysis(cls, analysis: dict) -> "FrameBudget":
+        return cls(max(1, round(analysis["memory"] * MIB)))
+
+    @property
+    def queue(self) -> int:
+        return self.total // 8
+
+    @property
+    def lookahead(self) -> int:
+        return self.total // 2
+
+    def holds_lookahead(self, lookahead: int, frame_bytes: int) -> bool:
+        """Whether ``lookahead`` frames of ``frame_bytes`` each, and the one being analysed,
+        fit in the lookahead's share."""
+        return (lookahead + 1) * frame_bytes <= self.lookahead
+
+
+def picture_bytes(picture: Picture) -> int:
+    """The bytes of a picture's samples (its planes' ``nbytes``)."""
+    return sum(int(plane.nbytes) for plane in picture.planes)
+
+
+def held_bytes(item) -> int:
+    """The bytes of decoded pictures a queued item holds: a frame's samples; a detected frame's
+    proxy, and its frame's samples when it keeps them; nothing for another item (a passthrough
+    packet, compressed)."""
+    if isinstance(item, Frame):
+        return picture_bytes(item.picture)
+    if isinstance(item, _Detected):
+        frame = picture_bytes(item.frame.picture) if item.frame is not None else 0
+        return frame + int(item.proxy.image.nbytes)
+    return 0
 
 
 @dataclass
 class _Detected:
-    """A decoded frame with its proxy and what the feature backend detected on it."""
+    """A decoded frame with its proxy and what the feature backend detected on it; ``frame`` is
+    None in the first pass of a two-pass run, which needs only the proxy."""
 
-    frame: Frame
+    frame: Frame | None
     proxy: Proxy
     features: Any
 
@@ -163,7 +222,9 @@ class _Run:
                                  bus, Exclusion.from_analysis(config.analysis))
         self.warnings: list[str] = []
         self._framing = _Framing()
+        self.budget = FrameBudget.from_analysis(config.analysis)
         self._started = False
+        self._two_pass = False  # decided once the stages have started and a frame is decoded
         self._detect_seconds = 0.0  # spent in _detect, on the detect thread
 
     # -- the two shapes of a run ------------------------------------------------------------
@@ -183,15 +244,8 @@ class _Run:
         started = time.perf_counter()
         temporary = _temporary_path(self.target)
         try:
-            with self._open_source() as reader:
-                info = PipelineInfo(self.source_path, self.target,
-                                    {k: s.name for k, s in self.stages.items()}, self._two_pass)
-                self.config.plugins.call("stabflow_start_pipeline", info=info)
-                if self._two_pass:
-                    path, desired, analysis_seconds = self._analyse_only(reader)
-                else:
-                    path, desired, frames, analysis_seconds = self._single_pass(reader, temporary)
-            if self._two_pass:
+            info, path, desired, frames, analysis_seconds = self._first_pass(temporary)
+            if info.two_pass:
                 frames = self._render(temporary, path, desired)
             _publish(temporary, self.target)
         except BaseException as error:
@@ -210,14 +264,33 @@ class _Run:
         self.config.plugins.call("stabflow_finish_pipeline", info=info, summary=summary)
         return summary
 
-    @property
-    def _two_pass(self) -> bool:
-        """Whether the whole path must be known before the first frame is rendered (read
-        after the stages have started: a stage may decide from the stream's caps)."""
-        return self.stages["smoother"].lookahead is None or \
-            self.stages["compensator"].lookahead is None
+    def _first_pass(self, temporary: Path):
+        """Analyse the clip (and render it, in a single-pass run): the pipeline's info, the
+        path, the desired path, the frames written (None when a render pass is to follow) and
+        the analysis time. The reader is gone when this returns: PyAV frees a decoder (its
+        threads' pictures, some 30 MiB at 1080p) only with the last reference to it, which must
+        not last into the second pass."""
+        with self._open_source() as reader:
+            items = _Peeked(reader)
+            self._two_pass = self._needs_two_passes(items.frame_bytes)
+            info = PipelineInfo(self.source_path, self.target,
+                                {k: s.name for k, s in self.stages.items()}, self._two_pass)
+            self.config.plugins.call("stabflow_start_pipeline", info=info)
+            if self._two_pass:
+                path, desired, analysis_seconds = self._analyse_only(items)
+                return info, path, desired, None, analysis_seconds
+            return (info, *self._single_pass(items, temporary))
 
-    def _single_pass(self, reader, temporary: Path):
+    def _needs_two_passes(self, frame_bytes: int) -> bool:
+        """Whether the whole path must be known before the first frame is rendered, or the
+        smoother's lookahead would hold more frames of ``frame_bytes`` than the budget allows
+        (read after the stages have started: a stage may decide from the stream's caps)."""
+        lookahead = self.stages["smoother"].lookahead
+        if lookahead is None or self.stages["compensator"].lookahead is None:
+            return True
+        return not self.budget.holds_lookahead(lookahead, frame_bytes)
+
+    def _single_pass(self, reader: "_Peeked", temporary: Path):
         smoother = self.stages["smoother"]
         analysis_seconds = 0.0
         components = len(self.analysis.kind.components)
@@ -257,7 +330,7 @@ class _Run:
         return (path.array(), desired.array(), len(desired),
                 analysis_seconds + self._detect_seconds)
 
-    def _analyse_only(self, reader):
+    def _analyse_only(self, reader: "_Peeked"):
         """The first pass of a two-pass run: the camera path and the desired one, no output.
         A smoother with a lookahead releases as it goes; one without releases at the end."""
         smoother = self.stages["smoother"]
@@ -271,7 +344,7 @@ class _Run:
             step = self.analysis.step(item.proxy, item.features)
             pose = step.pose.vector
             path.append(pose)
-            released = self._call("smoother", smoother.push, item.frame.index, pose,
+            released = self._call("smoother", smoother.push, item.proxy.index, pose,
                                   step.reliable)
             self._check_release(released, len(path) - len(desired))
             self._plan(path, desired, released)
@@ -304,7 +377,7 @@ class _Run:
         with self._open_source(quiet=True) as reader:
             with _Encoder(self, reader, temporary) as encoder:
                 progress = _Progress(self.bus, len(path), "render")
-                for item in _Pump(reader, self.config.analysis["queue"], "decode"):
+                for item in _Pump(reader, self._queue(), "decode"):
                     if not isinstance(item, Frame):
                         encoder.put(item)
                         continue
@@ -312,6 +385,7 @@ class _Run:
                         raise MediaError(f"{self.source_path}: decoded more frames the second "
                                          f"time ({item.index + 1}) than the first ({len(path)})")
                     encoder.put(self._warp(item, warp(item.index)))
+                    item = None  # not kept while the next frame decodes
                     written += 1
                     progress.step()
         if written != len(path):
@@ -347,19 +421,25 @@ class _Run:
 
     # -- per-frame work ----------------------------------------------------------------------
 
+    def _queue(self) -> "_Queue":
+        """A queue between two of the run's threads: ``analysis.queue`` items, the budget's
+        share of bytes."""
+        return _Queue(self.config.analysis["queue"], self.budget.queue)
+
     def _detected(self, reader) -> _Pump:
         """The reader's items, each frame as :class:`_Detected`: decoding and detection run on
         threads of their own, each a queue ahead of the next."""
-        size = self.config.analysis["queue"]
-        return _Pump(_Pump(reader, size, "decode"), size, "detect", self._detect, yielding=True)
+        return _Pump(_Pump(reader, self._queue(), "decode"), self._queue(), "detect",
+                     self._detect, yielding=True)
 
     def _detect(self, frame: Frame) -> _Detected:
-        """The frame-local part of the analysis; the detect thread runs it ahead of the step."""
+        """The frame-local part of the analysis; the detect thread runs it ahead of the step.
+        The first pass of a two-pass run lets the frame go here (it renders in the second)."""
         started = time.perf_counter()
         proxy = Proxy.from_picture(frame.picture, self.config.analysis["width"], frame.index)
         found = self.analysis.detect(proxy)
         self._detect_seconds += time.perf_counter() - started
-        return _Detected(frame, proxy, found)
+        return _Detected(None if self._two_pass else frame, proxy, found)
 
     def _compensate(self, frame: Frame, pose: Transform, wanted: np.ndarray) -> Frame:
         return self._warp(frame, pose @ self.analysis.kind.from_vector(wanted).inverse)
@@ -523,12 +603,47 @@ class _Progress:
                                         self.count / elapsed if elapsed else 0.0, self.phase))
 
 
+class _Queue:
+    """A queue between two threads bounded in items and in bytes of decoded pictures
+    (:func:`held_bytes`): ``put`` waits while it holds ``items`` entries or while the new one
+    would take it past ``limit`` bytes; an empty queue takes any one item, however large."""
+
+    def __init__(self, items: int, limit: int):
+        self.items, self.limit = items, limit
+        self.bytes = 0
+        self._entries: deque = deque()
+        self._changed = threading.Condition()
+
+    def put(self, item, timeout: float | None = None) -> None:
+        """Queue ``item``, waiting for room at most ``timeout`` seconds (then queue.Full)."""
+        size = held_bytes(item)
+        with self._changed:
+            if not self._changed.wait_for(lambda: self._room(size), timeout):
+                raise queue.Full
+            self._entries.append((item, size))
+            self.bytes += size
+            self._changed.notify_all()
+
+    def _room(self, size: int) -> bool:
+        return not self._entries or (len(self._entries) < self.items and
+                                     self.bytes + size <= self.limit)
+
+    def get(self):
+        with self._changed:
+            self._changed.wait_for(lambda: self._entries)
+            item, size = self._entries.popleft()
+            self.bytes -= size
+            self._changed.notify_all()
+            return item
+
+
 class _Pump:
     """Iterates ``items`` on a thread of its own, a bounded queue ahead of the consumer;
-    ``prepare``, if given, turns each :class:`Frame` into what is queued (other items pass)."""
+    ``prepare``, if given, turns each :class:`Frame` into what is queued (other items pass).
+    Neither thread keeps an item once it has passed it on."""
 
-    def __init__(self, items, size: int, name: str, prepare=None, yielding: bool = False):
-        self.queue: queue.Queue = queue.Queue(maxsize=size)
+    def __init__(self, items, channel: _Queue, name: str, prepare=None, yielding: bool = False):
+        self.queue = channel
         self.yielding = yielding
         self.stop = threading.Event()
         self.error: BaseException | None = None
@@ -547,6 +662,7 @@ class _Pump:
                     item = self.prepare(item)
                 if not self._offer(item):
                     return
+                item = None  # not kept while the next one is read
         except BaseException as error:  # handed to the consumer thread
             self.error = error
         finally:
@@ -571,11 +687,38 @@ class _Pump:
                 if item is _END:
                     break
                 yield item
+                item = None  # not kept while waiting for the next one
             if self.error is not None:
                 raise self.error
         finally:
             self.stop.set()
             self.thread.join()
+
+
+class _Peeked:
+    """A reader whose items up to the first frame are read ahead, to learn that frame's size
+    before the run takes its shape; iterating gives them again, then the rest."""
+
+    def __init__(self, reader):
+        self.streams = reader.streams
+        self._items = iter(reader)
+        self._head = []
+        for item in self._items:
+            self._head.append(item)
+            if isinstance(item, Frame):
+                break
+        first = next((item for item in self._head if isinstance(item, Frame)), None)
+        self.frame_bytes = picture_bytes(first.picture) if first is not None else 0
+
+    def __iter__(self):
+        head, self._head = self._head, []
+        try:
+            yield from head
+            del head
+            yield from self._items
+        finally:
+            if hasattr(self._items, "close"):
+                self._items.close()
 
 
 class _Encoder:
@@ -586,7 +729,7 @@ class _Encoder:
         self.writer = call_stage(sink, f"opening {run.target}", sink.open, temporary,
                                  reader.streams)
         self.run = run
-        self.queue: queue.Queue = queue.Queue(maxsize=run.config.analysis["queue"])
+        self.queue = run._queue()
         self.error: BaseException | None = None
         self.abort = threading.Event()  # a failed run: drop what is queued, encode nothing more
         self.thread = threading.Thread(target=self._work, daemon=True, name="stabflow-encode")
@@ -611,6 +754,7 @@ class _Encoder:
                     self.writer.write(item)
                 else:
                     self.writer.passthrough(item)
+                item = None  # not kept while waiting for the next one
         except BaseException as error:
             self.error = _as_sink_error(self.run, error)
             while self.queue.get() is not _END:
