@@ -661,10 +661,22 @@ class AvSink(Sink):
         return AvWriter(Path(path), streams, self.props, self.post)
 
 
+_ACCEPTED_SETTINGS: set[str] = set()  # of _check_settings, so each is probed once a process
+
+
 def _check_settings(codec: av.Codec, props: dict, pix_fmt: str) -> None:
     """Open the encoder on a 64x64 picture with the settings; when it refuses, name the setting
     it refuses on its own (a preset or tune it does not know, say). Full range is tried where
-    the encoder opens only so, as a run would (mjpeg)."""
+    the encoder opens only so, as a run would (mjpeg). Settings it accepted once are not
+    probed again: a run builds its stages again after validating them."""
+    accepted = repr((codec.name, pix_fmt, sorted(props.items())))
+    if accepted in _ACCEPTED_SETTINGS:
+        return
+    _check_refusal(codec, props, pix_fmt)
+    _ACCEPTED_SETTINGS.add(accepted)
+
+
+def _check_refusal(codec: av.Codec, props: dict, pix_fmt: str) -> None:
     info = VideoStream(64, 64, Fraction(25), Fraction(1, 25), pix_fmt)
 
     def refusal(settings: dict, levels: str | None) -> str | None:

@@ -20,9 +20,6 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from filterpy.common import Q_discrete_white_noise
-from filterpy.kalman import KalmanFilter
-from scipy.linalg import block_diag
 
 from stabflow import Property, hookimpl
 from stabflow.errors import ConfigError
@@ -35,6 +32,8 @@ SHAKE = {"x": 16.0, "y": 16.0, "theta": 3e-4}  # r: measurement noise, px² and 
 
 def _axis_model(model: str, q: float, r: float):
     """(F, Q, H, P₀) of one axis; position and velocity start as uncertain as a measurement."""
+    from filterpy.common import Q_discrete_white_noise
+
     if model == "constant-position":
         return np.ones((1, 1)), np.full((1, 1), q), np.ones((1, 1)), np.full((1, 1), r)
     return (np.array([[1.0, 1.0], [0.0, 1.0]]), Q_discrete_white_noise(2, dt=1.0, var=q),
@@ -107,8 +106,8 @@ class KalmanSmoother(PathSmoother):
                               "every filtered axis")
 
     def prepare(self) -> int | None:
-        """The filter of the path's axes (``zero`` ones are not filtered: their desired value is
-        exactly 0), with q from strength at the stream's rate."""
+        """The smoothing of the path's axes (``zero`` ones are not filtered: their desired value
+        is exactly 0). The filter itself is built at the first pose (:meth:`_new_filter`)."""
         self._axes = [i for i, axis in enumerate(self.transform.components)
                       if self.props[f"model_{axis}"] != "zero"]
         causal = self.props["mode"] == "causal" or not self._axes
@@ -116,13 +115,7 @@ class KalmanSmoother(PathSmoother):
         self._batch = 1 if causal or window is None else max(1, window // 4)
         self._filter = None
         if self._axes:
-            names = [self.transform.components[i] for i in self._axes]
-            blocks = [_axis_model(self.props[f"model_{axis}"], self._q(axis), SHAKE[axis])
-                      for axis in names]
-            F, Q, H, P0 = (block_diag(*parts) for parts in zip(*blocks))
-            self._filter = KalmanFilter(dim_x=len(F), dim_z=len(self._axes))
-            self._filter.F, self._filter.Q, self._filter.H, self._filter.P = F, Q, H, P0
-            self._R = np.diag([SHAKE[axis] for axis in names])
+            self._R = np.diag([SHAKE[self.transform.components[i]] for i in self._axes])
         self._started = False
         self._means: deque[np.ndarray] = deque()
         self._covariances: deque[np.ndarray] = deque()
@@ -136,11 +129,29 @@ class KalmanSmoother(PathSmoother):
         power = 2 if self.props[f"model_{axis}"] == "constant-position" else 4
         return SHAKE[axis] * (CUTOFF / self.frames(self.props["strength"])) ** power
 
+    def _new_filter(self):
+        """filterpy's filter of the filtered axes, each with its model and q. filterpy is
+        imported here, at the first pose: it imports all of itself and scipy.stats with it,
+        slower than the rest of start-up, so a run opens its input and starts its stages
+        first, and a process that never smooths with this stage never imports it."""
+        from filterpy.kalman import KalmanFilter
+        from scipy.linalg import block_diag
+
+        names = [self.transform.components[i] for i in self._axes]
+        blocks = [_axis_model(self.props[f"model_{axis}"], self._q(axis), SHAKE[axis])
+                  for axis in names]
+        F, Q, H, P0 = (block_diag(*parts) for parts in zip(*blocks))
+        kf = KalmanFilter(dim_x=len(F), dim_z=len(self._axes))
+        kf.F, kf.Q, kf.H, kf.P = F, Q, H, P0
+        return kf
+
     def smooth(self, pose: np.ndarray, reliable: bool) -> list[np.ndarray]:
-        kf = self._filter
-        if kf is None:
-            state = None
+        if not self._axes:
+            state = kf = None
         else:
+            if self._filter is None:
+                self._filter = self._new_filter()
+            kf = self._filter
             measured = pose[self._axes]
             if not self._started:
                 kf.x = kf.H.T @ measured[:, None]  # positions from the first pose, velocities 0

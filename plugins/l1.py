@@ -34,16 +34,26 @@ from __future__ import annotations
 
 from collections import deque
 from math import comb
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import sparse
-from scipy.optimize import linprog
 
 from stabflow import Property, hookimpl
 from stabflow.smoothing import PathSmoother
 
+if TYPE_CHECKING:
+    from scipy import sparse
+
 WEIGHTS = (10.0, 1.0, 100.0)  # the paper's w1, w2, w3
 TIE_BREAK = 0.3  # w0 of |P − measured| (see above)
+
+
+def linprog(*args, **kwargs):
+    """``scipy.optimize.linprog``, imported at the first solve: every plugin is imported at
+    start-up, and scipy.optimize is slow to import for pipelines that never solve an L1 path."""
+    from scipy.optimize import linprog as solve
+
+    return solve(*args, **kwargs)
 
 
 class L1Smoother(PathSmoother):
@@ -134,6 +144,8 @@ class L1Smoother(PathSmoother):
         """The L1-optimal desired poses of the frames held, given the ones released before.
         Variables: the corrections δ (component-major), then each difference row's positive
         and negative parts (``D P = e⁺ − e⁻``, cost on their sum: the row's absolute value)."""
+        from scipy import sparse
+
         n, size = measured.shape
         fixed = np.array(self._fixed).reshape(-1, size)
         margins = np.array(self._margins)
@@ -168,6 +180,8 @@ class L1Smoother(PathSmoother):
     def _inclusion(self, jacobians: np.ndarray) -> sparse.csr_matrix:
         """The linearised crop constraint ``-half <= corners + J δ <= half`` of every frame is
         ``inside @ δ <= half − corners`` and ``-inside @ δ <= half + corners``."""
+        from scipy import sparse
+
         n, rows, size = jacobians.shape
         frame, row, component = np.meshgrid(np.arange(n), np.arange(rows), np.arange(size),
                                             indexing="ij")
@@ -200,6 +214,8 @@ class L1Smoother(PathSmoother):
 def _differences(order: int, tied: int, free: int):
     """The ``order``-th differences of ``tied`` known values followed by ``free`` unknowns,
     split into the parts acting on each: the rows that involve an unknown."""
+    from scipy import sparse
+
     length = tied + free
     if length <= order:
         return sparse.csr_matrix((0, tied)), sparse.csr_matrix((0, free))

@@ -2,6 +2,7 @@
 failure names the plugin."""
 
 import importlib.metadata
+import sys
 
 import numpy as np
 import pytest
@@ -10,7 +11,7 @@ from conftest import EXAMPLES, TEST_STAGES
 from media import probe
 from stabflow import Pipeline
 from stabflow.errors import PluginError, StabflowError
-from stabflow.plugins import PluginSet
+from stabflow.plugins import PluginSet, entry_points
 
 BUILTINS = {("source", "av"): "av", ("sink", "av"): "av", ("features", "sift"): "sift",
             ("clusterer", "fuzzy"): "fuzzy", ("motion", "rigid"): "rigid",
@@ -32,7 +33,7 @@ def test_builtin_stages_come_from_the_stabflow_entry_point_group():
 def test_autoload_switch_keeps_the_builtins_and_drops_third_party_entry_points(monkeypatch):
     real = list(importlib.metadata.entry_points(group="stabflow"))
     broken = importlib.metadata.EntryPoint("shiny", "shiny_missing_module", "stabflow")
-    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: real + [broken])
+    monkeypatch.setattr("stabflow.plugins.entry_points", lambda group: real + [broken])
     with pytest.raises(PluginError, match="plugin 'shiny'"):
         PluginSet()
     monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "1")
@@ -41,6 +42,46 @@ def test_autoload_switch_keeps_the_builtins_and_drops_third_party_entry_points(m
     assert set(with_file) - set(BUILTINS) == {
         ("features", "lk"), ("clusterer", "everyone"), ("motion", "median-shift"),
         ("smoother", "identity"), ("smoother", "still"), ("compensator", "shift")}
+
+
+def test_entry_points_are_found_as_importlib_metadata_finds_them(tmp_path, monkeypatch):
+    """stabflow reads entry_points.txt itself (importing importlib.metadata is slow): the same
+    entry points, in the same order, each distribution taken from the first folder on the
+    path that has it, for the installed distributions and for some made here."""
+    def found(group):
+        ours = [(e.name, e.value, e.group) for e in entry_points(group=group)]
+        theirs = [(e.name, e.value, e.group) for e in importlib.metadata.entry_points(group=group)]
+        return ours, theirs
+
+    for group in ("stabflow", "console_scripts"):
+        ours, theirs = found(group)
+        assert ours == theirs and ours
+    first, second = tmp_path / "first", tmp_path / "second"
+    for folder, stem, text in [
+            (first, "shiny_stages-2.0.dist-info", "[stabflow]\nshiny = shiny.new\n"),
+            (second, "Shiny.Stages-1.0.dist-info", "[stabflow]\nshiny = shiny.old\n"),
+            (second, "legacy.egg-info", "# a comment\n[other]\nx = y\n\n[stabflow]\n"
+                                        "  legacy = legacy.stages:Plugin.hooks [extra]\n"),
+            (second, "no_entry_points-1.0.dist-info", None)]:
+        (folder / stem).mkdir(parents=True)
+        if text is not None:
+            (folder / stem / "entry_points.txt").write_text(text)
+    monkeypatch.setattr(sys, "path", [str(first), str(tmp_path / "missing"), str(second)])
+    ours, theirs = found("stabflow")
+    assert ours == theirs
+    assert sorted(ours) == [("legacy", "legacy.stages:Plugin.hooks [extra]", "stabflow"),
+                            ("shiny", "shiny.new", "stabflow")]
+
+
+def test_an_entry_point_loads_its_module_or_attribute(tmp_path, monkeypatch):
+    (tmp_path / "shiny_module.py").write_text("class Plugin:\n    hooks = 'the hooks'\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    info = tmp_path / "shiny-1.0.dist-info"
+    info.mkdir()
+    (info / "entry_points.txt").write_text("[stabflow]\nmodule = shiny_module\n"
+                                           "attribute = shiny_module:Plugin.hooks [extra]\n")
+    loaded = {e.name: e.load() for e in entry_points(group="stabflow") if e.dist.name == "shiny"}
+    assert loaded["module"].__name__ == "shiny_module" and loaded["attribute"] == "the hooks"
 
 
 def test_plugins_load_from_module_names():
@@ -84,7 +125,7 @@ def test_plugin_that_fails_to_import_is_named(tmp_path):
 
 def test_entry_point_that_fails_to_import_is_named(monkeypatch):
     broken = importlib.metadata.EntryPoint("shiny", "shiny_missing_module", "stabflow")
-    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [broken])
+    monkeypatch.setattr("stabflow.plugins.entry_points", lambda group: [broken])
     with pytest.raises(PluginError, match=r"plugin 'shiny' \(shiny_missing_module\) failed "
                                           r"to import: ModuleNotFoundError"):
         PluginSet()
@@ -157,7 +198,7 @@ def test_example_smoother_plugin_runs_from_a_file(tmp_path, write_pipeline, clip
 def test_two_packages_declaring_one_entry_point_name_are_refused(monkeypatch):
     ours = importlib.metadata.EntryPoint("kalman", "stabflow_plugins.kalman", "stabflow")
     theirs = importlib.metadata.EntryPoint("kalman", "their_package.kalman", "stabflow")
-    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [ours, ours, theirs])
+    monkeypatch.setattr("stabflow.plugins.entry_points", lambda group: [ours, ours, theirs])
     with pytest.raises(PluginError, match=r"plugin 'kalman' is declared twice: "
                                           r"stabflow_plugins.kalman and their_package.kalman"):
         PluginSet()
