@@ -80,6 +80,7 @@ def test_an_entry_point_loads_its_module_or_attribute(tmp_path, monkeypatch):
     monkeypatch.syspath_prepend(str(tmp_path))
     info = tmp_path / "shiny-1.0.dist-info"
     info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: shiny\nVersion: 1.0\n")
     (info / "entry_points.txt").write_text("[stabflow]\nmodule = shiny_module\n"
                                            "attribute = shiny_module:Plugin.hooks [extra]\n")
     loaded = {e.name: e.load() for e in entry_points(group="stabflow") if e.dist.name == "shiny"}
