@@ -14,6 +14,7 @@ importtime`` sums the imports done before the hook per top-level package. The fl
 The runs share a bytecode cache of their own (``PYTHONPYCACHEPREFIX``, filled by an untimed
 first run), as an installed package has its ``.pyc`` files even where
 ``PYTHONDONTWRITEBYTECODE`` is set; ``--no-bytecode-cache`` keeps the environment as it is.
+CPU times are given too: a machine busy with other work stretches them less than wall times.
 
 Not part of the tests. Run: ``python bench/startup.py [--runs 5] [--clip VIDEO]
 [--pipeline YAML] [--top 12] [--no-bytecode-cache]``; to measure a checkout other than the
@@ -47,7 +48,8 @@ import stabflow
 
 @stabflow.hookimpl
 def stabflow_start_pipeline(info):
-    sys.stderr.write("\\n{MARK} %r %s\\n" % (time.monotonic(), stabflow.__file__))
+    sys.stderr.write("\\n{MARK} %r %r %s\\n" % (time.monotonic(), time.process_time(),
+                                                 stabflow.__file__))
     sys.stderr.flush()
 '''
 IMPORT_LINE = re.compile(r"import time:\s*(\d+)\s*\|\s*(\d+)\s*\|\s*(\S+)")
@@ -93,14 +95,15 @@ class Timeline:
         try:
             while True:
                 text = received.decode(errors="replace")
-                hook = re.search(rf"\n{MARK} (\S+) (.+)\n", text)
+                hook = re.search(rf"\n{MARK} (\S+) (\S+) (.+)\n", text)
                 progress = re.search(r"\r(?!\n)", text[hook.end():]) if hook else None
                 if progress:
                     break
                 received += self._read(master, process, command, text)
             self.progress = time.monotonic() - started
             self.hook = float(hook.group(1)) - started
-            self.stabflow = hook.group(2)
+            self.cpu = float(hook.group(2))  # the process's, all threads, by the hook
+            self.stabflow = hook.group(3)
             self.stderr = text[:hook.start()]
         finally:
             if process.poll() is None:
@@ -129,10 +132,15 @@ class Timeline:
         return chunk
 
 
-def until_exit(command: list[str], cwd: Path, env: dict) -> float:
+def until_exit(command: list[str], cwd: Path, env: dict) -> tuple[float, float]:
+    """Wall seconds from start to exit, and the CPU seconds the command used."""
     started = time.monotonic()
-    subprocess.run(command, cwd=cwd, env=env, check=True, stdin=subprocess.DEVNULL)
-    return time.monotonic() - started
+    process = subprocess.Popen(command, cwd=cwd, env=env, stdin=subprocess.DEVNULL)
+    _, status, usage = os.wait4(process.pid, 0)
+    process.returncode = os.waitstatus_to_exitcode(status)
+    if process.returncode:
+        raise RuntimeError(f"failed ({process.returncode}): {' '.join(command)}")
+    return time.monotonic() - started, usage.ru_utime + usage.ru_stime
 
 
 def import_breakdown(stderr: str) -> dict[str, float]:
@@ -188,9 +196,12 @@ def main(argv: list[str]) -> None:
     first = [run.hook for run in runs]
     print(line("first frame decoded, stages started", first))
     print(line("first progress line (frame analysed)", [run.progress for run in runs]))
-    print(line("floor: import cv2, av, numpy", floor))
-    ratio = statistics.median(first) / statistics.median(floor)
+    print(line("floor: import cv2, av, numpy", [wall for wall, _ in floor]))
+    ratio = statistics.median(first) / statistics.median(wall for wall, _ in floor)
     print(f"{'first decoded frame / floor':37s} {ratio:6.2f}x")
+    print("CPU time, which a busy machine stretches less than wall time:")
+    print(line("  by the first decoded frame", [run.cpu for run in runs]))
+    print(line("  floor", [cpu for _, cpu in floor]))
     per_package = import_breakdown(profiled.stderr)
     print(f"\nbefore the first decoded frame under -X importtime ({1000 * profiled.hook:.0f} ms, "
           f"the flag slows imports), imports took {sum(per_package.values()):.0f} ms; "
