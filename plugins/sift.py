@@ -28,6 +28,7 @@ class SiftFeatures(DescribedFeatures):
     description = "OpenCV SIFT features on the analysis proxy, tracked across frames with trust."
     orientation = True
     squared_distances = True
+    concurrent_detect = True  # OpenCV's SIFT keeps nothing between calls
     properties = DescribedFeatures.properties + (
         Property("contrast_threshold", float, 0.005,
                  "SIFT contrast threshold; lower finds more features in flat, dark or soft "

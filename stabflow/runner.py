@@ -25,6 +25,7 @@ import tempfile
 import threading
 import time
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -42,6 +43,9 @@ from .geometry import Transform
 from .stage import Caps, Frame, Picture, Proxy, Stage, call_stage
 
 _END = object()
+#: Frames detected at once in the first pass of a two-pass run (no encoder runs then), for a
+#: backend whose ``detect`` may run concurrently; at most the number of cores.
+DETECT_WORKERS = 2
 MIB = 1 << 20
 
 
@@ -114,6 +118,9 @@ class PipelineInfo:
     output: Path
     stages: dict[str, str]  # kind -> stage name
     two_pass: bool
+    # Frames between a frame's decoding and its output (the smoother's lookahead) in a single
+    # pass; None in two passes (the whole clip is analysed first).
+    latency: int | None = None
 
 
 @dataclass
@@ -130,6 +137,7 @@ class RunSummary:
     crop: dict | None = None  # the compensator's crop: min, mean, max share of each dimension
     border: dict | None = None  # share of output pixels not showing the frame: mean, max
     components: tuple[str, ...] = ("x", "y", "theta")  # what a row of path and desired holds
+    latency: int | None = None  # frames each frame waited for later ones (None: two passes)
     path: np.ndarray | None = field(default=None, repr=False)  # (N, C) accumulated camera path
     desired: np.ndarray | None = field(default=None, repr=False)  # (N, C) smoothed path
 
@@ -141,9 +149,10 @@ class RunSummary:
     def line(self) -> str:
         flagged = f", {self.weak_frames} weak" if self.weak_frames else ""
         cuts = f", {self.cuts} cuts" if self.cuts else ""
+        passes = ", two passes" if self.latency is None else f", latency {self.latency} frames"
         return (f"{self.frames} frames in {self.seconds:.1f} s ({self.fps:.1f} fps{flagged}{cuts}"
                 f"{', %d warnings' % len(self.warnings) if self.warnings else ''}"
-                f"{self._framing_text()}) -> {self.output}")
+                f"{self._framing_text()}{passes}) -> {self.output}")
 
     def _framing_text(self) -> str:
         """``, crop 8.0 %`` (static) or ``, crop 2.1-8.0 % (mean 5.2 %)``, and the border."""
@@ -225,7 +234,8 @@ class _Run:
         self.budget = FrameBudget.from_analysis(config.analysis)
         self._started = False
         self._two_pass = False  # decided once the stages have started and a frame is decoded
-        self._detect_seconds = 0.0  # spent in _detect, on the detect thread
+        self._detect_seconds = 0.0  # spent in _detect, on the detect thread(s)
+        self._detect_lock = threading.Lock()
 
     # -- the two shapes of a run ------------------------------------------------------------
 
@@ -259,8 +269,8 @@ class _Run:
                              frames / seconds if seconds else 0.0,
                              len(path) / analysis_seconds if analysis_seconds else 0.0,
                              self.analysis.weak, self.analysis.cuts, list(self.warnings),
-                             *self._framing.summary(), self.analysis.kind.components, path,
-                             desired)
+                             *self._framing.summary(), self.analysis.kind.components,
+                             info.latency, path, desired)
         self.config.plugins.call("stabflow_finish_pipeline", info=info, summary=summary)
         return summary
 
@@ -274,7 +284,8 @@ class _Run:
             items = _Peeked(reader)
             self._two_pass = self._needs_two_passes(items.frame_bytes)
             info = PipelineInfo(self.source_path, self.target,
-                                {k: s.name for k, s in self.stages.items()}, self._two_pass)
+                                {k: s.name for k, s in self.stages.items()}, self._two_pass,
+                                None if self._two_pass else self.stages["smoother"].lookahead)
             self.config.plugins.call("stabflow_start_pipeline", info=info)
             if self._two_pass:
                 path, desired, analysis_seconds = self._analyse_only(items)
@@ -429,8 +440,11 @@ class _Run:
     def _detected(self, reader) -> _Pump:
         """The reader's items, each frame as :class:`_Detected`: decoding and detection run on
         threads of their own, each a queue ahead of the next."""
+        workers = 1
+        if self._two_pass and self.stages["features"].concurrent_detect:
+            workers = max(1, min(DETECT_WORKERS, os.cpu_count() or 1))  # no encoder to share with
         return _Pump(_Pump(reader, self._queue(), "decode"), self._queue(), "detect",
-                     self._detect, yielding=True)
+                     self._detect, yielding=True, workers=workers)
 
     def _detect(self, frame: Frame) -> _Detected:
         """The frame-local part of the analysis; the detect thread runs it ahead of the step.
@@ -438,7 +452,8 @@ class _Run:
         started = time.perf_counter()
         proxy = Proxy.from_picture(frame.picture, self.config.analysis["width"], frame.index)
         found = self.analysis.detect(proxy)
-        self._detect_seconds += time.perf_counter() - started
+        with self._detect_lock:
+            self._detect_seconds += time.perf_counter() - started
         return _Detected(None if self._two_pass else frame, proxy, found)
 
     def _compensate(self, frame: Frame, pose: Transform, wanted: np.ndarray) -> Frame:
@@ -642,9 +657,11 @@ class _Pump:
     ``prepare``, if given, turns each :class:`Frame` into what is queued (other items pass).
     Neither thread keeps an item once it has passed it on."""
 
-    def __init__(self, items, channel: _Queue, name: str, prepare=None, yielding: bool = False):
+    def __init__(self, items, channel: _Queue, name: str, prepare=None, yielding: bool = False,
+                 workers: int = 1):
         self.queue = channel
         self.yielding = yielding
+        self.workers = workers  # frames prepared at once, on threads of their own, in order
         self.stop = threading.Event()
         self.error: BaseException | None = None
         self.prepare = prepare
@@ -656,16 +673,35 @@ class _Pump:
         if self.yielding:
             _yield_to_the_encoder()
         iterator = iter(items)
+        pool = ThreadPoolExecutor(self.workers, f"{self.thread.name}-") if self.workers > 1 \
+            else None
+        ahead: deque[Future] = deque()  # with workers: prepared or being prepared, in order
         try:
             for item in iterator:
                 if self.prepare is not None and isinstance(item, Frame):
-                    item = self.prepare(item)
+                    if pool is None:
+                        item = self.prepare(item)
+                    else:
+                        ahead.append(pool.submit(self.prepare, item))
+                        item = None
+                        if len(ahead) < self.workers:
+                            continue
+                        item = ahead.popleft().result()  # the oldest frame, prepared
+                elif ahead:  # another stream's item: the frames read before it go first
+                    while ahead:
+                        if not self._offer(ahead.popleft().result()):
+                            return
                 if not self._offer(item):
                     return
                 item = None  # not kept while the next one is read
+            while ahead:
+                if not self._offer(ahead.popleft().result()):
+                    return
         except BaseException as error:  # handed to the consumer thread
             self.error = error
         finally:
+            if pool is not None:
+                pool.shutdown(wait=True, cancel_futures=True)
             if hasattr(iterator, "close"):
                 iterator.close()  # stops an upstream pump too
         self._offer(_END)

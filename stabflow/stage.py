@@ -37,7 +37,8 @@ Kinds and their contracts:
 ``features``    ``detect(proxy) -> detected``: the work that needs no other frame (keypoints,
                 descriptors); the runner calls it on a thread of its own, in frame order and up to
                 ``analysis.queue`` frames ahead of ``match``, so it overlaps the sequential
-                analysis. It must not touch what ``match`` keeps. ``match(proxy, detected) ->
+                analysis (several frames at once if ``concurrent_detect``). It must not touch
+                what ``match`` keeps. ``match(proxy, detected) ->
                 Matches``: matches them to the previous frame's, tracks them with ids and trust.
                 State: last frame's features and the trust table. ``reward(ids, amount)`` raises
                 trust; ``reset()`` (scene cut) restarts every track at nominal trust under a new
@@ -393,6 +394,9 @@ class FeatureBackend(Stage):
     # True when matches carry each feature's orientation (SIFT-ME's β); else their angles are
     # NaN and the motion models work from point geometry alone.
     orientation: ClassVar[bool] = False
+    # True when ``detect`` keeps no state of its own, so the runner may detect several frames
+    # at once on threads of their own (it does in the first pass of a two-pass run).
+    concurrent_detect: ClassVar[bool] = False
 
     @classmethod
     def traits(cls) -> dict[str, str]:

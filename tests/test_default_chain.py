@@ -107,3 +107,18 @@ def test_the_default_is_the_papers_chain_and_border_free():
                                                               "warp"]
     assert stages["smoother"].props["max_crop"] is not None
     assert stages["compensator"].props["framing"] == "adaptive"
+
+
+def test_fast_runs_in_one_pass_and_live_when_causal_with_its_latency_reported(shaky, tmp_path):
+    clip, source = shaky
+    fast = Pipeline.from_yaml(PIPELINES / "fast.yaml")
+    batched = fast.run(source, tmp_path / "a.mp4")
+    assert batched.latency == 24 + 24 // 4 - 1  # the RTS window and its batch (kalman's doc)
+    assert "latency 29 frames" in batched.line()
+    live = fast.run(source, tmp_path / "b.mp4", **{"stages.smoother.mode": "causal",
+                                                  "stages.smoother.window": None})
+    assert live.latency == 0 and live.frames == len(clip)
+    assert trajectory_error(live.path, clip.poses)[0] < 0.5
+    assert live.border["max"] == 0.0  # still inside the crop window, in one pass
+    default = Pipeline.from_yaml(None).run(source, tmp_path / "c.mp4")
+    assert default.latency is None and "two passes" in default.line()
