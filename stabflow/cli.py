@@ -217,6 +217,98 @@ def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, ove
         click.echo(summary.line())
 
 
+def _pipeline_and(arguments: tuple, names: str) -> tuple[str | None, list[str]]:
+    """``[PIPELINE.yaml] REST...``: the pipeline when the first argument is a YAML file."""
+    rest = list(arguments)
+    pipeline = rest.pop(0) if rest and Path(rest[0]).suffix.lower() in (".yaml", ".yml") \
+        else None
+    if not rest:
+        raise click.UsageError(f"missing {names}")
+    return pipeline, rest
+
+
+@main.command()
+@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] IN")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="The motion file to write.")
+@click.option("--export", "export", type=click.Choice(["json", "csv"]), default="json",
+              show_default=True, help="json: the motion file render reads; csv: a table "
+                                      "(per frame: pts, time, status, motion, pose).")
+@_set_option
+@_plugin_option
+@_no_file_plugins_option
+@click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar, warnings or notes.")
+@_debug_option
+def analyze(arguments, output, export, overrides, plugins, file_plugins, overwrite, quiet,
+            debug):
+    """Measure IN's camera motion into a motion file, to render later without analysing again.
+
+    Only the analysis stages run (features, clusterer, motion model)."""
+    from .runner import Pipeline
+
+    pipeline, rest = _pipeline_and(arguments, "IN")
+    if len(rest) != 1:
+        raise click.UsageError(f"expected one input, got {len(rest)}")
+    reporter = _Reporter(quiet)
+
+    def work():
+        config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
+                               note=None if quiet else _note)
+        bus = messages.Bus()
+        reporter.attach(bus)
+        motion = Pipeline(config).analyze(Path(rest[0]), output if export == "json" else None,
+                                          overwrite=overwrite, bus=bus)
+        if export == "csv":
+            motion.to_csv(output)
+        return motion
+
+    motion = _guarded(work, debug, False, reporter.end_line)
+    reporter.end_line()
+    if not quiet:
+        weak = sum(status != "ok" for status in motion.statuses)
+        click.echo(f"{len(motion)} frames measured ({weak} weak or cut) -> {output}")
+
+
+@main.command()
+@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] IN MOTION")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="The stabilized video to write.")
+@_set_option
+@_plugin_option
+@_no_file_plugins_option
+@click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar, warnings or notes.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the summary as JSON. " + _JSON_ERRORS)
+@_debug_option
+def render(arguments, output, overrides, plugins, file_plugins, overwrite, quiet, as_json,
+           debug):
+    """Render IN from MOTION (a motion file from analyze, or vid.stab's .trf) with the pipeline's
+    smoother and compensator: no analysis."""
+    from .runner import Pipeline
+
+    pipeline, rest = _pipeline_and(arguments, "IN and MOTION")
+    if len(rest) != 2:
+        raise click.UsageError(f"expected IN and MOTION, got {len(rest)} arguments")
+    reporter = _Reporter(quiet)
+
+    def work():
+        config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
+                               note=None if quiet else _note)
+        bus = messages.Bus()
+        reporter.attach(bus)
+        return Pipeline(config).render(Path(rest[0]), Path(rest[1]), output,
+                                       overwrite=overwrite, bus=bus)
+
+    summary = _guarded(work, debug, as_json, reporter.end_line)
+    reporter.end_line()
+    if as_json:
+        click.echo(json.dumps(summary.as_dict(), indent=2))
+    elif not quiet:
+        click.echo(summary.line())
+
+
 @main.command("batch")
 @click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] INPUTS...")
 @click.option("-o", "--output-dir", type=click.Path(file_okay=False, path_type=Path),
@@ -254,11 +346,7 @@ def batch_command(arguments, output_dir, recursive, template, overrides, plugins
     result goes to OUTPUT_DIR/stabflow-report.json."""
     from .batching import batch
 
-    pipeline, inputs = None, list(arguments)
-    if inputs and Path(inputs[0]).suffix.lower() in (".yaml", ".yml"):
-        pipeline = inputs.pop(0)
-    if not inputs:
-        raise click.UsageError("no INPUTS: give files, globs or folders after the pipeline")
+    pipeline, inputs = _pipeline_and(arguments, "INPUTS: give files, globs or folders")
     display = _BatchDisplay(quiet or as_json, json_progress)
 
     def work():

@@ -38,6 +38,7 @@ from threadpoolctl import threadpool_limits
 from . import bus as messages
 from .config import PipelineConfig, build_config, load_pipeline
 from .analysis import Analysis, Exclusion
+from .motion import Motion
 from .errors import MediaError, StabflowError, StageError, UsageError
 from .geometry import Transform
 from .stage import Caps, Frame, Picture, Proxy, Stage, call_stage
@@ -108,6 +109,7 @@ class _Detected:
     frame: Frame | None
     proxy: Proxy
     features: Any
+    pts: int | None = None  # the frame's, kept when the frame is not
 
 
 @dataclass
@@ -199,15 +201,52 @@ class Pipeline:
         check_paths(source, target, overwrite)
         return _Run(config, source, target, bus or messages.Bus()).execute()
 
+    def analyze(self, input, output=None, *, overwrite: bool = False,
+                bus: messages.Bus | None = None) -> Motion:
+        """Measure ``input``'s camera motion (the analysis stages only: nothing is smoothed or
+        rendered) and, with ``output``, write it as a motion file (:mod:`stabflow.motion`)."""
+        source = Path(input)
+        check_source(source)
+        if output is not None:
+            _check_target(source, Path(output), overwrite)
+        motion = _Run(self.config, source, None, bus or messages.Bus()).measure()
+        if output is not None:
+            motion.write(output)
+        return motion
 
-def check_paths(source: Path, target: Path, overwrite: bool) -> None:
-    """Refuse, before anything is opened, every input/output combination that would lose data."""
+    def render(self, input, motion, output, *, overwrite: bool = False,
+               bus: messages.Bus | None = None, **overrides) -> RunSummary:
+        """Stabilize ``input`` into ``output`` from a measured ``motion`` (a
+        :class:`~stabflow.motion.Motion` or a motion file) with this pipeline's smoother and
+        compensator: the analysis is not run again."""
+        from . import motion as motions
+
+        config = self.config.with_overrides(overrides) if overrides else self.config
+        source, target = Path(input), Path(output)
+        check_paths(source, target, overwrite)
+        if not isinstance(motion, Motion):
+            motion = motions.read(motion, self._size(config, source))
+        return _Run(config, source, target, bus or messages.Bus(), motion).execute()
+
+    @staticmethod
+    def _size(config: PipelineConfig, source: Path) -> tuple[int, int]:
+        """The video's (width, height), from the pipeline's source stage."""
+        stage = config.stages["source"].build()
+        with call_stage(stage, f"opening {source}", stage.open, source, True) as reader:
+            return reader.streams.video.width, reader.streams.video.height
+
+
+def check_source(source: Path) -> None:
+    """An input that cannot be read is refused before anything is opened."""
     if not source.exists():
         raise MediaError(f"{source}: no such file")
     if source.is_dir():
         raise MediaError(f"{source}: is a directory, not a video file")
     if source.stat().st_size == 0:
         raise MediaError(f"{source}: is empty")
+
+
+def _check_target(source: Path, target: Path, overwrite: bool) -> None:
     if target.exists() and target.resolve() == source.resolve():
         raise MediaError(f"{target}: output is the input; choose another output path")
     if target.is_dir():
@@ -218,9 +257,17 @@ def check_paths(source: Path, target: Path, overwrite: bool) -> None:
         raise MediaError(f"{target.parent}: output directory does not exist")
 
 
+def check_paths(source: Path, target: Path, overwrite: bool) -> None:
+    """Refuse, before anything is opened, every input/output combination that would lose data."""
+    check_source(source)
+    _check_target(source, target, overwrite)
+
+
 class _Run:
-    def __init__(self, config: PipelineConfig, source: Path, target: Path, bus: messages.Bus):
+    def __init__(self, config: PipelineConfig, source: Path, target: Path | None,
+                 bus: messages.Bus, motion: Motion | None = None):
         self.config = config
+        self.motion = motion  # rendering from a measured motion: no analysis
         self.source_path, self.target = source, target
         self.bus = bus
         self.stages: dict[str, Stage] = {}
@@ -280,6 +327,8 @@ class _Run:
         the analysis time. The reader is gone when this returns: PyAV frees a decoder (its
         threads' pictures, some 30 MiB at 1080p) only with the last reference to it, which must
         not last into the second pass."""
+        if self.motion is not None:
+            return self._from_motion()
         with self._open_source() as reader:
             items = _Peeked(reader)
             self._two_pass = self._needs_two_passes(items.frame_bytes)
@@ -344,7 +393,6 @@ class _Run:
     def _analyse_only(self, reader: "_Peeked"):
         """The first pass of a two-pass run: the camera path and the desired one, no output.
         A smoother with a lookahead releases as it goes; one without releases at the end."""
-        smoother = self.stages["smoother"]
         started = time.perf_counter()
         components = len(self.analysis.kind.components)
         path, desired = _Poses(components), _Poses(components)
@@ -353,13 +401,22 @@ class _Run:
             if not isinstance(item, _Detected):
                 continue  # passthrough packets are copied in the second pass
             step = self.analysis.step(item.proxy, item.features)
-            pose = step.pose.vector
-            path.append(pose)
-            released = self._call("smoother", smoother.push, item.proxy.index, pose,
-                                  step.reliable)
-            self._check_release(released, len(path) - len(desired))
-            self._plan(path, desired, released)
+            self._smooth(path, desired, step.pose.vector, step.reliable)
             progress.step()
+        return self._smoothed(path, desired) + (time.perf_counter() - started,)
+
+    def _smooth(self, path: "_Poses", desired: "_Poses", pose: np.ndarray,
+                reliable: bool) -> None:
+        """One pose of the path through the smoother, in the first pass of two."""
+        path.append(pose)
+        released = self._call("smoother", self.stages["smoother"].push, len(path) - 1, pose,
+                              reliable)
+        self._check_release(released, len(path) - len(desired))
+        self._plan(path, desired, released)
+
+    def _smoothed(self, path: "_Poses", desired: "_Poses") -> tuple[np.ndarray, np.ndarray]:
+        """The smoother's last poses and the compensator's plan: the path and the desired one."""
+        smoother = self.stages["smoother"]
         released = self._call("smoother", smoother.finish, len(path))
         self._check_release(released, len(path) - len(desired))
         self._plan(path, desired, released)
@@ -368,7 +425,53 @@ class _Run:
         compensator = self.stages["compensator"]
         if compensator.lookahead is None:
             call_stage(compensator, "planning", compensator.planned)
-        return path.array(), desired.array(), time.perf_counter() - started
+        return path.array(), desired.array()
+
+    def _from_motion(self):
+        """The first pass when rendering from a measured motion: the stream is checked against
+        it, its path goes through the smoother; no frame is analysed (two passes, always)."""
+        motion = self.motion
+        with self._open_source() as reader:
+            video = reader.streams.video
+            if (video.width, video.height) != (motion.width, motion.height):
+                raise MediaError(f"{self.source_path}: is {video.width}x{video.height}, the "
+                                 f"motion was measured on {motion.width}x{motion.height}")
+        if motion.kind is not self.analysis.kind:
+            raise UsageError(f"the motion is {motion.kind.kind}, the pipeline's motion model "
+                             f"measures {self.analysis.kind.kind}: its smoother and "
+                             f"compensator expect that kind")
+        self._two_pass = True
+        info = PipelineInfo(self.source_path, self.target,
+                            {k: s.name for k, s in self.stages.items()}, True, None)
+        self.config.plugins.call("stabflow_start_pipeline", info=info)
+        components = len(motion.kind.components)
+        path, desired = _Poses(components), _Poses(components)
+        for pose, reliable in zip(motion.path(), motion.reliable()):
+            self._smooth(path, desired, pose, reliable)
+        return (info, *self._smoothed(path, desired), None, 0.0)
+
+    def measure(self):
+        """Analyse the clip only: its motion, frame by frame, keyed by pts."""
+        from .batching import settings_key
+
+        with self._open_source() as reader:
+            video = reader.streams.video
+            measured = Motion(self.analysis.kind, video.width, video.height, video.fps,
+                              video.time_base, settings=settings_key(self.config))
+            self._two_pass = True  # only the proxies are kept
+            progress = _Progress(self.bus, video.frames, "analyse")
+            for item in self._detected(reader):
+                if not isinstance(item, _Detected):
+                    continue
+                step = self.analysis.step(item.proxy, item.features)
+                estimate = step.estimate
+                if estimate is None:
+                    measured.append(item.pts, Transform(), "ok", len(step.matches), 0)
+                else:
+                    measured.append(item.pts, estimate.transform, estimate.status,
+                                    len(step.matches), estimate.n_used)
+                progress.step()
+        return measured
 
     def _plan(self, path: "_Poses", desired: "_Poses", released: list) -> None:
         """Record the released desired poses and show a planning compensator their warps."""
@@ -394,15 +497,28 @@ class _Run:
                         continue
                     if item.index >= len(path):
                         raise MediaError(f"{self.source_path}: decoded more frames the second "
-                                         f"time ({item.index + 1}) than the first ({len(path)})")
+                                         f"time ({item.index + 1}) than the first ({len(path)})"
+                                         if self.motion is None else
+                                         f"{self.source_path}: has more frames than the motion "
+                                         f"({len(path)})")
+                    if self.motion is not None:
+                        self._check_pts(item)
                     encoder.put(self._warp(item, warp(item.index)))
                     item = None  # not kept while the next frame decodes
                     written += 1
                     progress.step()
         if written != len(path):
             raise MediaError(f"{self.source_path}: decoded {written} frames the second time, "
-                             f"{len(path)} the first")
+                             f"{len(path)} the first" if self.motion is None else
+                             f"{self.source_path}: has {written} frames, the motion {len(path)}")
         return written
+
+    def _check_pts(self, frame: Frame) -> None:
+        """Rendering from a motion: each frame is the one the motion was measured on."""
+        expected = self.motion.pts[frame.index]
+        if expected is not None and frame.pts != expected:
+            raise MediaError(f"{self.source_path}: frame {frame.index} has pts {frame.pts}, the "
+                             f"motion's has {expected}: it was measured on another video")
 
     def _open_source(self, quiet: bool = False):
         source = self.stages["source"]
@@ -454,7 +570,7 @@ class _Run:
         found = self.analysis.detect(proxy)
         with self._detect_lock:
             self._detect_seconds += time.perf_counter() - started
-        return _Detected(None if self._two_pass else frame, proxy, found)
+        return _Detected(None if self._two_pass else frame, proxy, found, frame.pts)
 
     def _compensate(self, frame: Frame, pose: Transform, wanted: np.ndarray) -> Frame:
         return self._warp(frame, pose @ self.analysis.kind.from_vector(wanted).inverse)
