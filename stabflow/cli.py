@@ -309,6 +309,34 @@ def render(arguments, output, overrides, plugins, file_plugins, overwrite, quiet
         click.echo(summary.line())
 
 
+@main.command()
+@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] MOTION")
+@click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
+              help="The figure to write (png, svg or pdf, by its suffix).")
+@_set_option
+@_plugin_option
+@_no_file_plugins_option
+@_debug_option
+def plot(arguments, output, overrides, plugins, file_plugins, debug):
+    """Plot MOTION's camera path over time, measured and smoothed by the pipeline's smoother
+    (x, y, roll), and the crop each frame needs to show no border."""
+    from . import motion as motions
+    from . import plot as plots
+    from .runner import Pipeline
+
+    pipeline, rest = _pipeline_and(arguments, "MOTION")
+    if len(rest) != 1:
+        raise click.UsageError(f"expected one motion file, got {len(rest)}")
+
+    def work():
+        config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
+                               note=_note)
+        plots.plot(motions.read(rest[0]), Pipeline(config), output)
+
+    _guarded(work, debug)
+    click.echo(f"-> {output}")
+
+
 @main.command("batch")
 @click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] INPUTS...")
 @click.option("-o", "--output-dir", type=click.Path(file_okay=False, path_type=Path),

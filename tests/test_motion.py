@@ -107,3 +107,18 @@ def test_vidstab_transforms_are_imported_as_the_same_motion(tmp_path):
     summary = Pipeline.from_yaml(None).render(source, tmp_path / "pan.trf", tmp_path / "o.mp4")
     assert summary.frames == len(clip)
     np.testing.assert_allclose(summary.path, imported.path(), atol=1e-9)
+
+
+def test_plot_draws_the_path_the_render_smooths(shaky, tmp_path):
+    pytest.importorskip("matplotlib")
+    from stabflow import plot as plots
+
+    _, source = shaky
+    pipeline = Pipeline.from_yaml(None)
+    motion = pipeline.analyze(source, tmp_path / "m.json")
+    rendered = pipeline.render(source, motion, tmp_path / "o.mp4")
+    np.testing.assert_allclose(plots.smoothed(motion, pipeline), rendered.desired, atol=1e-9)
+    result = CliRunner().invoke(main, ["plot", str(tmp_path / "m.json"), "-o",
+                                       str(tmp_path / "path.png")])
+    assert result.exit_code == 0
+    assert (tmp_path / "path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
