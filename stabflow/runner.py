@@ -631,20 +631,47 @@ def _yield_to_the_encoder() -> None:
             pass  # not permitted: run at the usual priority
 
 
-@contextmanager
+class _LibraryThreads:
+    """The process-wide thread settings of OpenCV and BLAS, held at one thread while any run
+    is going: the first run to start saves and sets them, the last to end restores them, so
+    runs on several threads at once (the Python API, a batch on threads) never restore each
+    other's settings in the middle."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._runs = 0
+        self._saved = None
+
+    @contextmanager
+    def single(self):
+        with self._lock:
+            if self._runs == 0:
+                limits = threadpool_limits(limits=1, user_api="blas")
+                self._saved = (cv2.getNumThreads(), limits)
+                cv2.setNumThreads(1)
+            self._runs += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._runs -= 1
+                if self._runs == 0:
+                    threads, limits = self._saved
+                    cv2.setNumThreads(threads)
+                    limits.restore_original_limits()
+                    self._saved = None
+
+
+_LIBRARY_THREADS = _LibraryThreads()
+
+
 def _one_thread_per_library_call():
     """Run with BLAS and OpenCV single-threaded. The run already keeps a thread per step busy
     and the encoder takes every core; stages multiply small matrices and detect on small
     proxies, where extra workers only wake and spin on the encoder's cores (BLAS: 6.7 CPU-s
     over a 164-frame 1080p clip; OpenCV: SIFT on the 240 px proxy takes 20% more CPU on two
     threads than on one, k-means 2.7 times as much, and the 1080p warp gains no CPU time)."""
-    threads = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        with threadpool_limits(limits=1, user_api="blas"):
-            yield
-    finally:
-        cv2.setNumThreads(threads)
+    return _LIBRARY_THREADS.single()
 
 
 def _temporary_path(target: Path) -> Path:

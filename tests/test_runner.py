@@ -258,3 +258,37 @@ def test_a_smoother_breaking_its_lookahead_is_stopped_and_named(write_pipeline, 
                                          r"holds 1 frames, more than its lookahead of 0"):
         pipeline.run(clip, tmp_path / "out.mp4")
     assert not list(tmp_path.glob("*.mp4"))
+
+
+def test_two_runs_at_once_leave_the_library_thread_settings_as_they_found_them(tmp_path,
+                                                                                write_pipeline,
+                                                                                clip):
+    """Runs hold OpenCV at one thread while any of them is going; the last one out restores
+    the caller's setting, whatever order they end in."""
+    import threading
+
+    import cv2
+
+    import stabflow
+
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(3)
+    try:
+        pipeline = stabflow.Pipeline.from_yaml(write_pipeline())
+        errors = []
+
+        def run(name):
+            try:
+                pipeline.run(clip, tmp_path / f"{name}.mp4")
+            except Exception as error:  # noqa: BLE001 - reported below
+                errors.append(error)
+
+        threads = [threading.Thread(target=run, args=(name,)) for name in ("a", "b")]
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            thread.join()
+        assert not errors
+        assert cv2.getNumThreads() == 3
+    finally:
+        cv2.setNumThreads(before)
