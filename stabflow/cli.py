@@ -8,7 +8,6 @@ import json
 import signal
 import sys
 import threading
-import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -31,16 +30,17 @@ TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP")
 
 
 class _Reporter:
-    """Draws the progress line (frames, fps, ETA) and prints warnings, on stderr."""
+    """Shows a progress bar per phase (tqdm: frames, fps, ETA) and prints warnings, on stderr.
+    The bar is drawn only on a terminal (``tty``)."""
 
     MAX_WARNINGS = 10
 
     def __init__(self, quiet: bool):
         self.quiet = quiet
         self.tty = sys.stderr.isatty()
-        self.last_draw = 0.0
-        self.line_open = False
         self.shown_warnings = 0
+        self._bar = None
+        self._phase = None
 
     def attach(self, bus: messages.Bus) -> None:
         if self.quiet:
@@ -49,22 +49,20 @@ class _Reporter:
         bus.subscribe(self.warning, messages.Warning)
 
     def progress(self, message: messages.Progress) -> None:
-        now = time.monotonic()
-        last = message.total is not None and message.frame >= message.total
-        if not self.tty or (now - self.last_draw < 0.1 and not last):
+        if not self.tty:
             return
-        self.last_draw = now
-        total = message.total
-        if total:
-            done = min(message.frame / total, 1.0)
-            bar = "#" * int(done * 24)
-            eta = (total - message.frame) / message.fps if message.fps else 0
-            text = (f"{message.phase:7s} [{bar:<24s}] {message.frame}/{total} frames "
-                    f"{message.fps:5.1f} fps ETA {int(eta) // 60}:{int(eta) % 60:02d}")
-        else:
-            text = f"{message.phase:7s} {message.frame} frames {message.fps:5.1f} fps"
-        click.echo("\r" + text + "\x1b[K", nl=False, err=True)
-        self.line_open = True
+        if self._bar is None or self._phase != message.phase:
+            from tqdm import tqdm
+
+            self.end_line()
+            self._phase = message.phase
+            self._bar = tqdm(total=message.total, desc=f"{message.phase:7s}", unit=" frames",
+                             file=sys.stderr, dynamic_ncols=True, mininterval=0.1,
+                             bar_format="{desc} {bar} {n_fmt}/{total_fmt} frames "
+                                        "{postfix} ETA {remaining}" if message.total else
+                                        "{desc} {n_fmt} frames {postfix}")
+        self._bar.set_postfix_str(f"{message.fps:5.1f} fps", refresh=False)
+        self._bar.update(message.frame - self._bar.n)
 
     def warning(self, message: messages.Warning) -> None:
         self.shown_warnings += 1
@@ -76,9 +74,9 @@ class _Reporter:
         click.echo(f"warning: {message.text}{more}", err=True)
 
     def end_line(self) -> None:
-        if self.line_open:
-            click.echo(err=True)
-            self.line_open = False
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 class Terminated(BaseException):
