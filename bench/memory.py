@@ -68,7 +68,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--out", type=Path, default=ROOT / "bench-out" / "memory",
                         help="outputs, logs and generated clips (default bench-out/memory)")
     parser.add_argument("--repeat", type=int, default=1,
-                        help="runs per tool and clip; the peak is the largest (default 1)")
+                        help="rounds per clip (the transcode, then stabflow); the peak is the "
+                             "largest, the time the median (default 1)")
     parser.add_argument("--only", action="append", default=[], metavar="CHECK",
                         help=f"only these checks ({', '.join(CHECKS)}); repeatable or "
                              "comma-separated")
@@ -109,10 +110,13 @@ def measure(clip: clip_sources.BenchClip, args) -> dict:
     work = args.out / "work" / clip.name
     work.mkdir(parents=True, exist_ok=True)
     (work / "log.txt").unlink(missing_ok=True)
-    log(f"{clip.name}: plain transcode")
-    plain = tools.plain_transcode(clip.path, work, args.repeat)
-    log(f"{clip.name}: stabflow {args.pipeline}")
-    run = tools.stabflow(args.pipeline, clip.path, work, args.repeat)
+    plains, runs = [], []
+    for round_index in range(args.repeat):  # the two back to back in each round
+        log(f"{clip.name}: plain transcode (round {round_index + 1} of {args.repeat})")
+        plains.append(tools.plain_transcode(clip.path, work))
+        log(f"{clip.name}: stabflow {args.pipeline} (round {round_index + 1} of {args.repeat})")
+        runs.append(tools.stabflow(args.pipeline, clip.path, work))
+    plain, run = tools.combined(plains), tools.combined(runs)  # median seconds, largest peak
     return {"clip": clip.name, "size": f"{clip.width}x{clip.height}", "frames": clip.frames,
             "transcode_mib": plain.peak_mib, "stabflow_mib": run.peak_mib,
             "difference_mib": run.peak_mib - plain.peak_mib,
