@@ -471,6 +471,8 @@ class AvWriter:
         # alone, makes libx264 cut every frame into slices on sliced threads: a different,
         # slower encode than ffmpeg's with the same settings.
         stream.thread_type = "AUTO"
+        if props["threads"]:
+            stream.codec_context.thread_count = props["threads"]
         if fmt in _NO_PTS_FORMATS and "bf" not in props["options"]:
             stream.codec_context.max_b_frames = 0  # reordered frames would lose their pts
         if info.rotation:
@@ -625,6 +627,8 @@ class AvSink(Sink):
         Property("odd_size", str, "pad", "a size the encoder's chroma subsampling cannot hold "
                  "(641x359 in yuv420p): pad repeats the last column and row (642x360, every "
                  "input pixel kept), crop drops them (640x358)", choices=("pad", "crop")),
+        Property("threads", int, 0, "encoder threads (0: as many as FFmpeg chooses)",
+                 minimum=0),
     )
     example = ("stages:\n  sink: {name: av, codec: libx264, crf: 18, preset: medium,\n"
                "         options: {tune: film}}")

@@ -162,6 +162,22 @@ def find_inputs(inputs: Sequence[str | os.PathLike], recursive: bool = False,
     return list(found.values())
 
 
+def _threaded(spec: PipelineSpec, config, jobs: int) -> PipelineSpec:
+    """``spec`` with the decoder and encoder threads of each job set to the cores each of
+    ``jobs`` jobs has (one, when there are as many jobs as cores: the files themselves then
+    keep every core busy, without threads waiting on each other), unless the settings give
+    them and the stages have a ``threads`` property. The settings digest is taken before:
+    threads are how a file is done, not what was asked (x264's bytes do depend on them)."""
+    threads = max(1, (os.cpu_count() or 1) // jobs)
+    if jobs == 1:
+        return spec
+    given = {text.split("=", 1)[0].removeprefix("stages.") for text in spec.overrides}
+    extra = tuple(f"{kind}.threads={threads}" for kind in ("source", "sink")
+                  if f"{kind}.threads" not in given and "threads" in {
+                      prop.name for prop in config.stages[kind].info.cls.properties})
+    return PipelineSpec(spec.path, spec.overrides + extra, spec.plugins, spec.file_plugins)
+
+
 def _glob_root(pattern: str) -> Path:
     """The folder part of a glob before its first wildcard."""
     parts = Path(pattern).parts
@@ -414,12 +430,14 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
     bus = bus or messages.Bus()
     spec = PipelineSpec(None if pipeline is None else str(pipeline), tuple(overrides),
                         tuple(plugins), file_plugins)
-    settings = settings_key(spec.load())  # also checks the pipeline before any file
+    config = spec.load()  # also checks the pipeline before any file
+    settings = settings_key(config)
     output_dir = Path(output_dir)
     work = plan(list(inputs), output_dir, template, recursive)
     if not work:
         raise UsageError("no input files found")
     jobs = max(1, jobs or os.cpu_count() or 1)
+    spec = _threaded(spec, config, jobs)
     results: dict[BatchJob, FileResult] = {}
     if dry_run:
         return BatchReport([FileResult(str(j.input), str(j.output), "planned") for j in work],
