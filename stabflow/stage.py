@@ -35,11 +35,12 @@ Kinds and their contracts:
                 ``video_only``, opaque passthrough items (packets of other streams, each with
                 ``stream_index`` naming its :class:`PassthroughStream`) in demux order.
 ``features``    ``detect(proxy) -> detected``: the work that needs no other frame (keypoints,
-                descriptors); the runner calls it on a thread of its own, in frame order and up to
-                ``analysis.queue`` frames ahead of ``match``, so it overlaps the sequential
-                analysis (several frames at once if ``concurrent_detect``). It must not touch
-                what ``match`` keeps. ``match(proxy, detected) ->
-                Matches``: matches them to the previous frame's, tracks them with ids and trust.
+                descriptors); the runner calls it on a thread of its own, in frame order and
+                ahead of ``match`` (at most ``analysis.queue`` frames, fewer where
+                ``analysis.memory`` allows fewer), so it overlaps the sequential analysis
+                (several frames at once if ``concurrent_detect``). It must not touch what
+                ``match`` keeps. ``match(proxy, detected) -> Matches``: matches them to the
+                previous frame's, tracks them with ids and trust.
                 State: last frame's features and the trust table. ``reward(ids, amount)`` raises
                 trust; ``reset()`` (scene cut) restarts every track at nominal trust under a new
                 id. The first frame returns empty matches. ``orientation`` says whether matches
