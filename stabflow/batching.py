@@ -65,6 +65,7 @@ class FileResult:
     fps: float | None = None
     crop: dict | None = None
     error: str | None = None
+    metrics: dict | None = None  # with metrics: stabflow.metrics.compare(input, output)
 
 
 @dataclass
@@ -283,10 +284,11 @@ _PIPELINES: dict = {}  # per worker process: each spec's Pipeline, built once
 _UPDATES = None  # in a local pool's worker: the queue of (file name, fps) the batch reads
 
 
-def run_file(spec: PipelineSpec, job: BatchJob) -> FileResult:
+def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False) -> FileResult:
     """Run one file (in a worker). The pipeline is built once per process and spec, so plugins
     are not loaded again for every file. A failure of the file is its result, never raised;
-    in a local pool, ``(name, fps)`` goes to the batch twice a second while it runs."""
+    in a local pool, ``(name, fps)`` goes to the batch twice a second while it runs. With
+    ``measure``, the output is measured against its input (:func:`stabflow.metrics.compare`)."""
     from .runner import Pipeline
 
     updates = _UPDATES
@@ -315,8 +317,16 @@ def run_file(spec: PipelineSpec, job: BatchJob) -> FileResult:
         return FileResult(str(job.input), str(job.output), "failed",
                           seconds=time.perf_counter() - started,
                           error=f"internal error: {exception_line(error)}")
-    return FileResult(str(job.input), str(job.output), "done", summary.frames, summary.seconds,
-                      summary.fps, summary.crop)
+    result = FileResult(str(job.input), str(job.output), "done", summary.frames,
+                        summary.seconds, summary.fps, summary.crop)
+    if measure:
+        from .metrics import compare
+
+        try:
+            result.metrics = compare(job.input, job.output).as_dict()
+        except Exception as error:  # noqa: BLE001 - the output is done; say why it has none
+            result.metrics = {"error": exception_line(error)}
+    return result
 
 
 def _worker_init(updates) -> None:
@@ -351,8 +361,8 @@ class LocalExecutor:
         self._pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init,
                                          initargs=(self.updates,))
 
-    def submit(self, spec: PipelineSpec, job: BatchJob) -> Future:
-        return self._pool.submit(run_file, spec, job)
+    def submit(self, spec: PipelineSpec, job: BatchJob, measure: bool) -> Future:
+        return self._pool.submit(run_file, spec, job, measure)
 
     def stop(self, futures) -> None:
         """Stop now: queued files are cancelled, running ones are told to stop (SIGTERM: their
@@ -396,8 +406,8 @@ class DaskExecutor:
             raise UsageError(f"--scheduler {scheduler}: cannot connect "
                              f"({exception_line(error)})") from None
 
-    def submit(self, spec: PipelineSpec, job: BatchJob):
-        return self._client.submit(run_file, spec, job, pure=False)
+    def submit(self, spec: PipelineSpec, job: BatchJob, measure: bool):
+        return self._client.submit(run_file, spec, job, measure, pure=False)
 
     def stop(self, futures) -> None:
         self._client.cancel(list(futures), force=True)
@@ -416,10 +426,11 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
           plugins: Sequence[str] = (), *, jobs: int | None = None, recursive: bool = False,
           template: str = DEFAULT_TEMPLATE, resume: bool = False, dry_run: bool = False,
           executor: str = "local", scheduler: str | None = None, file_plugins: bool = True,
-          bus: messages.Bus | None = None) -> BatchReport:
+          metrics: bool = False, bus: messages.Bus | None = None) -> BatchReport:
     """Stabilize every input into ``output_dir`` with one pipeline; returns the report (also
     written to ``output_dir/stabflow-report.json``). ``jobs`` files at once (default: the
-    number of cores). Raises only for what stops the whole batch before it starts (a bad
+    number of cores); with ``metrics`` each output's measures (:mod:`stabflow.metrics`) go in
+    its result. Raises only for what stops the whole batch before it starts (a bad
     pipeline, no inputs, a clash of output names) and for Ctrl-C or SIGTERM, after stopping its
     workers; a file's own failure is in its result."""
     started = time.perf_counter()
@@ -459,7 +470,7 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
             runner = DaskExecutor(jobs, scheduler) if executor == "dask" else \
                 LocalExecutor(jobs)
             try:
-                _run_all(runner, spec, todo, results, state, settings, tracker)
+                _run_all(runner, spec, todo, results, state, settings, tracker, metrics)
             finally:
                 runner.close()
                 for job in todo:  # what a stopped run may have left beside its output
@@ -472,7 +483,7 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
     return report
 
 
-def _run_all(runner, spec, todo, results, state, settings, tracker) -> None:
+def _run_all(runner, spec, todo, results, state, settings, tracker, measure) -> None:
     """Keep ``runner.jobs`` files in flight until every one is done; on Ctrl-C (or SIGTERM,
     which the CLI raises as an exception too), stop the workers, mark what had not finished as
     interrupted, and re-raise."""
@@ -482,7 +493,7 @@ def _run_all(runner, spec, todo, results, state, settings, tracker) -> None:
         while pending or running:
             while pending and len(running) < runner.jobs:
                 job = pending.pop()
-                running[runner.submit(spec, job)] = (job, time.perf_counter())
+                running[runner.submit(spec, job, measure)] = (job, time.perf_counter())
                 tracker.started(job.name)
             for future in _wait_some(running, runner.updates, tracker):
                 job, since = running.pop(future)

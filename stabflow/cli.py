@@ -189,12 +189,14 @@ _JSON_ERRORS = 'On failure: {"error": MESSAGE, "exit_code": N}, besides the line
 @_plugin_option
 @_no_file_plugins_option
 @click.option("--overwrite", is_flag=True, help="Replace an existing output file.")
+@click.option("--side-by-side", is_flag=True,
+              help="Write the input and the stabilized video next to each other.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar, warnings or notes.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the summary as JSON. " + _JSON_ERRORS)
 @_debug_option
-def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, overwrite, quiet,
-        as_json, debug):
+def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, overwrite,
+        side_by_side, quiet, as_json, debug):
     """Run PIPELINE (default: the built-in default pipeline) on a video."""
     from .runner import Pipeline
 
@@ -205,7 +207,8 @@ def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, ove
                                note=None if quiet else _note)
         bus = messages.Bus()
         reporter.attach(bus)
-        return Pipeline(config).run(input_path, output_path, overwrite=overwrite, bus=bus)
+        return Pipeline(config).run(input_path, output_path, overwrite=overwrite, bus=bus,
+                                    side_by_side=side_by_side)
 
     summary = _guarded(work, debug, as_json, reporter.end_line)
     reporter.end_line()
@@ -357,6 +360,9 @@ def plot(arguments, output, overrides, plugins, file_plugins, debug):
 @click.option("--scheduler", metavar="tcp://HOST:PORT",
               help="With --executor dask: the scheduler of an existing cluster (default: "
                    "start a LocalCluster of --jobs workers).")
+@click.option("--metrics", "measure", is_flag=True,
+              help="Measure every output against its input (as stabflow metrics) into the "
+                   "report.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar or per-file lines.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the report as JSON. " + _JSON_ERRORS)
@@ -364,8 +370,8 @@ def plot(arguments, output, overrides, plugins, file_plugins, debug):
               help="One JSON object per event on stdout (file started, fps, file finished).")
 @_debug_option
 def batch_command(arguments, output_dir, recursive, template, overrides, plugins, file_plugins,
-                  jobs, resume, dry_run, executor, scheduler, quiet, as_json, json_progress,
-                  debug):
+                  jobs, resume, dry_run, executor, scheduler, measure, quiet, as_json,
+                  json_progress, debug):
     """Stabilize many videos with one pipeline: files, globs or folders into OUTPUT_DIR.
 
     A failing file never stops the others; the exit code is 1 if any failed. Every file's
@@ -381,7 +387,7 @@ def batch_command(arguments, output_dir, recursive, template, overrides, plugins
         return batch(inputs, output_dir, pipeline, overrides, plugins, jobs=jobs,
                      recursive=recursive, template=template, resume=resume,
                      dry_run=dry_run, executor=executor, scheduler=scheduler,
-                     file_plugins=file_plugins, bus=bus)
+                     file_plugins=file_plugins, metrics=measure, bus=bus)
 
     report = _guarded(work, debug, as_json, display.close)
     display.close()

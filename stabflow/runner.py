@@ -17,6 +17,7 @@ the proxies, not the frames.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import queue
 from array import array
@@ -188,9 +189,11 @@ class Pipeline:
         return self.config.stages[kind].build()
 
     def run(self, input=None, output=None, *, overwrite: bool = False,
-            bus: messages.Bus | None = None, **overrides) -> RunSummary:
+            bus: messages.Bus | None = None, side_by_side: bool = False,
+            **overrides) -> RunSummary:
         """Stabilize ``input`` into ``output``. ``overrides`` are YAML paths, e.g.
-        ``run(a, b, **{"smoother.q_x": 0.1})``."""
+        ``run(a, b, **{"smoother.q_x": 0.1})``. ``side_by_side``: the output shows the input
+        (left) beside the stabilized frame (right), twice as wide, to compare them."""
         config = self.config.with_overrides(overrides) if overrides else self.config
         source = Path(input) if input is not None else config.input
         target = Path(output) if output is not None else config.output
@@ -199,7 +202,37 @@ class Pipeline:
         if target is None:
             raise UsageError("no output: give -o/--output or 'output:' in the pipeline")
         check_paths(source, target, overwrite)
-        return _Run(config, source, target, bus or messages.Bus()).execute()
+        return _Run(config, source, target, bus or messages.Bus(),
+                    side_by_side=side_by_side).execute()
+
+    def frames(self, input, *, bus: messages.Bus | None = None):
+        """The stabilized frames of ``input``, in order, as :class:`~stabflow.Frame` s (index,
+        pts, time base and the picture's planes, as the sink would encode them): for embedding
+        stabflow in other tools; no file is written. Leaving the loop early stops the run."""
+        source = Path(input)
+        check_source(source)
+        handoff: queue.Queue = queue.Queue(maxsize=2)
+        sink = _HandoffSink(handoff)
+        failure: list[BaseException] = []
+
+        def work():
+            try:
+                _Run(self.config, source, None, bus or messages.Bus(), sink=sink).execute()
+            except BaseException as error:  # handed to the consumer
+                failure.append(error)
+            finally:
+                _put_unless(handoff, _END, sink.stopped)
+
+        thread = threading.Thread(target=work, daemon=True, name="stabflow-frames")
+        thread.start()
+        try:
+            while (frame := handoff.get()) is not _END:
+                yield frame
+        finally:  # also when the consumer leaves early: the run stops at its next frame
+            sink.stopped.set()
+            thread.join()
+        if failure:
+            raise failure[0]
 
     def analyze(self, input, output=None, *, overwrite: bool = False,
                 bus: messages.Bus | None = None) -> Motion:
@@ -263,16 +296,63 @@ def check_paths(source: Path, target: Path, overwrite: bool) -> None:
     _check_target(source, target, overwrite)
 
 
+class _Stopped(Exception):
+    """The consumer of :meth:`Pipeline.frames` left the loop: the run stops."""
+
+
+def _put_unless(handoff: queue.Queue, item, stopped: threading.Event) -> None:
+    while not stopped.is_set():
+        try:
+            handoff.put(item, timeout=0.1)
+            return
+        except queue.Full:
+            continue
+    if item is not _END:
+        raise _Stopped()
+
+
+class _HandoffSink(Stage):
+    """The sink of :meth:`Pipeline.frames`: each encoded-to-be frame goes to the consumer."""
+
+    name, kind, description = "frames", "sink", "frames handed to Pipeline.frames' consumer"
+
+    def __init__(self, handoff: queue.Queue):
+        super().__init__()
+        self.handoff = handoff
+        self.stopped = threading.Event()
+
+    def open(self, path, streams):
+        return self
+
+    def write(self, frame: Frame) -> None:
+        _put_unless(self.handoff, frame, self.stopped)
+
+    def passthrough(self, item) -> None:
+        """Other streams' packets have no place in a frame iterator."""
+
+    def close(self, complete: bool) -> None:
+        """Nothing to finish: the frames were handed over as they came."""
+
+
+def _beside(left: Picture, right: Picture) -> Picture:
+    """The two pictures next to each other, plane by plane: twice as wide."""
+    planes = [np.hstack([a, b]) for a, b in zip(left.planes, right.planes)]
+    return dataclasses.replace(right, planes=planes, width=2 * right.width)
+
+
 class _Run:
     def __init__(self, config: PipelineConfig, source: Path, target: Path | None,
-                 bus: messages.Bus, motion: Motion | None = None):
+                 bus: messages.Bus, motion: Motion | None = None, sink: Stage | None = None,
+                 side_by_side: bool = False):
         self.config = config
+        self.side_by_side = side_by_side  # the output shows the input beside the stabilized
         self.motion = motion  # rendering from a measured motion: no analysis
         self.source_path, self.target = source, target
         self.bus = bus
         self.stages: dict[str, Stage] = {}
         for kind, stage_config in config.stages.items():
-            self.stages[kind] = _build(kind, stage_config)
+            self.stages[kind] = sink if kind == "sink" and sink is not None else \
+                _build(kind, stage_config)
             self.stages[kind].bus = bus
         self.analysis = Analysis(*(self.stages[k] for k in ("features", "clusterer", "motion")),
                                  bus, Exclusion.from_analysis(config.analysis))
@@ -299,14 +379,16 @@ class _Run:
 
     def _execute(self) -> RunSummary:
         started = time.perf_counter()
-        temporary = _temporary_path(self.target)
+        temporary = None if self.target is None else _temporary_path(self.target)
         try:
             info, path, desired, frames, analysis_seconds = self._first_pass(temporary)
             if info.two_pass:
                 frames = self._render(temporary, path, desired)
-            _publish(temporary, self.target)
+            if temporary is not None:
+                _publish(temporary, self.target)
         except BaseException as error:
-            temporary.unlink(missing_ok=True)
+            if temporary is not None:
+                temporary.unlink(missing_ok=True)
             if isinstance(error, Exception):
                 self.bus.post(messages.Error("runner", str(error)))
             raise
@@ -580,6 +662,8 @@ class _Run:
         picture = self._call("compensator", compensator.compensate, frame.index, frame.picture,
                              warp)
         _check_picture(compensator, frame, picture)
+        if self.side_by_side:
+            picture = _beside(frame.picture, picture)
         return Frame(frame.index, frame.pts, frame.time_base, picture)
 
     def _call(self, kind: str, method, index: int, *args):
@@ -905,8 +989,11 @@ class _Encoder:
 
     def __init__(self, run: _Run, reader, temporary: Path):
         sink = run.stages["sink"]
-        self.writer = call_stage(sink, f"opening {run.target}", sink.open, temporary,
-                                 reader.streams)
+        streams = reader.streams
+        if run.side_by_side:  # the sink learns the wider picture it will be given
+            streams = dataclasses.replace(streams, video=dataclasses.replace(
+                streams.video, width=2 * streams.video.width))
+        self.writer = call_stage(sink, f"opening {run.target}", sink.open, temporary, streams)
         self.run = run
         self.queue = run._queue()
         self.error: BaseException | None = None

@@ -178,3 +178,14 @@ def test_the_example_script_writes_h265_with_the_audio_copied(tree, tmp_path):
     assert example["main"]([str(tree), str(out)]) == 0  # again: everything skipped
     report = json.loads((out / batching.REPORT_NAME).read_text())
     assert report["skipped"] == 2
+
+
+def test_metrics_measure_every_output_into_the_report(tree, tmp_path, write_pipeline):
+    (tree / "broken.mp4").unlink()
+    report = batching.batch([tree], tmp_path / "out", write_pipeline(), recursive=True, jobs=1,
+                            metrics=True)
+    for result in report.files:
+        assert result.status == "done"
+        assert result.metrics["frames_in"] == result.metrics["frames_out"] == result.frames
+        assert {"itf_in", "itf_out", "jitter_out_px", "stability_out", "framing"} <= set(
+            result.metrics)

@@ -292,3 +292,44 @@ def test_two_runs_at_once_leave_the_library_thread_settings_as_they_found_them(t
         assert cv2.getNumThreads() == 3
     finally:
         cv2.setNumThreads(before)
+
+
+def test_frames_iterates_the_stabilized_frames_and_stops_when_left(tmp_path, write_pipeline,
+                                                                   clip):
+    import stabflow
+
+    pipeline = stabflow.Pipeline.from_yaml(write_pipeline())
+    frames = list(pipeline.frames(clip))
+    pipeline.run(clip, tmp_path / "out.mp4")
+    written = probe(tmp_path / "out.mp4")
+    assert [f.index for f in frames] == list(range(len(written["pts"])))
+    assert [float(f.pts * f.time_base) for f in frames] == written["pts"]
+    assert frames[0].picture.planes[0].shape == (120, 160)
+    for index, frame in enumerate(pipeline.frames(clip)):  # leaving early stops the run
+        if index == 2:
+            break
+    assert not list(tmp_path.glob("*.partial*"))
+    with pytest.raises(stabflow.errors.MediaError, match="no such file"):
+        next(pipeline.frames(tmp_path / "missing.mp4"))
+
+
+def test_side_by_side_shows_the_input_beside_the_stabilized_output(tmp_path, write_pipeline,
+                                                                   clip):
+    from click.testing import CliRunner
+
+    from stabflow.cli import main
+
+    pipeline = write_pipeline()
+    Pipeline.from_yaml(pipeline).run(clip, tmp_path / "alone.mp4")
+    result = CliRunner().invoke(main, ["run", str(pipeline), "-i", str(clip), "-o",
+                                       str(tmp_path / "both.mp4"), "--side-by-side", "-q"])
+    assert result.exit_code == 0, result.output
+    both, alone, original = (probe(p) for p in (tmp_path / "both.mp4", tmp_path / "alone.mp4",
+                                                 clip))
+    assert (both["width"], both["height"]) == (320, 120) and both["pts"] == original["pts"]
+    for index in (0, len(original["frames"]) - 1):
+        left = both["frames"][index][:, :160].astype(float)
+        right = both["frames"][index][:, 160:].astype(float)
+        # Lossy encodes of the same pictures: within a few grey levels on average.
+        assert np.abs(left - original["frames"][index]).mean() < 3
+        assert np.abs(right - alone["frames"][index]).mean() < 3
