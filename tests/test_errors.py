@@ -249,9 +249,12 @@ def test_ctrl_c_exits_130_and_leaves_no_output(work):
     plugin.write_text(SLOW_STAGE)
     source, target = work / "long.mp4", work / "out" / "result.mp4"
     write_clip(source, n_frames=200, audio=None)
+    # Ctrl-C as a terminal sends it, even when the tests themselves run in the background
+    # (where the shell makes SIGINT ignored, and children inherit that).
     process = subprocess.Popen([STABFLOW, "run", str(pipeline_file(work, "slow", plugin)), "-i",
                                 str(source), "-o", str(target)], stderr=subprocess.PIPE,
-                               text=True, env=cli_env())
+                               text=True, env=cli_env(),
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 20
     while not list((work / "out").glob("*.partial*")) and time.monotonic() < deadline:
         time.sleep(0.05)
