@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import signal
 import sys
 import threading
@@ -27,6 +28,13 @@ EXIT_INTERRUPTED = 130
 #: Signals that end a command as Ctrl-C does (cleanup runs, one line, exit 128 + the signal).
 TERMINATING = tuple(getattr(signal, name) for name in ("SIGTERM", "SIGHUP")
                     if hasattr(signal, name))
+
+
+def _terminal() -> dict:
+    """tqdm's ncols and nrows: the terminal's size, 80x24 where it says none (a new
+    pseudo-terminal says 0x0, and tqdm would then draw nothing)."""
+    size = shutil.get_terminal_size()
+    return {"ncols": size.columns, "nrows": size.lines}
 
 
 class _Reporter:
@@ -57,11 +65,11 @@ class _Reporter:
             self.end_line()
             self._phase = message.phase
             self._bar = tqdm(total=message.total, desc=f"{message.phase:7s}", unit=" frames",
-                             file=sys.stderr, dynamic_ncols=True, mininterval=0.1,
-                             bar_format="{desc} {bar} {n_fmt}/{total_fmt} frames "
-                                        "{postfix} ETA {remaining}" if message.total else
-                                        "{desc} {n_fmt} frames {postfix}")
-        self._bar.set_postfix_str(f"{message.fps:5.1f} fps", refresh=False)
+                             file=sys.stderr, mininterval=0.1, **_terminal(),
+                             bar_format="{desc} {bar} {n_fmt}/{total_fmt} frames{postfix} "
+                                        "ETA {remaining}" if message.total else
+                                        "{desc} {n_fmt} frames{postfix}")
+        self._bar.set_postfix_str(f"{message.fps:.1f} fps", refresh=False)
         self._bar.update(message.frame - self._bar.n)
 
     def warning(self, message: messages.Warning) -> None:
@@ -431,7 +439,7 @@ class _BatchDisplay:
 
         if self._bar is None:
             self._bar = tqdm(total=message.total, unit="file", file=sys.stderr,
-                             disable=None, dynamic_ncols=True)
+                             disable=None, **_terminal())
         self._bar.n = message.done
         fps = ", ".join(f"{name} {fps:.0f} fps" for name, fps in message.current.items())
         self._bar.set_postfix_str(fps[:60], refresh=False)
