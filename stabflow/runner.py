@@ -455,6 +455,7 @@ class _Run:
                     continue
                 tick = time.perf_counter()
                 step = self.analysis.step(item.proxy, item.features)
+                self._call("compensator", self.stages["compensator"].observe, step.index, step)
                 pose = step.pose.vector
                 path.append(pose)
                 pending.append((item.frame, step.pose))
@@ -483,6 +484,7 @@ class _Run:
             if not isinstance(item, _Detected):
                 continue  # passthrough packets are copied in the second pass
             step = self.analysis.step(item.proxy, item.features)
+            self._call("compensator", self.stages["compensator"].observe, step.index, step)
             self._smooth(path, desired, step.pose.vector, step.reliable)
             progress.step()
         return self._smoothed(path, desired) + (time.perf_counter() - started,)

@@ -469,6 +469,12 @@ class Compensator(Stage):
     kind = "compensator"
     lookahead: int | None = 0
 
+    def observe(self, step) -> None:
+        """Each analysed frame's :class:`~stabflow.AnalysisStep` (its matches and motion
+        estimate), in frame order, before that frame is compensated (in the first pass of a
+        two-pass run); most compensators have no use for it. Not called when rendering from a
+        motion file, which holds no matches."""
+
     def plan(self, warp: Transform) -> None:
         """One frame's warp, in frame order, in the first pass (only when ``lookahead`` is
         None)."""

@@ -253,3 +253,30 @@ def test_window_framing_hides_the_smoothers_crop_window_in_one_pass():
         assert out[:, :2].any() and out[:, -2:].any() and out[:2].any() and out[-2:].any()
     assert {round(m.data["crop"], 6) for m in posted} == {0.08}
     assert max(m.data["border"] for m in posted) == 0.0
+
+
+def test_show_draws_the_used_features_green_and_the_moving_ones_red(tmp_path):
+    """vid.stab's show=1: the analysis drawn on the input frames."""
+    import av
+
+    from media import write_clip
+    from stabflow import Pipeline
+
+    clip = make_clip(320, 240, 12, shake_px=2.0, shake_deg=0.0, objects=2, object_area=0.25,
+                     seed=4)
+    source = tmp_path / "in.mp4"
+    write_clip(source, n_frames=len(clip), frames=list(clip.frames()), vfr=False, audio=None,
+               width=320, height=240, rate=30)
+    for warp in (False, True):
+        target = tmp_path / f"show_{warp}.mp4"
+        summary = Pipeline.from_yaml(None, overrides=["compensator=show",
+                                                      f"compensator.warp={str(warp).lower()}",
+                                                      "compensator.framing=none"]).run(source,
+                                                                                      target)
+        assert summary.frames == len(clip)
+        with av.open(str(target)) as container:
+            frame = [f.to_ndarray(format="bgr24") for f in container.decode(video=0)][6]
+        b, g, r = (frame[..., i].astype(int) for i in range(3))
+        green = (g > 150) & (r < 90) & (b < 90)
+        red = (r > 170) & (g < 90) & (b < 120)
+        assert green.sum() > 500 and red.sum() > 20, (warp, green.sum(), red.sum())

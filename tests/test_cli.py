@@ -28,7 +28,7 @@ def test_inspect_lists_every_stage_by_kind_with_its_plugin():
     for title, stage, plugin in [
             ("Feature backends", "klt", "klt"), ("Clusterers", "fuzzy", "fuzzy"),
             ("Motion models", "affine", "motion_models"), ("Smoothers", "gaussian", "gaussian"),
-            ("Compensators", "warp", "warp"), ("Sources", "av", "av"), ("Sinks", "av", "av")]:
+            ("Compensators", "show", "show"), ("Sources", "av", "av"), ("Sinks", "av", "av")]:
         heading = next(i for i, line in enumerate(lines) if line.startswith(title))
         assert lines[heading + 1].split()[0] == stage  # sorted by name
         assert lines[heading + 1].endswith(f"[plugin: {plugin}]")

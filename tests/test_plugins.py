@@ -19,6 +19,7 @@ BUILTINS = {("source", "av"): "av", ("sink", "av"): "av", ("features", "sift"): 
             ("clusterer", "none"): "clusterers", ("motion", "rigid"): "rigid",
             ("smoother", "kalman"): "kalman", ("smoother", "gaussian"): "gaussian",
             ("smoother", "l1"): "l1", ("compensator", "warp"): "warp",
+            ("compensator", "show"): "show",
             **{("motion", name): "motion_models"
                for name in ("translation", "similarity", "affine", "homography")}}
 
