@@ -189,3 +189,18 @@ def test_metrics_measure_every_output_into_the_report(tree, tmp_path, write_pipe
         assert result.metrics["frames_in"] == result.metrics["frames_out"] == result.frames
         assert {"itf_in", "itf_out", "jitter_out_px", "stability_out", "framing"} <= set(
             result.metrics)
+
+
+def test_the_input_tree_is_never_written_to(tree, tmp_path, write_pipeline):
+    """Inputs may sit on read-only media: nothing in their folders is created, changed or
+    removed, whatever becomes of each file (as root, permissions cannot show it: the tree's
+    contents and times are compared instead)."""
+    def snapshot():
+        return {p: (p.stat().st_mtime_ns, p.read_bytes() if p.is_file() else None)
+                for p in sorted(tree.rglob("*"))}
+
+    before = snapshot()
+    report = batching.batch([tree], tmp_path / "out", write_pipeline(), recursive=True, jobs=2,
+                            metrics=True)
+    assert report.count("done") == 2 and report.count("failed") == 1
+    assert snapshot() == before
