@@ -27,7 +27,6 @@ import argparse
 import hashlib
 import json
 import shlex
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -163,18 +162,10 @@ def table(rows: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
-def git_revision() -> str | None:
-    try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
-                              text=True, cwd=ROOT, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     args = parse_args(argv)
-    revision = git_revision()
+    revision = tools.git_revision()
     args.out.mkdir(parents=True, exist_ok=True)
     clips = {}
     if "1080p" in args.only:

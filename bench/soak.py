@@ -37,6 +37,7 @@ import stabflow  # noqa: E402
 from stabflow import bus as messages  # noqa: E402
 from stabflow.runner import RunSummary  # noqa: E402
 from stabflow.synthetic import make_clip  # noqa: E402
+from bench import tools  # noqa: E402
 
 #: The generated input. The shake repeats every ``period`` frames, so the generator's memory
 #: (make_clip precomputes poses and a background covering all of them) does not grow with the
@@ -219,22 +220,13 @@ def print_report(result: dict) -> None:
           f"{result['rss_ratio']:.3f}")
 
 
-def git_revision() -> str | None:
-    """The commit the run starts on, ``-dirty`` if the working tree has uncommitted changes."""
-    try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
-                              text=True, cwd=ROOT, check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return None
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--child"]:
         print(json.dumps(child(Path(argv[1]), Path(argv[2]))))
         return 0
     args = parse_args(argv)
-    revision = git_revision()  # now: others may commit while a long soak runs
+    revision = tools.git_revision()  # now: others may commit while a long soak runs
     args.out.mkdir(parents=True, exist_ok=True)
     runs = {}
     for frames in (REFERENCE, args.frames):

@@ -65,6 +65,15 @@ def paired_ratio(runs: list[ToolRun], baselines: list[ToolRun]) -> float:
     return statistics.median(run.seconds / base.seconds for run, base in zip(runs, baselines))
 
 
+def git_revision() -> str | None:
+    """The commit the working tree is at, ``-dirty`` if it has uncommitted changes."""
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
+                              text=True, cwd=HERE.parent, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
 def run_process(command: list[str], cwd: Path, log: Path) -> Process:
     """Run ``command`` to completion under ``peak_rss.py``, which times it and reads its own
     max RSS (``wait4`` here would report this process's memory: see that launcher)."""

@@ -78,13 +78,10 @@ class RansacClusterer(Clusterer):
         return inliers.ravel().astype(bool)
 
     def cluster(self, values: np.ndarray, trust: np.ndarray) -> Clustering:
-        values = np.asarray(values, dtype=np.float64)
-        if values.ndim == 1:
-            values = values[:, None]
-        trust = np.asarray(trust, dtype=np.float64).reshape(-1)
+        values, trust = self.prepared(values, trust)
         n, dims = values.shape
         if n == 0:
-            return Clustering(np.zeros(0, bool), np.zeros(dims), np.zeros((0, 1)), 0)
+            return Clustering.empty(dims)
         spread = np.linalg.norm(values - np.median(values, axis=0), axis=1)
         tolerance = max(3.0 * 1.4826 * float(np.median(spread)), 1e-9)
         near = np.linalg.norm(values[:, None, :] - values[None, :, :], axis=2) <= tolerance
@@ -111,9 +108,7 @@ class NoClusterer(Clusterer):
         return np.ones(len(matches), bool)
 
     def cluster(self, values: np.ndarray, trust: np.ndarray) -> Clustering:
-        values = np.asarray(values, dtype=np.float64)
-        if values.ndim == 1:
-            values = values[:, None]
+        values, _ = self.prepared(values, trust)
         n, dims = values.shape
         centroid = values.mean(axis=0) if n else np.zeros(dims)
         return Clustering(np.ones(n, bool), centroid, np.ones((n, 1)), 0)

@@ -81,13 +81,10 @@ class FuzzyClusterer(Clusterer):
             self._threshold = THRESHOLDS[self.props["membership"]]
 
     def cluster(self, values: np.ndarray, trust: np.ndarray) -> Clustering:
-        values = np.asarray(values, dtype=np.float64)
-        if values.ndim == 1:
-            values = values[:, None]
-        trust = np.asarray(trust, dtype=np.float64).reshape(-1)
+        values, trust = self.prepared(values, trust)
         n, dims = values.shape
         if n == 0:
-            return Clustering(np.zeros(0, bool), np.zeros(dims), np.zeros((0, 1)), 0)
+            return Clustering.empty(dims)
 
         centroids = self._centroids(values)
         dist2 = ((values[:, None, :] - centroids[None, :, :]) ** 2).sum(axis=2)

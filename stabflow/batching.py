@@ -20,7 +20,6 @@ import json
 import os
 import queue
 import signal
-import tempfile
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
@@ -30,6 +29,7 @@ from typing import Iterable, Sequence
 from . import __version__
 from . import bus as messages
 from .errors import StabflowError, UsageError
+from .files import write_atomically
 from .suggest import exception_line, one_line
 
 #: Containers a folder is searched for (case-insensitive); files named explicitly or matched by
@@ -555,16 +555,8 @@ def _write_report(path: Path, report: BatchReport) -> None:
 
 
 def _write_json(path: Path, data: dict) -> None:
-    """Written whole to a temporary file and renamed, with the mode a new file gets: never
-    half a file."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".partial", dir=path.parent)
-    with os.fdopen(handle, "w") as out:
-        json.dump(data, out, indent=1)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(name, 0o666 & ~umask)
-    os.replace(name, path)
+    write_atomically(path, lambda out: json.dump(data, out, indent=1))
 
 
 class _Tracker:

@@ -50,6 +50,16 @@ class _Reporter:
         self._bar = None
         self._phase = None
 
+    def load(self, pipeline, overrides, plugins, file_plugins):
+        """The pipeline (its notes on stderr unless quiet) and a bus this reporter listens to."""
+        from .runner import Pipeline
+
+        config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
+                               note=None if self.quiet else _note)
+        bus = messages.Bus()
+        self.attach(bus)
+        return Pipeline(config), bus
+
     def attach(self, bus: messages.Bus) -> None:
         if self.quiet:
             return
@@ -206,17 +216,12 @@ _JSON_ERRORS = 'On failure: {"error": MESSAGE, "exit_code": N}, besides the line
 def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, overwrite,
         side_by_side, quiet, as_json, debug):
     """Run PIPELINE (default: the built-in default pipeline) on a video."""
-    from .runner import Pipeline
-
     reporter = _Reporter(quiet)
 
     def work():
-        config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
-                               note=None if quiet else _note)
-        bus = messages.Bus()
-        reporter.attach(bus)
-        return Pipeline(config).run(input_path, output_path, overwrite=overwrite, bus=bus,
-                                    side_by_side=side_by_side)
+        runnable, bus = reporter.load(pipeline, overrides, plugins, file_plugins)
+        return runnable.run(input_path, output_path, overwrite=overwrite, bus=bus,
+                            side_by_side=side_by_side)
 
     summary = _guarded(work, debug, as_json, reporter.end_line)
     reporter.end_line()
@@ -254,20 +259,15 @@ def analyze(arguments, output, export, overrides, plugins, file_plugins, overwri
     """Measure IN's camera motion into a motion file, to render later without analysing again.
 
     Only the analysis stages run (features, clusterer, motion model)."""
-    from .runner import Pipeline
-
     pipeline, rest = _pipeline_and(arguments, "IN")
     if len(rest) != 1:
         raise click.UsageError(f"expected one input, got {len(rest)}")
     reporter = _Reporter(quiet)
 
     def work():
-        config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
-                               note=None if quiet else _note)
-        bus = messages.Bus()
-        reporter.attach(bus)
-        motion = Pipeline(config).analyze(Path(rest[0]), output if export == "json" else None,
-                                          overwrite=overwrite, bus=bus)
+        runnable, bus = reporter.load(pipeline, overrides, plugins, file_plugins)
+        motion = runnable.analyze(Path(rest[0]), output if export == "json" else None,
+                                  overwrite=overwrite, bus=bus)
         if export == "csv":
             motion.to_csv(output)
         return motion
@@ -295,20 +295,15 @@ def render(arguments, output, overrides, plugins, file_plugins, overwrite, quiet
            debug):
     """Render IN from MOTION (a motion file from analyze, or vid.stab's .trf) with the pipeline's
     smoother and compensator: no analysis."""
-    from .runner import Pipeline
-
     pipeline, rest = _pipeline_and(arguments, "IN and MOTION")
     if len(rest) != 2:
         raise click.UsageError(f"expected IN and MOTION, got {len(rest)} arguments")
     reporter = _Reporter(quiet)
 
     def work():
-        config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
-                               note=None if quiet else _note)
-        bus = messages.Bus()
-        reporter.attach(bus)
-        return Pipeline(config).render(Path(rest[0]), Path(rest[1]), output,
-                                       overwrite=overwrite, bus=bus)
+        runnable, bus = reporter.load(pipeline, overrides, plugins, file_plugins)
+        return runnable.render(Path(rest[0]), Path(rest[1]), output, overwrite=overwrite,
+                               bus=bus)
 
     summary = _guarded(work, debug, as_json, reporter.end_line)
     reporter.end_line()

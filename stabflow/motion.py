@@ -27,7 +27,6 @@ import csv
 import json
 import os
 import re
-import tempfile
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
@@ -36,6 +35,7 @@ import cv2
 import numpy as np
 
 from .errors import MediaError
+from .files import write_atomically
 from .geometry import KINDS, RigidTransform, Transform
 
 FORMAT, VERSION = "stabflow-motion", 1
@@ -95,7 +95,7 @@ class Motion:
 
     def write(self, path: str | os.PathLike) -> None:
         """Write the JSON file whole (a temporary file renamed): never half a motion file."""
-        _atomic_write(Path(path), lambda out: json.dump(self.as_dict(), out, indent=1))
+        write_atomically(Path(path), lambda out: json.dump(self.as_dict(), out, indent=1))
 
     def to_csv(self, path: str | os.PathLike) -> None:
         """One row per frame: index, pts, time (s), status, matches, used, the motion's
@@ -115,7 +115,7 @@ class Motion:
                                *[f"{v:.6g}" for v in motion],
                                *[f"{v:.6g}" for v in poses[index]]])
 
-        _atomic_write(Path(path), write, newline="")
+        write_atomically(Path(path), write, newline="")
 
 
 def read(path: str | os.PathLike, size: tuple[int, int] | None = None) -> Motion:
@@ -229,21 +229,3 @@ def read_trf(path: str | os.PathLike, width: int, height: int) -> Motion:
     if not len(motion):
         raise MediaError(f"{path}: no 'Frame' lines")
     return motion
-
-
-def _atomic_write(path: Path, write, newline: str | None = None) -> None:
-    try:
-        handle, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".partial",
-                                        dir=path.parent)
-    except OSError as error:
-        raise MediaError(f"{path.parent}: cannot write there ({error.strerror})") from None
-    try:
-        with os.fdopen(handle, "w", newline=newline) as out:
-            write(out)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(name, 0o666 & ~umask)
-        os.replace(name, path)
-    except BaseException:
-        Path(name).unlink(missing_ok=True)
-        raise

@@ -39,6 +39,7 @@ from threadpoolctl import threadpool_limits
 from . import bus as messages
 from .config import PipelineConfig, build_config, load_pipeline
 from .analysis import Analysis, Exclusion
+from .files import publish
 from .motion import Motion
 from .errors import MediaError, StabflowError, StageError, UsageError
 from .geometry import Transform
@@ -385,7 +386,7 @@ class _Run:
             if info.two_pass:
                 frames = self._render(temporary, path, desired)
             if temporary is not None:
-                _publish(temporary, self.target)
+                publish(temporary, self.target)
         except BaseException as error:
             if temporary is not None:
                 temporary.unlink(missing_ok=True)
@@ -769,18 +770,6 @@ def _temporary_path(target: Path) -> Path:
         raise MediaError(f"{target.parent}: cannot write there ({error.strerror})") from None
     os.close(handle)
     return Path(name)
-
-
-def _publish(temporary: Path, target: Path) -> None:
-    """Give the finished file the mode a new file gets (mkstemp's is 0600) and its final name."""
-    umask = os.umask(0)
-    os.umask(umask)
-    try:
-        os.chmod(temporary, 0o666 & ~umask)
-        os.replace(temporary, target)
-    except OSError as error:
-        raise MediaError(f"{target}: cannot be written or replaced ({error.strerror}); "
-                         "nothing was changed") from None
 
 
 class _Poses:

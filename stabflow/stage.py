@@ -345,6 +345,11 @@ class Clustering:
     membership: np.ndarray  # (N, k) membership of each value to each cluster, in [0, 1]
     best: int
 
+    @classmethod
+    def empty(cls, dims: int) -> "Clustering":
+        """No values: no members, a zero centroid of ``dims`` dimensions."""
+        return cls(np.zeros(0, bool), np.zeros(dims), np.zeros((0, 1)), 0)
+
 
 @dataclass
 class MotionEstimate:
@@ -426,6 +431,15 @@ class Clusterer(Stage):
 
     def cluster(self, values: np.ndarray, trust: np.ndarray) -> Clustering:
         raise NotImplementedError
+
+    @staticmethod
+    def prepared(values, trust) -> tuple[np.ndarray, np.ndarray]:
+        """``cluster``'s arguments as ``(N, D)`` float64 values (a 1-D input is one column)
+        and ``(N,)`` float64 trust."""
+        values = np.asarray(values, dtype=np.float64)
+        if values.ndim == 1:
+            values = values[:, None]
+        return values, np.asarray(trust, dtype=np.float64).reshape(-1)
 
     def consensus(self, matches: Matches) -> np.ndarray | None:
         """(N,) bool: the matches that follow the frame's dominant motion, chosen from their
