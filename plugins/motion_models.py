@@ -42,13 +42,13 @@ class TranslationMotion(ClusteredMotion):
     example = "stages:\n  motion: {name: translation, min_matches: 8}"
 
     def fit(self, matches: Matches, clusterer: Clusterer):
-        members, _, offsets = self.trusted(matches, clusterer, rotation=False)
+        members, _, offsets, groups = self.trusted(matches, clusterer, rotation=False)
         weight = fit_weights(matches.trust)
         shift = np.array([_weighted_median(axis, weight[members]) for axis in offsets.T])
         displacement = matches.curr_xy - matches.prev_xy
         used = self.inliers(np.linalg.norm(displacement - shift, axis=1), members)
         shift = np.average(displacement[used], axis=0, weights=weight[used])
-        return TranslationTransform(translation=shift), used
+        return TranslationTransform(translation=shift), used, groups
 
 
 class RobustMotion(ClusteredMotion):
@@ -80,12 +80,12 @@ class RobustMotion(ClusteredMotion):
 
     def fit(self, matches: Matches, clusterer: Clusterer):
         prev, curr, weight = matches.prev_xy, matches.curr_xy, fit_weights(matches.trust)
-        members, _, _ = self.trusted(matches, clusterer)
+        members, _, _, groups = self.trusted(matches, clusterer)
         params, inlying = self.robust(prev[members].astype(np.float32),
                                       curr[members].astype(np.float32), self.props["threshold_px"])
         used = np.zeros(len(matches), bool)
         if params is None or not inlying.any():
-            return Transform(), used
+            return Transform(), used, groups
         transform = Transform(_square(params))
         trusted = members[inlying.ravel().astype(bool)]
         for _ in range(REFITS):
@@ -97,7 +97,7 @@ class RobustMotion(ClusteredMotion):
             used = inliers
             soft = weight[used] / (1.0 + (residuals[used] / sigma) ** 2)  # Cauchy, scale σ
             transform = Transform(self.least_squares(prev[used], curr[used], soft))
-        return transform, used
+        return transform, used, groups
 
     def degenerate(self, transform: Transform, points: np.ndarray) -> str:
         linear = transform.params[:2, :2] / transform.params[2, 2]

@@ -7,6 +7,8 @@ matches and the residual bound that picks the matches carrying an estimate.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from stabflow import Clusterer, Matches, MotionEstimate, MotionModel, Property, RigidTransform
@@ -59,7 +61,7 @@ class ClusteredMotion(MotionModel):
         screened = self._screen(matches)
         if screened is not None:
             return screened
-        transform, used = self.fit(matches, clusterer)
+        transform, used, groups = self.fit(matches, clusterer)
         agreeing = np.count_nonzero(used)
         if agreeing < min_matches:
             return MotionEstimate.fallback(
@@ -67,16 +69,18 @@ class ClusteredMotion(MotionModel):
         problem = self.degenerate(transform, matches.prev_xy[used])
         if problem:
             return MotionEstimate.fallback(n, "weak", problem)
-        return MotionEstimate(self.transform.from_params(transform.params), used)
+        return MotionEstimate(self.transform.from_params(transform.params), used,
+                              groups=groups)
 
-    def fit(self, matches: Matches, clusterer: Clusterer) -> tuple[Transform, np.ndarray]:
-        """The fitted transform and the (N,) bool mask of matches carrying it. ``estimate``
-        checks the fit as it is (a mirror is visible only there), then projects it onto the
-        kind ``transform``."""
+    def fit(self, matches: Matches, clusterer: Clusterer
+            ) -> tuple[Transform, np.ndarray, np.ndarray]:
+        """The fitted transform, the (N,) bool mask of matches carrying it and the (N,) int
+        clusters of :meth:`trusted`'s :class:`Selection`. ``estimate`` checks the fit as it is
+        (a mirror is visible only there), then projects it onto the kind ``transform``."""
         raise NotImplementedError
 
     def trusted(self, matches: Matches, clusterer: Clusterer,
-                rotation: bool = True) -> tuple[np.ndarray, float, np.ndarray]:
+                rotation: bool = True) -> "Selection":
         """:func:`trusted_matches` with the scene vote: votes are the matches' trust shared per
         cell of ``scene_grid`` (:func:`stabflow.features.cell_weights`) over the frame (the
         stream's, once started; else the matches' extent)."""
@@ -122,12 +126,20 @@ class ClusteredMotion(MotionModel):
         return None
 
 
+class Selection(NamedTuple):
+    """The matches :func:`trusted_matches` trusts, and the clusters it saw."""
+
+    members: np.ndarray  # (M,) indices of the representative members
+    theta: float  # θ₀, radians
+    offsets: np.ndarray  # (M, 2) the members' eq. (8) offsets d_i = x_t,i − R(θ₀) x_t−1,i
+    groups: np.ndarray  # (N,) int: each match's cluster in the last clustering, -1 for none
+
+
 def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
-                    rotation: bool = True, votes: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, float, np.ndarray]:
-    """The paper's selection: indices of the representative members, the rotation θ₀ and the
-    members' eq. (8) offsets ``d_i = x_t,i − R(θ₀) x_t−1,i``. ``votes`` (default: the trust)
-    weigh the matches in eq. (5)'s choice of the best cluster.
+                    rotation: bool = True, votes: np.ndarray | None = None) -> Selection:
+    """The paper's selection (a :class:`Selection`): the representative members, the
+    rotation θ₀, the members' eq. (8) offsets and the clusters every match fell in. ``votes``
+    (default: the trust) weigh the matches in eq. (5)'s choice of the best cluster.
 
     A clusterer that chooses on point geometry (:meth:`~stabflow.Clusterer.consensus`, such
     as ``ransac``) replaces both clusterings: its matches are the members.
@@ -136,7 +148,8 @@ def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
        circular mean β of the representative members, who go on.
     2. Cluster their eq. (8) offsets (2-D); the best cluster's members are the trusted matches.
        With ``votes`` (the scene vote), a cluster whose rigid motion explains more of the frame
-       replaces it (:func:`_scene_cluster`).
+       replaces it (:func:`_scene_cluster`). Each of the β members is in the group of its
+       offset's nearest centroid; the matches step 1 left out are in none (-1).
 
     A cluster with fewer than ``min_matches`` members is too tight to trust (it happens at a
     high threshold when θ₀ is off): the step then keeps the previous members.
@@ -156,25 +169,30 @@ def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
             theta = float(np.angle(np.exp(1j * beta[members]).mean()))
     offsets = curr[members] - _rotate(prev[members], theta)  # eq. (8)
     clustering = clusterer.cluster(offsets, trust[members])
+    groups = np.full(len(matches), -1)
+    if len(members):
+        groups[members] = np.argmax(clustering.membership, axis=1)
     chosen = clustering.members
     if votes is not None:
         chosen = _scene_cluster(matches, members, clustering, votes, min_matches)
     if np.count_nonzero(chosen) >= min_matches:
         members, offsets = members[chosen], offsets[chosen]
-    return members, theta, offsets
+    return Selection(members, theta, offsets, groups)
 
 
 def _consensus_matches(matches: Matches, agree: np.ndarray, min_matches: int, rotation: bool
-                       ) -> tuple[np.ndarray, float, np.ndarray]:
+                       ) -> Selection:
     """:func:`trusted_matches` for a clusterer that chose on point geometry: its ``agree``
-    matches (all of them if fewer than ``min_matches`` agree) are the members, θ₀ the rotation
-    of a trust-weighted rigid fit to them (0 without ``rotation``)."""
+    matches (all of them if fewer than ``min_matches`` agree) are the members and group 0, θ₀
+    the rotation of a trust-weighted rigid fit to them (0 without ``rotation``)."""
     members = np.flatnonzero(agree)
     if len(members) < min_matches:
         members = np.arange(len(matches))
+    groups = np.full(len(matches), -1)
+    groups[members] = 0
     prev, curr = matches.prev_xy[members], matches.curr_xy[members]
     theta = _fit_rigid(prev, curr, matches.trust[members]).theta if rotation else 0.0
-    return members, theta, curr - _rotate(prev, theta)
+    return Selection(members, theta, curr - _rotate(prev, theta), groups)
 
 
 def _scene_cluster(matches: Matches, members: np.ndarray, clustering, votes: np.ndarray,
@@ -242,13 +260,13 @@ class RigidMotion(ClusteredMotion):
                     raise ConfigError(f"stages.{cls.kind}.{key}",
                                       "has no effect with refine: false")
 
-    def fit(self, matches: Matches, clusterer: Clusterer) -> tuple[RigidTransform, np.ndarray]:
-        members, theta, offsets = self.trusted(matches, clusterer)
+    def fit(self, matches: Matches, clusterer: Clusterer):
+        members, theta, offsets, groups = self.trusted(matches, clusterer)
         if self.props["refine"]:
-            return self._refine(matches, members, theta, offsets)
+            return (*self._refine(matches, members, theta, offsets), groups)
         used = np.zeros(len(matches), bool)
         used[members] = True
-        return RigidTransform(rotation=theta, translation=offsets.mean(axis=0)), used
+        return RigidTransform(rotation=theta, translation=offsets.mean(axis=0)), used, groups
 
     def _refine(self, matches, members, theta, offsets):
         """Least-trimmed-squares concentration steps on the members (robust while most of them

@@ -363,6 +363,9 @@ class MotionEstimate:
     used: np.ndarray  # (N,) bool over the matches: features that carried the estimate
     status: str = "ok"
     reason: str = ""
+    # (N,) int, or None where the model does not cluster: the cluster each match fell in at the
+    # model's last clustering (0, 1, ...), -1 for a match no cluster held (left out before it)
+    groups: np.ndarray | None = None
 
     @property
     def n_used(self) -> int:

@@ -255,18 +255,26 @@ def test_window_framing_hides_the_smoothers_crop_window_in_one_pass():
     assert max(m.data["border"] for m in posted) == 0.0
 
 
-def test_show_draws_the_used_features_green_and_the_moving_ones_red(tmp_path):
-    """vid.stab's show=1: the analysis drawn on the input frames."""
+def test_show_draws_the_scene_green_and_each_moving_object_in_a_cluster_colour(tmp_path):
+    """vid.stab's show=1: the analysis drawn on the input frames, coloured by cluster."""
     import av
 
     from media import write_clip
     from stabflow import Pipeline
+    from stabflow_plugins.show import ESTIMATE_BGR, OTHER_BGR
 
     clip = make_clip(320, 240, 12, shake_px=2.0, shake_deg=0.0, objects=2, object_area=0.25,
                      seed=4)
     source = tmp_path / "in.mp4"
     write_clip(source, n_frames=len(clip), frames=list(clip.frames()), vfr=False, audio=None,
                width=320, height=240, rate=30)
+
+    def frame(path, index=6):
+        with av.open(str(path)) as container:
+            return [f.to_ndarray(format="bgr24") for f in container.decode(video=0)][index]
+
+    plain = frame(source).astype(int)
+    objects = clip.object_mask(6)
     for warp in (False, True):
         target = tmp_path / f"show_{warp}.mp4"
         summary = Pipeline.from_yaml(None, overrides=["compensator=show",
@@ -274,9 +282,24 @@ def test_show_draws_the_used_features_green_and_the_moving_ones_red(tmp_path):
                                                       "compensator.framing=none"]).run(source,
                                                                                       target)
         assert summary.frames == len(clip)
-        with av.open(str(target)) as container:
-            frame = [f.to_ndarray(format="bgr24") for f in container.decode(video=0)][6]
-        b, g, r = (frame[..., i].astype(int) for i in range(3))
-        green = (g > 150) & (r < 90) & (b < 90)
-        red = (r > 170) & (g < 90) & (b < 120)
-        assert green.sum() > 500 and red.sum() > 20, (warp, green.sum(), red.sum())
+        shown = frame(target).astype(int)
+        drawn = np.abs(shown - plain).sum(axis=2) > 90 if not warp else np.ones_like(objects)
+
+        def painted(bgr):
+            return drawn & (np.linalg.norm(shown - np.array(bgr), axis=2) < 80)
+
+        green = painted(ESTIMATE_BGR)
+        others = np.logical_or.reduce([painted(bgr) for bgr in OTHER_BGR])
+        assert green.sum() > 500 and others.sum() > 300, (warp, green.sum(), others.sum())
+        if not warp:  # on the input, where the objects' masks are
+            assert (green & objects).sum() < 0.02 * green.sum(), "no object drawn as the scene"
+            assert (others & objects).sum() > 300, "the objects drawn in their clusters' colours"
+
+
+def test_show_colours_the_estimates_cluster_green_and_unclustered_matches_red():
+    from stabflow_plugins.show import ESTIMATE_BGR, NO_CLUSTER_BGR, OTHER_BGR, colours
+
+    groups = np.array([2, 2, 2, 0, 0, 1, -1])
+    used = np.array([True, True, False, True, False, False, False])
+    assert colours(groups, used) == [ESTIMATE_BGR] * 3 + [OTHER_BGR[0]] * 2 + [OTHER_BGR[1],
+                                                                             NO_CLUSTER_BGR]

@@ -48,7 +48,13 @@ def test_recovered_steps_match_ground_truth(kind, model, size, objects):
         assert isinstance(estimate.transform, MODELS[model].transform)
         error = corner_error(estimate.transform, clip.motions[index], clip.width, clip.height)
         assert error < MAX_CORNER_PX, (index, error)
-        object_used += np.count_nonzero(estimate.used & on_objects(clip, index, matches.curr_xy))
+        on = on_objects(clip, index, matches.curr_xy)
+        object_used += np.count_nonzero(estimate.used & on)
+        groups = estimate.groups  # the clusters ``show`` colours
+        assert groups.shape == (len(matches),) and groups.min() >= -1
+        if objects and on.sum() >= 3:  # the object's matches are mostly outside the scene's
+            scene = np.bincount(groups[estimate.used & (groups >= 0)]).argmax()
+            assert np.mean(groups[on] != scene) > 0.5, (index, groups[on], scene)
     assert object_used <= 0.02 * sum(estimate.n_used for _, estimate in results)
 
 
