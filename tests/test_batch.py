@@ -192,9 +192,8 @@ def test_metrics_measure_every_output_into_the_report(tree, tmp_path, write_pipe
 
 
 def test_the_input_tree_is_never_written_to(tree, tmp_path, write_pipeline):
-    """Inputs may sit on read-only media: nothing in their folders is created, changed or
-    removed, whatever becomes of each file (as root, permissions cannot show it: the tree's
-    contents and times are compared instead)."""
+    """Nothing in the input folders is created, changed or removed, whatever becomes of each
+    file: the tree's contents and times are compared."""
     def snapshot():
         return {p: (p.stat().st_mtime_ns, p.read_bytes() if p.is_file() else None)
                 for p in sorted(tree.rglob("*"))}
@@ -204,3 +203,41 @@ def test_the_input_tree_is_never_written_to(tree, tmp_path, write_pipeline):
                             metrics=True)
     assert report.count("done") == 2 and report.count("failed") == 1
     assert snapshot() == before
+
+
+def test_a_read_only_input_tree_is_stabilized(tree, tmp_path, write_pipeline):
+    """Inputs on read-only media: the tree's folders and files lose their write permission,
+    and the batch runs without the capabilities that let root write there anyway (a probe
+    first checks that the tree is in fact read-only to it)."""
+    import ctypes
+
+    out = tmp_path / "out"
+    for path in sorted(tree.rglob("*"), reverse=True) + [tree]:
+        path.chmod(0o555 if path.is_dir() else 0o444)
+
+    def without_overrides():  # root's CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH, after exec
+        if os.geteuid() == 0:
+            libc = ctypes.CDLL(None, use_errno=True)
+            for capability in (1, 2):
+                if libc.prctl(24, capability, 0, 0, 0):  # PR_CAPBSET_DROP
+                    raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
+
+    try:
+        write_probe = subprocess.run(
+            [sys.executable, "-c", f"open({str(tree / 'probe')!r}, 'w')"],
+            preexec_fn=without_overrides, capture_output=True, text=True)
+        if write_probe.returncode == 0:
+            pytest.skip("the input tree cannot be made read-only here")
+        if "PermissionError" not in write_probe.stderr:
+            pytest.skip(f"cannot run without write permission: {write_probe.stderr[-200:]}")
+        done = subprocess.run(
+            [sys.executable, "-m", "stabflow", "batch", str(write_pipeline()), str(tree), "-r",
+             "-o", str(out), "--json", "-j", "2"],
+            preexec_fn=without_overrides, capture_output=True, text=True, timeout=240)
+    finally:
+        for path in [tree, *tree.rglob("*")]:
+            path.chmod(0o755 if path.is_dir() else 0o644)
+    assert done.returncode == 1, done.stderr  # broken.mp4 fails, the others do not
+    assert statuses(json.loads(done.stdout)) == {"beach.mp4": "done", "café.mkv": "done",
+                                                 "broken.mp4": "failed"}
+    assert len(probe(out / "day 2" / "café.mkv")["pts"]) == 12
