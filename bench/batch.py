@@ -3,6 +3,11 @@ with one job, with two, and with the same jobs on a dask LocalCluster (issue 10'
 two jobs at least 1.6 times one job's rate on two cores; the cluster within 15 % of the local
 pool). Each configuration runs ``--repeat`` times, interleaved; figures are medians.
 
+One job alone runs its decoder and encoder on every core, as ``stabflow batch -j 1`` does, so
+it keeps more than one core busy; the table also has one job with one thread each (the
+scaling baseline: what each of the two jobs runs with) and, where /proc/stat is there, how
+many cores each configuration kept busy.
+
 Usage: ``python bench/batch.py [--files 8] [--frames 90] [--size 480x360] [--repeat 3]
 [--pipeline fast] [--out bench-out/batch]``
 """
@@ -10,6 +15,7 @@ Usage: ``python bench/batch.py [--files 8] [--frames 90] [--size 480x360] [--rep
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import sys
@@ -22,8 +28,22 @@ from bench.clips import GeneratedSpec, generate  # noqa: E402
 import stabflow  # noqa: E402
 from stabflow.config import preset_path  # noqa: E402
 
-CONFIGURATIONS = {"local, 1 job": dict(jobs=1), "local, 2 jobs": dict(jobs=2),
+SINGLE = "local, 1 job, single-threaded"
+CONFIGURATIONS = {"local, 1 job": dict(jobs=1),
+                  SINGLE: dict(jobs=1, overrides=["source.threads=1", "sink.threads=1"]),
+                  "local, 2 jobs": dict(jobs=2),
                   "dask LocalCluster, 2 workers": dict(jobs=2, executor="dask")}
+
+
+def busy_seconds() -> float | None:
+    """CPU seconds the whole machine has spent busy (user, nice, system, irq), from
+    /proc/stat; None where there is none."""
+    try:
+        with open("/proc/stat") as stat:
+            ticks = [int(v) for v in stat.readline().split()[1:]]
+    except OSError:
+        return None
+    return (sum(ticks) - ticks[3] - ticks[4]) / os.sysconf("SC_CLK_TCK")
 
 
 def main(argv=None) -> None:
@@ -43,28 +63,35 @@ def main(argv=None) -> None:
         generate(spec, inputs)
     pipeline = preset_path(args.pipeline)
     seconds = {name: [] for name in CONFIGURATIONS}
+    cores = {name: [] for name in CONFIGURATIONS}
     for _ in range(args.repeat):
         for name, options in CONFIGURATIONS.items():
             output = args.out / "outputs"
             shutil.rmtree(output, ignore_errors=True)
-            started = time.perf_counter()
+            busy, started = busy_seconds(), time.perf_counter()
             report = stabflow.batch([inputs], output, pipeline, **options)
             seconds[name].append(time.perf_counter() - started)
+            if busy is not None:
+                cores[name].append((busy_seconds() - busy) / seconds[name][-1])
             if report.failed:
                 raise SystemExit(f"{name}: {report.failed} files failed")
     print(f"## Batch throughput: {args.files} clips of {args.frames} frames at {args.size}, "
           f"pipeline {args.pipeline}, median of {args.repeat}\n")
-    print("| configuration | seconds | files per minute | vs 1 job |")
-    print("|---|---|---|---|")
+    print("| configuration | seconds | files per minute | vs 1 job | cores busy |")
+    print("|---|---|---|---|---|")
     base = statistics.median(seconds["local, 1 job"])
     rates = {}
     for name, values in seconds.items():
         median = statistics.median(values)
         rates[name] = args.files * 60 / median
-        print(f"| {name} | {median:.1f} | {rates[name]:.1f} | {base / median:.2f}x |")
-    two, dask = rates["local, 2 jobs"], rates["dask LocalCluster, 2 workers"]
-    print(f"\n- {'PASS' if two >= 1.6 * rates['local, 1 job'] else 'FAIL'} two jobs ≥ 1.6× one "
-          f"job's rate: {two / rates['local, 1 job']:.2f}×")
+        busy = f"{statistics.median(cores[name]):.2f}" if cores[name] else "—"
+        print(f"| {name} | {median:.1f} | {rates[name]:.1f} | {base / median:.2f}x | {busy} |")
+    one, two = rates["local, 1 job"], rates["local, 2 jobs"]
+    dask = rates["dask LocalCluster, 2 workers"]
+    print(f"\n- {'PASS' if two >= 1.6 * one else 'FAIL'} two jobs ≥ 1.6× one job's rate: "
+          f"{two / one:.2f}×")
+    print(f"- {'PASS' if two >= 1.6 * rates[SINGLE] else 'FAIL'} two jobs ≥ 1.6× the rate of "
+          f"one single-threaded job (what each of them runs with): {two / rates[SINGLE]:.2f}×")
     print(f"- {'PASS' if dask >= 0.85 * two else 'FAIL'} the LocalCluster within 15 % of the "
           f"local pool: {dask / two:.2f}×")
 

@@ -55,6 +55,7 @@ class KalmanSmoother(PathSmoother):
     through weak frames.
     """
 
+    lazy_imports = ("filterpy.kalman", "filterpy.common", "scipy.linalg")
     name = "kalman"
     description = "Kalman filter (causal) or RTS smoother on the accumulated camera path."
     components = AXES

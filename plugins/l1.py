@@ -59,6 +59,7 @@ def linprog(*args, **kwargs):
 class L1Smoother(PathSmoother):
     """L1-optimal path inside the crop window, solved in overlapping windows (or whole)."""
 
+    lazy_imports = ("scipy.sparse", "scipy.optimize")
     name = "l1"
     description = ("L1-optimal camera path (Grundmann et al. 2011): static, constant-velocity "
                    "and constant-acceleration segments inside the crop window.")

@@ -179,6 +179,13 @@ def _threaded(spec: PipelineSpec, config, jobs: int) -> PipelineSpec:
     return PipelineSpec(spec.path, spec.overrides + extra, spec.plugins, spec.file_plugins)
 
 
+def _preload(config) -> list[str]:
+    """What a local pool's workers import before their first file: the runner, and the
+    modules the pipeline's stages import at first use (:attr:`stabflow.Stage.lazy_imports`)."""
+    lazy = [module for stage in config.stages.values() for module in stage.info.cls.lazy_imports]
+    return ["stabflow.runner", *dict.fromkeys(lazy)]
+
+
 def _glob_root(pattern: str) -> Path:
     """The folder part of a glob before its first wildcard."""
     parts = Path(pattern).parts
@@ -348,14 +355,18 @@ def _raise_interrupt(signum, frame):
 class LocalExecutor:
     """A process pool of ``jobs`` workers on this machine."""
 
-    def __init__(self, jobs: int):
+    def __init__(self, jobs: int, preload: Sequence[str] = ()):
         import multiprocessing
 
         # Workers start from a clean server process: forking this one, whose threads (the
-        # caller's, OpenCV's, a decoder's) may hold locks, can leave a child deadlocked.
+        # caller's, OpenCV's, a decoder's) may hold locks, can leave a child deadlocked. The
+        # server imports ``preload`` once, and every worker forked from it has them (a server
+        # this process already started keeps what it had).
         methods = multiprocessing.get_all_start_methods()
         context = multiprocessing.get_context("forkserver" if "forkserver" in methods
                                               else "spawn")
+        if context.get_start_method() == "forkserver":
+            context.set_forkserver_preload(list(preload))
         self.jobs = jobs
         self.updates = context.Queue()
         self._pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init,
@@ -380,31 +391,46 @@ class LocalExecutor:
         self.updates.close()
 
 
+# What the workers of a LocalCluster we start leave out: the statistical profiler that samples
+# every thread's stack each 10 ms and the GIL monitor (a file's runner has several threads),
+# and the nanny's MALLOC_TRIM_THRESHOLD_, with which glibc maps and unmaps every frame-sized
+# buffer anew (it keeps the thread-count variables of dask's default).
+QUIET_WORKERS = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.nanny.pre-spawn-environ": {
+        "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1},
+}
+
+
 class DaskExecutor:
     """The same jobs on a dask.distributed cluster: an existing one (``scheduler``, as
-    ``tcp://host:port``) or, without it, a LocalCluster of ``jobs`` single-threaded worker
-    processes. Workers must see the inputs and the output folder under the same paths."""
+    ``tcp://host:port``; ``jobs`` None: as many files at once as its workers have threads) or,
+    without it, a LocalCluster of ``jobs`` single-threaded worker processes. Workers must see
+    the inputs and the output folder under the same paths."""
 
     updates = None  # progress comes per file only
 
-    def __init__(self, jobs: int, scheduler: str | None):
+    def __init__(self, jobs: int | None, scheduler: str | None):
         try:
+            import dask
             from distributed import Client, LocalCluster
         except ImportError:
             raise UsageError("--executor dask needs dask.distributed: pip install "
                              "'stabflow[dask]'") from None
-        self.jobs = jobs
         self._cluster = None
         try:
             if scheduler:
                 self._client = Client(scheduler, timeout=10)
             else:
-                self._cluster = LocalCluster(n_workers=jobs, threads_per_worker=1,
-                                             processes=True, dashboard_address=None)
+                with dask.config.set(QUIET_WORKERS):
+                    self._cluster = LocalCluster(n_workers=jobs, threads_per_worker=1,
+                                                 processes=True, dashboard_address=None)
                 self._client = Client(self._cluster)
         except (OSError, TimeoutError) as error:
             raise UsageError(f"--scheduler {scheduler}: cannot connect "
                              f"({exception_line(error)})") from None
+        self.jobs = jobs or max(1, sum(self._client.nthreads().values()))
 
     def submit(self, spec: PipelineSpec, job: BatchJob, measure: bool):
         return self._client.submit(run_file, spec, job, measure, pure=False)
@@ -447,8 +473,11 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
     work = plan(list(inputs), output_dir, template, recursive)
     if not work:
         raise UsageError("no input files found")
-    jobs = max(1, jobs or os.cpu_count() or 1)
-    spec = _threaded(spec, config, jobs)
+    remote = executor == "dask" and scheduler
+    if not (remote and jobs is None):  # a cluster of its own has as many as its threads
+        jobs = max(1, jobs or os.cpu_count() or 1)
+    if not remote:  # threads for this machine's cores
+        spec = _threaded(spec, config, jobs)
     results: dict[BatchJob, FileResult] = {}
     if dry_run:
         return BatchReport([FileResult(str(j.input), str(j.output), "planned") for j in work],
@@ -461,14 +490,15 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
             results[job] = FileResult(str(job.input), str(job.output), "skipped")
         else:
             todo.append(job)
-    tracker = _Tracker(bus, len(work), jobs)
+    tracker = _Tracker(bus, len(work), jobs or 1)
     for job in work:
         if job in results:
             tracker.finished(results[job], 0.0)
     try:
         if todo:
             runner = DaskExecutor(jobs, scheduler) if executor == "dask" else \
-                LocalExecutor(jobs)
+                LocalExecutor(jobs, _preload(config))
+            tracker.workers = runner.jobs
             try:
                 _run_all(runner, spec, todo, results, state, settings, tracker, metrics)
             finally:

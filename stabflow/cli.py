@@ -354,7 +354,8 @@ def plot(arguments, output, overrides, plugins, file_plugins, debug):
 @_plugin_option
 @_no_file_plugins_option
 @click.option("-j", "--jobs", type=click.IntRange(min=1),
-              help="Files at once (default: the number of cores).")
+              help="Files at once (default: the number of cores; with --scheduler, the "
+                   "number of the cluster's worker threads).")
 @click.option("--resume", is_flag=True,
               help="Skip files whose outputs are complete and up to date for these settings.")
 @click.option("--dry-run", is_flag=True, help="List what would be done, and do nothing.")

@@ -111,6 +111,9 @@ class Stage:
     description: ClassVar[str]
     properties: ClassVar[tuple[Property, ...]] = ()
     example: ClassVar[str | None] = None
+    # Modules the stage imports at its first use rather than at start-up (they are slow to
+    # import); a batch imports them once in the server its worker processes are forked from.
+    lazy_imports: ClassVar[tuple[str, ...]] = ()
     plugin: str | None = None  # the plugin that provides it, set by the runner for messages
 
     def __init__(self, **props: Any):

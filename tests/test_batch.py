@@ -162,6 +162,24 @@ def test_a_dask_local_cluster_runs_the_same_jobs(tree, tmp_path, write_pipeline)
     assert len(probe(out / "beach.mp4")["pts"]) == 24
 
 
+def test_an_existing_cluster_gets_as_many_files_at_once_as_its_workers_have_threads(
+        tree, tmp_path, write_pipeline):
+    distributed = pytest.importorskip("distributed")
+    for index in range(3):
+        write_clip(tree / f"more{index}.mp4", n_frames=8, audio=None)
+    from stabflow.bus import Bus
+
+    seen = []
+    bus = Bus()
+    bus.subscribe(lambda message: seen.append(len(message.current)), batching.FileProgress)
+    with distributed.LocalCluster(n_workers=3, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        report = batching.batch([tree], tmp_path / "out", write_pipeline(), recursive=True,
+                                executor="dask", scheduler=cluster.scheduler_address, bus=bus)
+    assert report.count("done") == 5 and report.count("failed") == 1
+    assert max(seen) == 3  # not this machine's core count
+
+
 def test_the_example_script_writes_h265_with_the_audio_copied(tree, tmp_path):
     import runpy
 
