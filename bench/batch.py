@@ -25,6 +25,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench.clips import GeneratedSpec, generate  # noqa: E402
+from bench.tools import compile_product  # noqa: E402
 import stabflow  # noqa: E402
 from stabflow.config import preset_path  # noqa: E402
 
@@ -56,6 +57,7 @@ def main(argv=None) -> None:
     parser.add_argument("--out", type=Path, default=Path("bench-out/batch"))
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.split("x"))
+    compile_product()
     inputs = args.out / "inputs"
     for index in range(args.files):
         spec = GeneratedSpec(f"clip{index:02d}", "pan", width, height, frames=args.frames,

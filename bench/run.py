@@ -207,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(sys.argv[1:] if argv is None else argv)
     command = shlex.join([".venv/bin/python", "bench/run.py", *(sys.argv[1:] if argv is None
                                                                 else argv)])
+    tools.compile_product()
     have_vidstab = tools.vidstab_available()
     if not have_vidstab:
         log("ffmpeg with vid.stab not found (make bench installs it): vid.stab rows skipped")

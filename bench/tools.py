@@ -74,6 +74,19 @@ def git_revision() -> str | None:
         return None
 
 
+def compile_product() -> None:
+    """Compile stabflow's own modules to bytecode beside them, as installing a package does:
+    where ``PYTHONDONTWRITEBYTECODE`` is set, an editable checkout would otherwise compile them
+    again in every timed run (third-party packages have their ``.pyc`` from pip)."""
+    import compileall
+
+    import stabflow
+    import stabflow_plugins
+
+    for package in (stabflow, stabflow_plugins):
+        compileall.compile_dir(Path(package.__file__).resolve().parent, quiet=1)
+
+
 def run_process(command: list[str], cwd: Path, log: Path) -> Process:
     """Run ``command`` to completion under ``peak_rss.py``, which times it and reads its own
     max RSS (``wait4`` here would report this process's memory: see that launcher)."""
