@@ -352,21 +352,28 @@ def _raise_interrupt(signum, frame):
 # -- executors -------------------------------------------------------------------------------
 
 
+def _worker_context(preload: Sequence[str]):
+    """The multiprocessing context worker processes start from: a server process (forkserver)
+    where there is one, else spawn. Forking this process, whose threads (the caller's,
+    OpenCV's, a decoder's) may hold locks, can leave a child deadlocked; the server is clean.
+    It imports ``preload`` once, and every worker forked from it has them (a server this
+    process already started keeps what it had)."""
+    import multiprocessing
+    from multiprocessing import forkserver
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(list(preload))
+    forkserver.ensure_running()
+    return context
+
+
 class LocalExecutor:
     """A process pool of ``jobs`` workers on this machine."""
 
     def __init__(self, jobs: int, preload: Sequence[str] = ()):
-        import multiprocessing
-
-        # Workers start from a clean server process: forking this one, whose threads (the
-        # caller's, OpenCV's, a decoder's) may hold locks, can leave a child deadlocked. The
-        # server imports ``preload`` once, and every worker forked from it has them (a server
-        # this process already started keeps what it had).
-        methods = multiprocessing.get_all_start_methods()
-        context = multiprocessing.get_context("forkserver" if "forkserver" in methods
-                                              else "spawn")
-        if context.get_start_method() == "forkserver":
-            context.set_forkserver_preload(list(preload))
+        context = _worker_context(preload)
         self.jobs = jobs
         self.updates = context.Queue()
         self._pool = ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker_init,
@@ -411,7 +418,7 @@ class DaskExecutor:
 
     updates = None  # progress comes per file only
 
-    def __init__(self, jobs: int | None, scheduler: str | None):
+    def __init__(self, jobs: int | None, scheduler: str | None, preload: Sequence[str] = ()):
         try:
             import dask
             from distributed import Client, LocalCluster
@@ -422,8 +429,10 @@ class DaskExecutor:
         try:
             if scheduler:
                 self._client = Client(scheduler, timeout=10)
-            else:
-                with dask.config.set(QUIET_WORKERS):
+            else:  # its workers fork from the server a local pool's do, with dask too
+                context = _worker_context(["distributed", *preload])
+                with dask.config.set({**QUIET_WORKERS, "distributed.worker.multiprocessing-"
+                                      "method": context.get_start_method()}):
                     self._cluster = LocalCluster(n_workers=jobs, threads_per_worker=1,
                                                  processes=True, dashboard_address=None)
                 self._client = Client(self._cluster)
@@ -496,8 +505,8 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
             tracker.finished(results[job], 0.0)
     try:
         if todo:
-            runner = DaskExecutor(jobs, scheduler) if executor == "dask" else \
-                LocalExecutor(jobs, _preload(config))
+            runner = DaskExecutor(jobs, scheduler, _preload(config)) if executor == "dask" \
+                else LocalExecutor(jobs, _preload(config))
             tracker.workers = runner.jobs
             try:
                 _run_all(runner, spec, todo, results, state, settings, tracker, metrics)
