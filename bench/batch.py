@@ -1,12 +1,14 @@
-"""Batch throughput: files per minute of ``stabflow.batch`` over a set of short generated clips,
+"""Batch throughput: files per minute of ``stabflow batch`` over a set of short generated clips,
 with one job, with two, and with the same jobs on a dask LocalCluster (issue 10's targets:
 two jobs at least 1.6 times one job's rate on two cores; the cluster within 15 % of the local
-pool). Each configuration runs ``--repeat`` times, interleaved; figures are medians.
+pool). Each configuration is the command a user runs, a process of its own whose start-up
+(the interpreter, the workers' imports, the cluster) is inside its time; each runs
+``--repeat`` times, interleaved; figures are medians.
 
 One job alone runs its decoder and encoder on every core, as ``stabflow batch -j 1`` does, so
-it keeps more than one core busy; the table also has one job with one thread each (the
-scaling baseline: what each of the two jobs runs with) and, where /proc/stat is there, how
-many cores each configuration kept busy.
+it keeps more than one core busy; the table also has one job with one thread each (what each
+of two jobs runs with) and, where /proc/stat is there, how many cores each configuration kept
+busy.
 
 Usage: ``python bench/batch.py [--files 8] [--frames 90] [--size 480x360] [--repeat 3]
 [--pipeline fast] [--out bench-out/batch]``
@@ -16,24 +18,26 @@ from __future__ import annotations
 
 import argparse
 import os
+import shlex
 import shutil
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
 
 from bench.clips import GeneratedSpec, generate  # noqa: E402
 from bench.tools import compile_product  # noqa: E402
-import stabflow  # noqa: E402
 from stabflow.config import preset_path  # noqa: E402
 
 SINGLE = "local, 1 job, single-threaded"
-CONFIGURATIONS = {"local, 1 job": dict(jobs=1),
-                  SINGLE: dict(jobs=1, overrides=["source.threads=1", "sink.threads=1"]),
-                  "local, 2 jobs": dict(jobs=2),
-                  "dask LocalCluster, 2 workers": dict(jobs=2, executor="dask")}
+CONFIGURATIONS = {"local, 1 job": ["-j", "1"],
+                  SINGLE: ["-j", "1", "--set", "source.threads=1", "--set", "sink.threads=1"],
+                  "local, 2 jobs": ["-j", "2"],
+                  "dask LocalCluster, 2 workers": ["-j", "2", "--executor", "dask"]}
 
 
 def busy_seconds() -> float | None:
@@ -64,19 +68,24 @@ def main(argv=None) -> None:
                              pan=(1.0, 0.3), seed=100 + index)
         generate(spec, inputs)
     pipeline = preset_path(args.pipeline)
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(  # this checkout's stabflow
+        filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
     seconds = {name: [] for name in CONFIGURATIONS}
     cores = {name: [] for name in CONFIGURATIONS}
     for _ in range(args.repeat):
         for name, options in CONFIGURATIONS.items():
             output = args.out / "outputs"
             shutil.rmtree(output, ignore_errors=True)
+            command = [sys.executable, "-m", "stabflow", "batch", str(pipeline), str(inputs),
+                       "-o", str(output), "--quiet", *options]
             busy, started = busy_seconds(), time.perf_counter()
-            report = stabflow.batch([inputs], output, pipeline, **options)
+            done = subprocess.run(command, capture_output=True, text=True, env=env)
             seconds[name].append(time.perf_counter() - started)
             if busy is not None:
                 cores[name].append((busy_seconds() - busy) / seconds[name][-1])
-            if report.failed:
-                raise SystemExit(f"{name}: {report.failed} files failed")
+            if done.returncode:
+                raise SystemExit(f"{name}: {shlex.join(command)} failed ({done.returncode}): "
+                                 f"{done.stderr.strip()[-500:]}")
     print(f"## Batch throughput: {args.files} clips of {args.frames} frames at {args.size}, "
           f"pipeline {args.pipeline}, median of {args.repeat}\n")
     print("| configuration | seconds | files per minute | vs 1 job | cores busy |")

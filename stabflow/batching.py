@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import glob
 import hashlib
+import importlib.util
 import json
 import os
 import queue
@@ -419,18 +420,20 @@ class DaskExecutor:
     updates = None  # progress comes per file only
 
     def __init__(self, jobs: int | None, scheduler: str | None, preload: Sequence[str] = ()):
-        try:
-            import dask
-            from distributed import Client, LocalCluster
-        except ImportError:
+        if importlib.util.find_spec("distributed") is None:
             raise UsageError("--executor dask needs dask.distributed: pip install "
-                             "'stabflow[dask]'") from None
+                             "'stabflow[dask]'")
+        # A LocalCluster's workers fork from the server a local pool's do, which imports dask
+        # too, meanwhile this process does.
+        context = None if scheduler else _worker_context(["distributed", *preload])
+        import dask
+        from distributed import Client, LocalCluster
+
         self._cluster = None
         try:
             if scheduler:
                 self._client = Client(scheduler, timeout=10)
-            else:  # its workers fork from the server a local pool's do, with dask too
-                context = _worker_context(["distributed", *preload])
+            else:
                 with dask.config.set({**QUIET_WORKERS, "distributed.worker.multiprocessing-"
                                       "method": context.get_start_method()}):
                     self._cluster = LocalCluster(n_workers=jobs, threads_per_worker=1,
