@@ -33,6 +33,17 @@ def test_builtin_stages_come_from_the_stabflow_entry_point_group():
     assert registered(PluginSet()) == BUILTINS
 
 
+def test_every_stages_lazy_imports_name_modules_that_import():
+    """A batch's workers import them ahead (a name that fails there is skipped silently)."""
+    import importlib
+
+    stages = [info.cls for infos in PluginSet().registry.by_kind().values() for info in infos]
+    lazy = {module for cls in stages for module in cls.lazy_imports}
+    assert {"filterpy.kalman", "scipy.optimize"} <= lazy
+    for module in sorted(lazy):
+        importlib.import_module(module)
+
+
 def test_autoload_switch_keeps_the_builtins_and_drops_third_party_entry_points(monkeypatch):
     real = list(importlib.metadata.entry_points(group="stabflow"))
     broken = importlib.metadata.EntryPoint("shiny", "shiny_missing_module", "stabflow")
