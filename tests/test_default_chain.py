@@ -113,8 +113,8 @@ def test_fast_runs_in_one_pass_and_live_when_causal_with_its_latency_reported(sh
     clip, source = shaky
     fast = Pipeline.from_yaml(PIPELINES / "fast.yaml")
     batched = fast.run(source, tmp_path / "a.mp4")
-    assert batched.latency == 24 + 24 // 4 - 1  # the RTS window and its batch (kalman's doc)
-    assert "latency 29 frames" in batched.line()
+    assert batched.latency == 48 + 48 // 4 - 1  # the RTS window and its batch (kalman's doc)
+    assert "latency 59 frames" in batched.line()
     live = fast.run(source, tmp_path / "b.mp4", **{"stages.smoother.mode": "causal",
                                                   "stages.smoother.window": None})
     assert live.latency == 0 and live.frames == len(clip)
