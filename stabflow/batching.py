@@ -181,8 +181,9 @@ def _threaded(spec: PipelineSpec, config, jobs: int) -> PipelineSpec:
 
 
 def _preload(config) -> list[str]:
-    """What a local pool's workers import before their first file: the runner, and the
-    modules the pipeline's stages import at first use (:attr:`stabflow.Stage.lazy_imports`)."""
+    """What the worker processes of this machine import before their first file: the runner,
+    and the modules the pipeline's stages import at first use
+    (:attr:`stabflow.Stage.lazy_imports`)."""
     lazy = [module for stage in config.stages.values() for module in stage.info.cls.lazy_imports]
     return ["stabflow.runner", *dict.fromkeys(lazy)]
 
@@ -423,8 +424,8 @@ class DaskExecutor:
         if importlib.util.find_spec("distributed") is None:
             raise UsageError("--executor dask needs dask.distributed: pip install "
                              "'stabflow[dask]'")
-        # A LocalCluster's workers fork from the server a local pool's do, which imports dask
-        # too, meanwhile this process does.
+        # A LocalCluster's workers fork from the same server as a local pool's, which imports
+        # dask.distributed too while this process imports it.
         context = None if scheduler else _worker_context(["distributed", *preload])
         import dask
         from distributed import Client, LocalCluster
@@ -467,7 +468,7 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
           metrics: bool = False, bus: messages.Bus | None = None) -> BatchReport:
     """Stabilize every input into ``output_dir`` with one pipeline; returns the report (also
     written to ``output_dir/stabflow-report.json``). ``jobs`` files at once (default: the
-    number of cores); with ``metrics`` each output's measures (:mod:`stabflow.metrics`) go in
+    number of cores; with ``scheduler``, the cluster's worker threads); with ``metrics`` each output's measures (:mod:`stabflow.metrics`) go in
     its result. Raises only for what stops the whole batch before it starts (a bad
     pipeline, no inputs, a clash of output names) and for Ctrl-C or SIGTERM, after stopping its
     workers; a file's own failure is in its result."""
