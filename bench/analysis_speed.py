@@ -54,6 +54,19 @@ def analysis_seconds(pipeline: Pipeline, frames, video) -> float:
     return time.perf_counter() - started
 
 
+def analysis_fps(spec: str, clip: Path, repeat: int = 3, limit: int = 300
+                 ) -> tuple[float, int, object]:
+    """``spec`` (a preset name or YAML file, then ``:key=value,...``) over ``clip``'s first
+    ``limit`` frames: (frames per second, median of ``repeat`` passes; frames; the stream)."""
+    name, _, settings = spec.partition(":")
+    path = Path(name) if name.endswith((".yaml", ".yml")) else preset_path(name)
+    pipeline = Pipeline.from_yaml(path, overrides=[s for s in settings.split(",") if s])
+    frames, video = decoded(pipeline, clip, limit)
+    seconds = statistics.median(analysis_seconds(pipeline, frames, video)
+                                for _ in range(repeat))
+    return len(frames) / seconds, len(frames), video
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("clip", type=Path)
@@ -63,15 +76,9 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     base = None
     for spec in args.pipelines:
-        name, _, settings = spec.partition(":")
-        path = Path(name) if name.endswith((".yaml", ".yml")) else preset_path(name)
-        pipeline = Pipeline.from_yaml(path, overrides=[s for s in settings.split(",") if s])
-        frames, video = decoded(pipeline, args.clip, args.frames)
-        seconds = statistics.median(analysis_seconds(pipeline, frames, video)
-                                    for _ in range(args.repeat))
-        fps = len(frames) / seconds
+        fps, count, video = analysis_fps(spec, args.clip, args.repeat, args.frames)
         base = base or fps
-        print(f"{spec:60s} {video.width}x{video.height} {len(frames)} frames: analysis "
+        print(f"{spec:60s} {video.width}x{video.height} {count} frames: analysis "
               f"{fps:7.1f} fps (median of {args.repeat}), {fps / base:.2f}x the first")
 
 

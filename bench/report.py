@@ -42,6 +42,7 @@ class Row:
     residual_px: float | None = None
     residual_deg: float | None = None
     analysis_fps: float | None = None
+    analysis_alone_fps: float | None = None  # bench/analysis_speed.py's: no decode, no encode
     e2e_fps: float | None = None
     e2e_seconds: float | None = None
     vs_transcode: float | None = None
@@ -189,10 +190,10 @@ def _speed_targets(by, rows) -> dict:
 
 
 def _fast_analysis(rows) -> dict:
-    checks = [(row.analysis_fps >= MIN_FAST_ANALYSIS_FPS,
-               f"{row.clip}: {row.analysis_fps:.0f} fps (limit {MIN_FAST_ANALYSIS_FPS})")
+    checks = [(row.analysis_alone_fps >= MIN_FAST_ANALYSIS_FPS,
+               f"{row.clip}: {row.analysis_alone_fps:.0f} fps (limit {MIN_FAST_ANALYSIS_FPS})")
               for row in rows if row.tool == "stabflow fast" and row.size == "640x360"
-              and row.analysis_fps]
+              and row.analysis_alone_fps]
     return _verdict(f"fast preset: analysis alone ≥ {MIN_FAST_ANALYSIS_FPS} fps at 640x360",
                     checks)
 

@@ -27,7 +27,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # `bench` as a package
 
 from bench import clips as clip_sources  # noqa: E402
-from bench import metrics, report, tools  # noqa: E402
+from bench import analysis_speed, metrics, report, tools  # noqa: E402
 from bench.clips import BenchClip  # noqa: E402
 from bench.report import Row  # noqa: E402
 
@@ -111,6 +111,9 @@ def bench_clip(clip: BenchClip, args, have_vidstab: bool) -> list[Row]:
         log(f"{clip.name}: measuring {tool} output")
         rows.append(tool_row(clip, tool, tools.combined(runs), source,
                              tools.paired_ratio(runs, baselines)))
+        if tool == "stabflow fast" and (clip.width, clip.height) == (640, 360):
+            log(f"{clip.name}: fast analysis alone")  # issue 9's target is in these units
+            rows[-1].analysis_alone_fps = analysis_speed.analysis_fps("fast", clip.path)[0]
     return rows
 
 
