@@ -273,7 +273,9 @@ def test_show_draws_the_scene_green_and_each_moving_object_in_a_cluster_colour(t
         with av.open(str(path)) as container:
             return [f.to_ndarray(format="bgr24") for f in container.decode(video=0)][index]
 
-    plain = frame(source).astype(int)
+    stabilized = tmp_path / "warp.mp4"  # what show draws on with warp: true
+    Pipeline.from_yaml(None, overrides=["compensator=warp", "compensator.framing=none"]).run(
+        source, stabilized)
     objects = clip.object_mask(6)
     for warp in (False, True):
         target = tmp_path / f"show_{warp}.mp4"
@@ -283,7 +285,7 @@ def test_show_draws_the_scene_green_and_each_moving_object_in_a_cluster_colour(t
                                                                                       target)
         assert summary.frames == len(clip)
         shown = frame(target).astype(int)
-        drawn = np.abs(shown - plain).sum(axis=2) > 90 if not warp else np.ones_like(objects)
+        drawn = np.abs(shown - frame(stabilized if warp else source).astype(int)).sum(axis=2) > 90
 
         def painted(bgr):
             return drawn & (np.linalg.norm(shown - np.array(bgr), axis=2) < 80)
