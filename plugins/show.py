@@ -101,18 +101,19 @@ def _draw(picture: Picture, previous, current, used, trust, bgr) -> None:
     each plane's pixels)."""
     radius = 1.0 + np.clip(np.log1p(np.maximum(trust, 0.0)), 0.0, 3.0)
     planar = len(picture.planes) == 3 and picture.planes[0].ndim == 2
+    top = 255 << (picture.depth - 8) if picture.depth > 8 else 255
+    yuv = {colour: tuple(v * top / 255 for v in _yuv(colour)) for colour in set(bgr)}
+    centre = np.array([(picture.width - 1) / 2.0, (picture.height - 1) / 2.0])
     for plane_index, (plane, (sx, sy)) in enumerate(zip(picture.planes, picture.scales)):
-        top = 255 << (picture.depth - 8) if picture.depth > 8 else 255
-        centre = np.array([(picture.width - 1) / 2.0, (picture.height - 1) / 2.0])
         scale = np.array([sx, sy])
         for points_from, points_to, good, size, colour in zip(previous, current, used, radius,
                                                                bgr):
             if planar:
-                value = _yuv(colour)[plane_index] * top / 255
+                value = yuv[colour][plane_index]
             elif plane.ndim == 3:
                 value = tuple(v * top / 255 for v in colour)
             else:
-                value = _yuv(colour)[0] * top / 255
+                value = yuv[colour][0]
             start = tuple(int(v) for v in np.round((points_from + centre) * scale))
             end = tuple(int(v) for v in np.round((points_to + centre) * scale))
             cv2.line(plane, start, end, value, 1, cv2.LINE_AA)

@@ -96,6 +96,19 @@ class _Reporter:
             self._bar.close()
             self._bar = None
 
+    def guard(self, work, debug: bool, as_json: bool = False):
+        """``work()`` under :func:`_guarded`, the progress bar closed before anything prints."""
+        result = _guarded(work, debug, as_json, self.end_line)
+        self.end_line()
+        return result
+
+    def summary(self, summary, as_json: bool) -> None:
+        """A run's summary on stdout: as JSON, or its one line unless quiet."""
+        if as_json:
+            click.echo(json.dumps(summary.as_dict(), indent=2))
+        elif not self.quiet:
+            click.echo(summary.line())
+
 
 class Terminated(BaseException):
     """SIGTERM or SIGHUP, raised in the main thread as SIGINT raises KeyboardInterrupt, so the
@@ -223,12 +236,7 @@ def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, ove
         return runnable.run(input_path, output_path, overwrite=overwrite, bus=bus,
                             side_by_side=side_by_side)
 
-    summary = _guarded(work, debug, as_json, reporter.end_line)
-    reporter.end_line()
-    if as_json:
-        click.echo(json.dumps(summary.as_dict(), indent=2))
-    elif not quiet:
-        click.echo(summary.line())
+    reporter.summary(reporter.guard(work, debug, as_json), as_json)
 
 
 def _pipeline_and(arguments: tuple, names: str) -> tuple[str | None, list[str]]:
@@ -272,8 +280,7 @@ def analyze(arguments, output, export, overrides, plugins, file_plugins, overwri
             motion.to_csv(output)
         return motion
 
-    motion = _guarded(work, debug, False, reporter.end_line)
-    reporter.end_line()
+    motion = reporter.guard(work, debug)
     if not quiet:
         weak = sum(status != "ok" for status in motion.statuses)
         click.echo(f"{len(motion)} frames measured ({weak} weak or cut) -> {output}")
@@ -305,12 +312,7 @@ def render(arguments, output, overrides, plugins, file_plugins, overwrite, quiet
         return runnable.render(Path(rest[0]), Path(rest[1]), output, overwrite=overwrite,
                                bus=bus)
 
-    summary = _guarded(work, debug, as_json, reporter.end_line)
-    reporter.end_line()
-    if as_json:
-        click.echo(json.dumps(summary.as_dict(), indent=2))
-    elif not quiet:
-        click.echo(summary.line())
+    reporter.summary(reporter.guard(work, debug, as_json), as_json)
 
 
 @main.command()
