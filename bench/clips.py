@@ -8,12 +8,14 @@ against it. They are encoded nearly losslessly (x264 crf 12) so the codec barely
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from stabflow import synthetic
 from stabflow.synthetic import SyntheticClip, make_clip
 
 #: Real clips whose camera is meant to be still: the tripod pipeline's case.
@@ -145,6 +147,13 @@ def vidstab_variants(clip: BenchClip) -> list[str]:
 
 def _fixed_real(clip: BenchClip) -> bool:
     return clip.fixed_camera and not clip.generated
+
+
+def cache_key(spec: GeneratedSpec) -> str:
+    """The folder a generated clip is kept in between runs: it changes with the spec and with
+    the generator's code, so a clip made by an older generator is never reused."""
+    code = Path(synthetic.__file__).read_bytes()
+    return hashlib.sha1(repr(spec).encode() + code).hexdigest()[:8]
 
 
 def generate(spec: GeneratedSpec, folder: Path) -> BenchClip:

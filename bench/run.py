@@ -12,7 +12,6 @@ Run: ``.venv/bin/python bench/run.py [--clips DIR] [--quick] [--only NAME] [--re
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import platform
@@ -74,7 +73,7 @@ def collect_clips(args) -> list[BenchClip]:
     for spec in clip_sources.generated_specs(args.quick, need_1080p):
         if args.only and spec.name not in args.only:
             continue
-        key = hashlib.sha1(repr(spec).encode()).hexdigest()[:8]
+        key = clip_sources.cache_key(spec)
         log(f"generating {spec.name} ({spec.width}x{spec.height}, {spec.frames} frames)")
         clip = clip_sources.generate(spec, folder / key)
         generated.append(clip)

@@ -3,8 +3,9 @@
 Strength is in seconds. With N = strength × fps frames, it sets each axis's process noise
 against a fixed measurement noise r (the shake: 4 px in x and y, 1° in θ)::
 
-    q = r · (CUTOFF / N)⁴   constant velocity    (random acceleration: the smoother acts on
-    q = r · (CUTOFF / N)²   constant position     the fourth, resp. second, power of frequency)
+    q = r · (CUTOFF / N)⁶   constant acceleration  (random jerk: the smoother acts on the
+    q = r · (CUTOFF / N)⁴   constant velocity      sixth, fourth, resp. second power of
+    q = r · (CUTOFF / N)²   constant position      frequency)
 
 Only q / r shapes the desired path. The steady-state smoother then halves the amplitude of
 motion at CUTOFF / N radians per frame (a period of 2π/CUTOFF ≈ 1.9 × strength seconds),
@@ -25,19 +26,22 @@ from stabflow import Property, hookimpl
 from stabflow.errors import ConfigError
 from stabflow.smoothing import CUTOFF, PathSmoother
 
-MODELS = ("zero", "constant-position", "constant-velocity")
+MODELS = ("zero", "constant-position", "constant-velocity", "constant-acceleration")
 AXES = ("x", "y", "theta")
 SHAKE = {"x": 16.0, "y": 16.0, "theta": 3e-4}  # r: measurement noise, px² and rad²
 
 
 def _axis_model(model: str, q: float, r: float):
-    """(F, Q, H, P₀) of one axis; position and velocity start as uncertain as a measurement."""
+    """(F, Q, H, P₀) of one axis: position, then velocity and acceleration as the model has
+    them, each starting as uncertain as a measurement."""
     from filterpy.common import Q_discrete_white_noise
 
-    if model == "constant-position":
+    order = MODELS.index(model)  # 1: position only, 2: and velocity, 3: and acceleration
+    if order == 1:
         return np.ones((1, 1)), np.full((1, 1), q), np.ones((1, 1)), np.full((1, 1), r)
-    return (np.array([[1.0, 1.0], [0.0, 1.0]]), Q_discrete_white_noise(2, dt=1.0, var=q),
-            np.array([[1.0, 0.0]]), np.eye(2) * r)
+    F = np.array([[1.0, 1.0, 0.5], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])[:order, :order]
+    H = np.eye(1, order)
+    return F, Q_discrete_white_noise(order, dt=1.0, var=q), H, np.eye(order) * r
 
 
 class KalmanSmoother(PathSmoother):
@@ -127,7 +131,7 @@ class KalmanSmoother(PathSmoother):
         """The axis's process noise: its expert override, or strength's (see the module)."""
         if self.props[f"q_{axis}"] is not None:
             return self.props[f"q_{axis}"]
-        power = 2 if self.props[f"model_{axis}"] == "constant-position" else 4
+        power = 2 * MODELS.index(self.props[f"model_{axis}"])
         return SHAKE[axis] * (CUTOFF / self.frames(self.props["strength"])) ** power
 
     def _new_filter(self):
@@ -155,11 +159,14 @@ class KalmanSmoother(PathSmoother):
             kf = self._filter
             measured = pose[self._axes]
             if not self._started:
-                kf.x = kf.H.T @ measured[:, None]  # positions from the first pose, velocities 0
+                # The first pose is the prior's mean (P₀: as uncertain as a measurement), and
+                # only that: updating with it as well would count it twice.
+                kf.x = kf.H.T @ measured[:, None]  # velocities and accelerations 0
                 self._started = True
             else:
                 kf.predict()
-            kf.update(measured, R=self._R if reliable else self._R * self.props["unreliable_scale"])
+                kf.update(measured, R=self._R if reliable else
+                          self._R * self.props["unreliable_scale"])
             state = kf.x.copy()
         if self._lag == 0:
             return [self._desired(state)]

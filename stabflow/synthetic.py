@@ -42,7 +42,7 @@ class SyntheticClip:
     motions: list[RigidTransform]
     background: np.ndarray = field(repr=False)
     objects: list[MovingObject] = field(default_factory=list, repr=False)
-    intended: np.ndarray | None = field(default=None, repr=False)  # (N, 3) pan, no shake
+    intended: np.ndarray | None = field(default=None, repr=False)  # (N, 3) the aim, no shake
     kind: type[Transform] = RigidTransform  # what ``poses`` are vectors of
 
     def __len__(self) -> int:
@@ -103,14 +103,15 @@ def make_clip(width: int = 160, height: int = 120, n_frames: int = 60, shake_px:
               fps: float = 30, sway_px: float = 0.0, sway_seconds: float = 4.0,
               subject_area: float = 0.0, subject_busy: bool = True,
               background_contrast: float = 1.0) -> SyntheticClip:
-    """A shaky clip: shake is i.i.d. Gaussian around the intended motion (std ``shake_px`` per
-    axis and ``shake_deg``), relative to frame 0. The intended motion is a linear pan plus,
-    with ``sway_px``, a slow sway: x swings by ±``sway_px`` (y by half) over ``sway_seconds``.
-    ``objects`` discs/rectangles together cover ``object_area`` of the frame and cross it.
-    ``subject_area`` > 0 adds a followed subject of that share of the frame (busy: textured;
-    else a plain, lightly shaded rectangle) held near the centre with a slow drift, in every
-    frame: it does not share the camera's shake. ``background_contrast`` < 1 scales the
-    background's contrast about its mean and softens it (a weak, low-contrast scene)."""
+    """A shaky clip: shake is i.i.d. Gaussian on top of the intended motion (std ``shake_px``
+    per axis of the frame and ``shake_deg`` of roll about the frame's centre), relative to
+    frame 0. The intended motion is a linear pan plus, with ``sway_px``, a slow sway: x swings
+    by ±``sway_px`` (y by half) over ``sway_seconds``. ``objects`` discs/rectangles together
+    cover ``object_area`` of the frame and cross it. ``subject_area`` > 0 adds a followed
+    subject of that share of the frame (busy: textured; else a plain, lightly shaded
+    rectangle) held near the centre with a slow drift, in every frame: it does not share the
+    camera's shake. ``background_contrast`` < 1 scales the background's contrast about its
+    mean and softens it (a weak, low-contrast scene)."""
     rng = np.random.default_rng(seed)
     steps = np.arange(n_frames)[:, None]
     intended = np.zeros((n_frames, 3))
@@ -119,10 +120,16 @@ def make_clip(width: int = 160, height: int = 120, n_frames: int = 60, shake_px:
     intended[:, 0] += sway_px * np.sin(phase)
     intended[:, 1] += 0.5 * sway_px * (1 - np.cos(phase))
     shake = rng.normal(size=(n_frames, 3)) * [shake_px, shake_px, np.radians(shake_deg)]
-    shake -= shake[0]
-    poses = intended + shake
-    poses[:, 2] = wrap_angle(poses[:, 2])
-    transforms = [RigidTransform.from_vector(p) for p in poses]
+    # The shake acts in the frame, after the intended motion: a roll about the frame's centre
+    # (the optical axis) and a shift in its pixels, wherever the pan has taken the camera. The
+    # first frame shakes like every other; poses, and the intended motion with them, are then
+    # taken relative to the first frame's view, as the runner's path is.
+    aims = [RigidTransform.from_vector(aim) for aim in intended]
+    views = [RigidTransform.from_vector(jolt) @ aim for jolt, aim in zip(shake, aims)]
+    first = views[0].inverse
+    transforms = [RigidTransform()] + [view @ first for view in views[1:]]
+    poses = np.array([transform.vector for transform in transforms])
+    intended = np.array([(aim @ first).vector for aim in aims])
     motions = [RigidTransform()] + [transforms[t] @ transforms[t - 1].inverse
                                     for t in range(1, n_frames)]
 

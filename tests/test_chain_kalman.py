@@ -1,4 +1,5 @@
 from fractions import Fraction
+from functools import partial
 
 import numpy as np
 import pytest
@@ -139,7 +140,8 @@ def test_the_default_strength_is_the_tuned_noise_at_30_fps_and_follows_the_rate(
     assert expert._q("x") == 0.01 and expert._q("y") == smoother._q("y") * 16
 
 
-@pytest.mark.parametrize("model", ["constant-velocity", "constant-position"])
+@pytest.mark.parametrize("model", ["constant-acceleration", "constant-velocity",
+                                   "constant-position"])
 def test_strength_halves_motion_at_the_same_frequency_as_gaussian(model):
     """The documented mapping: at the same strength, kalman and gaussian both halve the
     amplitude of a sway at CUTOFF / (strength × fps) radians per frame."""
@@ -153,6 +155,38 @@ def test_strength_halves_motion_at_the_same_frequency_as_gaussian(model):
         desired = run(smoother, poses, fps=fps)
         gain = np.sqrt(np.mean(desired[middle, 0] ** 2) / np.mean(poses[middle, 0] ** 2))
         assert gain == pytest.approx(0.5, abs=0.02), smoother.name
+
+
+@pytest.mark.parametrize("window", [None, 48])
+@pytest.mark.parametrize("model", ["constant-acceleration", "constant-velocity",
+                                   "constant-position"])
+def test_a_jolt_on_the_first_frame_weighs_as_much_as_one_on_the_last(model, window):
+    """The first pose starts the filter and counts once, like every other measurement: the
+    smoothed path is pulled as far toward a jolt on the first frame as toward one on the last."""
+    first, last = np.zeros((120, 3)), np.zeros((120, 3))
+    first[0, 0] = last[-1, 0] = 10.0
+    start = run(KalmanSmoother(window=window, model_x=model), first)[0, 0]
+    end = run(KalmanSmoother(window=window, model_x=model), last)[-1, 0]
+    assert 0.5 < start < 5.0 and start == pytest.approx(end, rel=0.02)
+
+
+def test_constant_acceleration_follows_a_slow_sway_that_constant_velocity_lags():
+    """A sway of ±40 px over 4 s: constant velocity cuts its turns, most at the clip's ends
+    where the smoother sees one side only; constant acceleration bends with them. Under 4 px
+    of shake, both remove most of it and constant acceleration stays closer to the sway."""
+    n, fps = 150, 30
+    t = np.arange(n)
+    intended = np.column_stack([40 * np.sin(2 * np.pi * t / (4 * fps)), np.zeros((n, 2))])
+    shaken = intended + np.random.default_rng(4).normal(size=(n, 3)) * [4.0, 4.0, 0.0]
+    errors = {}
+    for model in ("constant-velocity", "constant-acceleration"):
+        smoother = partial(KalmanSmoother, strength=0.8, model_x=model, model_y=model)
+        clean, desired = run(smoother(), intended), run(smoother(), shaken)
+        errors[model] = (rms(clean[-fps:], intended[-fps:]), rms(desired, intended))
+        assert errors[model][1] < 0.5 * rms(shaken, intended)
+    (velocity_end, velocity), (acceleration_end, acceleration) = errors.values()
+    assert velocity_end > 1.0 and acceleration_end < 0.4 * velocity_end
+    assert acceleration < 0.9 * velocity
 
 
 def test_settings_without_effect_are_refused():
