@@ -50,10 +50,11 @@ def background_residual(video: Path, clean, subject_boxes: np.ndarray, fps: floa
 
 
 def residual_motion(path: np.ndarray, intended: str) -> tuple[float, float]:
-    """How far a stabilized output's measured path is from the ideal output motion, as RMS
-    (translation px, rotation degrees) after removing the best fit of the intended model:
-    a constant for a still camera (ideal output: not moving at all), a straight line for a
-    linear pan (ideal output: the pan at constant speed, whatever its speed and offset)."""
+    """How far a stabilized output's motion (its :attr:`VideoMeasure.centre_path`) is from the
+    ideal output motion, as RMS (translation px, rotation degrees) after removing the best fit
+    of the intended model: a constant for a still camera (ideal output: not moving at all), a
+    straight line for a linear pan (ideal output: the pan at constant speed, whatever its speed
+    and offset)."""
     t = np.arange(len(path), dtype=np.float64)
     path = path.copy()
     path[:, 2] = np.unwrap(path[:, 2])

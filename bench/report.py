@@ -121,8 +121,11 @@ Legend (all figures from the same run; every output measured by the same neutral
   every side (discounts black borders and zoom).
 - Neutral motion estimator (not stabflow's): OpenCV goodFeaturesToTrack, per cell of a 4x4
   grid (centre crop, away from black fill) + pyramidal Lucas-Kanade with a forward-backward check + RANSAC similarity
-  (estimateAffinePartial2D), frames > 960 px wide tracked downscaled; accumulated into a path
-  (x, y, θ), centre origin. jitter = RMS over frames of |path − 1 s centred moving average| (px).
+  (estimateAffinePartial2D), frames > 960 px wide tracked downscaled. Each frame pair's shift
+  of the frame's centre and its roll, summed over the frames, is the picture's motion as seen
+  (x, y, θ); jitter = RMS over frames of |that − its 1 s centred moving average| (px). (Summed
+  shifts, not the accumulated similarities: there a roll or a zoom about the current centre
+  also moves the offset from frame 0's, which nobody sees as shake.)
 - border: share of output pixels that do not show the current input frame (black, replicated,
   kept from earlier frames or blurred), worst frame by the compensator's own geometry
   (stabflow's RunSummary.border), then mean and worst frame by the neutral tracker, which maps
@@ -137,7 +140,7 @@ Legend (all figures from the same run; every output measured by the same neutral
 - background: followed-subject clips only: each output frame registered (corners outside the
   subject's box, Lucas-Kanade, RANSAC similarity) to the clean rendering of the scene at the
   intended motion, and the jitter of that registration, px: the shake left on the scene.
-- out resid: the neutral estimator's path of the stabilized output minus the best fit of the
+- out resid: the stabilized output's motion as seen (as for jitter) minus the best fit of the
   intended motion (a constant for a still camera, a straight line for a linear pan), RMS px / °:
   0 is a perfectly still output or perfectly uniform pan.
 - analysis fps: stabflow's in-process motion analysis (RunSummary.analysis_fps); vid.stab's

@@ -121,7 +121,7 @@ def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.To
     estimator's error on the input: the floor under every measured output figure."""
     row = Row(clip.name, report.TRANSCODE, source.frames, f"{clip.width}x{clip.height}",
               itf_in=source.itf, itf_crop_in=source.itf_crop,
-              jitter_in_px=metrics.jitter(source.path, clip.fps)[0],
+              jitter_in_px=metrics.jitter(source.centre_path, clip.fps)[0],
               e2e_fps=source.frames / plain.seconds, e2e_seconds=plain.seconds,
               vs_transcode=1.0, peak_mib=plain.peak_mib, identical_pairs=source.identical_pairs,
               lost_pairs=source.lost, commands=plain.commands)
@@ -137,10 +137,11 @@ def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.To
 def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.VideoMeasure,
              vs_transcode: float) -> Row:
     output = metrics.measure_video(run.output)
-    jitter_px, jitter_deg = metrics.jitter(output.path, clip.fps)
+    jitter_px, jitter_deg = metrics.jitter(output.centre_path, clip.fps)
     row = Row(clip.name, tool, output.frames, f"{clip.width}x{clip.height}",
               itf_in=source.itf, itf_out=output.itf, itf_crop_in=source.itf_crop,
-              itf_crop_out=output.itf_crop, jitter_in_px=metrics.jitter(source.path, clip.fps)[0],
+              itf_crop_out=output.itf_crop,
+              jitter_in_px=metrics.jitter(source.centre_path, clip.fps)[0],
               jitter_out_px=jitter_px, jitter_out_deg=jitter_deg,
               analysis_fps=source.frames / run.analysis_seconds if run.analysis_seconds else None,
               e2e_fps=source.frames / run.seconds, e2e_seconds=run.seconds,
@@ -162,7 +163,7 @@ def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.Vid
             row.gt_path_px, row.gt_path_deg = error
         row.gt_step_px = metrics.step_error(run.path, clip.true_poses)
         if clip.intended in ("still", "pan"):
-            row.residual_px, row.residual_deg = metrics.residual_motion(output.path,
+            row.residual_px, row.residual_deg = metrics.residual_motion(output.centre_path,
                                                                         clip.intended)
     if clip.clean is not None:
         row.background_px = metrics.background_residual(run.output, clip.clean,

@@ -7,7 +7,8 @@ forward-backward check) and a RANSAC similarity fit, so outputs of stabflow, vid
 anything else are judged by the same third party. The measures:
 
 - ITF (the paper's Table I): mean PSNR of consecutive luma frames;
-- jitter: RMS of the camera path minus its 1-second moving average, px (:func:`jitter`);
+- jitter: RMS of the picture's motion at the frame's centre (each frame pair's centre shift
+  and roll, summed) minus its 1-second moving average, px (:func:`jitter`);
 - stability (Liu et al., "Bundled camera paths for video stabilization", SIGGRAPH 2013): the
   share of the inter-frame motion's spectral energy in its lowest frequencies (the 2nd to 6th
   of the FFT), for translation and rotation; 1 is perfectly smooth (:func:`stability`);
@@ -48,13 +49,22 @@ class VideoMeasure:
     itf_crop: float  # dB, the same inside the MARGIN crop
     identical_pairs: int  # consecutive frames that are bit-identical (duplicated frames)
     path: np.ndarray = field(repr=False)  # (N, 3) neutral accumulated camera path
+    centre_path: np.ndarray = field(repr=False)  # (N, 3) the picture's motion at the centre
     lost: int = 0  # frame pairs where the neutral estimator found no motion (identity used)
 
 
 def measure_video(path: Path) -> VideoMeasure:
-    """Decode ``path`` once: ITF (whole and cropped) and the neutral camera path."""
+    """Decode ``path`` once: ITF (whole and cropped) and the neutral camera path, twice over.
+
+    ``path`` accumulates the frame-to-frame similarities, in the runner's convention (so it
+    compares with a camera path). ``centre_path`` sums each frame pair's shift of the frame's
+    centre and its roll: the motion a viewer sees, which jitter and stability score. The two
+    differ once the picture has moved away from frame 0's centre: in the accumulated path a roll
+    or a zoom about the current centre also moves that offset, by roll × offset or zoom change ×
+    offset (a 1 % zoom on a 400 px pan: 4 px), which nobody sees as shake."""
     psnr_whole, psnr_crop, identical, lost = [], [], 0, 0
     poses = [np.eye(3)]
+    centre = [np.zeros(3)]
     previous = None
     for luma in luma_frames(path):
         if previous is not None:
@@ -66,12 +76,18 @@ def measure_video(path: Path) -> VideoMeasure:
                 psnr_crop.append(crop if crop is not None else whole)
             motion = frame_motion(previous, luma)
             lost += motion is None
-            poses.append((np.eye(3) if motion is None else motion) @ poses[-1])
+            motion = np.eye(3) if motion is None else motion
+            poses.append(motion @ poses[-1])
+            centre.append(centre[-1] + _vector(motion))
         previous = luma
-    accumulated = np.array([[p[0, 2], p[1, 2], np.arctan2(p[1, 0], p[0, 0])] for p in poses])
     return VideoMeasure(len(poses), float(np.mean(psnr_whole)) if psnr_whole else float("nan"),
                         float(np.mean(psnr_crop)) if psnr_crop else float("nan"), identical,
-                        accumulated, lost)
+                        np.array([_vector(p) for p in poses]), np.array(centre), lost)
+
+
+def _vector(matrix: np.ndarray) -> np.ndarray:
+    """(x, y, θ) of a centre-origin similarity."""
+    return np.array([matrix[0, 2], matrix[1, 2], np.arctan2(matrix[1, 0], matrix[0, 0])])
 
 
 def luma_frames(path: Path):
@@ -190,8 +206,9 @@ def moving_average(values: np.ndarray, window: int) -> np.ndarray:
 
 
 def jitter(path: np.ndarray, fps: float) -> tuple[float, float]:
-    """Residual jitter of a camera path: RMS of (path − its 1-second moving average), as
-    (translation px over both axes, rotation degrees)."""
+    """Residual jitter of an (x, y, θ) path (a video's :attr:`VideoMeasure.centre_path`): RMS
+    of (path − its 1-second moving average), as (translation px over both axes, rotation
+    degrees)."""
     path = path.copy()
     path[:, 2] = np.unwrap(path[:, 2])
     shake = path - moving_average(path, round(fps))
@@ -282,20 +299,12 @@ LOW_FREQUENCIES = slice(1, 6)
 STILL_PX, STILL_RAD = 0.05, np.radians(0.01)
 
 
-def steps(path: np.ndarray) -> np.ndarray:
-    """(N - 1, 3): the frame-to-frame motions (dx, dy, dθ) of an accumulated (x, y, θ) path."""
-    from .geometry import RigidTransform
-
-    poses = [RigidTransform.from_vector(p) for p in path]
-    return np.array([(poses[t] @ poses[t - 1].inverse).vector for t in range(1, len(poses))])
-
-
-def stability(path: np.ndarray) -> tuple[float, float]:
-    """Liu et al.'s stability score of a camera path, (translation, rotation): for each of the
-    frame-to-frame dx, dy and dθ, the share of its spectral energy (DC left out) in the 2nd to
-    6th FFT bins; translation takes the lower of dx and dy. 1: all the motion is slow (or there
-    is none: :data:`STILL_PX`, :data:`STILL_RAD`)."""
-    motion = steps(path)
+def stability(centre_path: np.ndarray) -> tuple[float, float]:
+    """Liu et al.'s stability score of a video's :attr:`VideoMeasure.centre_path`, (translation,
+    rotation): for each of the frame-to-frame dx, dy and dθ, the share of its spectral energy
+    (DC left out) in the 2nd to 6th FFT bins; translation takes the lower of dx and dy. 1: all
+    the motion is slow (or there is none: :data:`STILL_PX`, :data:`STILL_RAD`)."""
+    motion = np.diff(centre_path, axis=0)
     if len(motion) < 8:
         return float("nan"), float("nan")
 
@@ -352,8 +361,9 @@ def compare(source: Path, output: Path) -> Comparison:
     before, after = measure_video(source), measure_video(output)
     fps = _rate(source)
     return Comparison(before.frames, after.frames, before.itf, after.itf,
-                      jitter(before.path, fps)[0], jitter(after.path, fps)[0],
-                      stability(before.path), stability(after.path), framing(source, output))
+                      jitter(before.centre_path, fps)[0], jitter(after.centre_path, fps)[0],
+                      stability(before.centre_path), stability(after.centre_path),
+                      framing(source, output))
 
 
 def _rate(path: Path) -> float:

@@ -43,3 +43,18 @@ def test_a_missing_or_unreadable_file_is_one_line_naming_it(tmp_path, clip):
         result = CliRunner().invoke(main, ["metrics", *map(str, args)])
         assert result.exit_code != 0 and named in result.output
         assert "Traceback" not in result.output
+
+
+def test_jitter_is_the_shake_seen_at_the_centre_not_the_lever_of_a_pan(tmp_path):
+    """A steady pan whose only shake is roll about the frame's centre: the centre moves
+    steadily, so no translation jitter is seen; the accumulated path, whose roll turns about
+    frame 0's centre (up to 200 px away here), would put roll × 200 px into x and y."""
+    clip = make_clip(320, 240, 70, shake_px=0.0, shake_deg=1.0, pan_px_per_frame=(3.0, 0.0),
+                     seed=2)
+    video = tmp_path / "roll.mp4"
+    write_clip(video, n_frames=len(clip), frames=list(clip.frames()), vfr=False, audio=None,
+               width=clip.width, height=clip.height, rate=30)
+    measured = metrics.measure_video(video)
+    px, degrees = metrics.jitter(measured.centre_path, 30)
+    lever_px, _ = metrics.jitter(measured.path, 30)
+    assert px < 0.3 and 0.6 < degrees < 1.4 and lever_px > 4 * px
