@@ -30,7 +30,7 @@ import av
 import cv2
 import numpy as np
 
-from .geometry import area_inside
+from .geometry import RigidTransform, area_inside
 
 #: Fraction of width/height left out on every side for the cropped ITF and for feature search.
 MARGIN = 0.10
@@ -78,16 +78,12 @@ def measure_video(path: Path) -> VideoMeasure:
             lost += motion is None
             motion = np.eye(3) if motion is None else motion
             poses.append(motion @ poses[-1])
-            centre.append(centre[-1] + _vector(motion))
+            centre.append(centre[-1] + RigidTransform.from_params(motion).vector)
         previous = luma
     return VideoMeasure(len(poses), float(np.mean(psnr_whole)) if psnr_whole else float("nan"),
                         float(np.mean(psnr_crop)) if psnr_crop else float("nan"), identical,
-                        np.array([_vector(p) for p in poses]), np.array(centre), lost)
-
-
-def _vector(matrix: np.ndarray) -> np.ndarray:
-    """(x, y, θ) of a centre-origin similarity."""
-    return np.array([matrix[0, 2], matrix[1, 2], np.arctan2(matrix[1, 0], matrix[0, 0])])
+                        np.array([RigidTransform.from_params(p).vector for p in poses]),
+                        np.array(centre), lost)
 
 
 def luma_frames(path: Path):
