@@ -109,7 +109,10 @@ def counted_run(write_pipeline, tmp_path, clip):
             name=f"{name}.yaml", analysis=analysis,
             plugins=[str(TEST_STAGES), str(plugin), str(EXAMPLES / "moving_average.py")],
             stages={"source": "counting-av", "compensator": "copying",
-                    "smoother": {"name": "moving-average", "radius": 4}})
+                    "smoother": {"name": "moving-average", "radius": 4},
+                    # x264 on one thread: its threads can differ by a few levels between two
+                    # encodes of the same frames when the machine is loaded
+                    "sink": {"name": "av", "threads": 1}})
         pipeline = Pipeline.from_yaml(path)
         phases = set()
         messages = bus.Bus()
