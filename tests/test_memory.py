@@ -16,6 +16,7 @@ from stabflow.runner import MIB, FrameBudget
 
 PROBE = '''
 import dataclasses
+import hashlib
 import threading
 import weakref
 
@@ -43,6 +44,7 @@ class Live:
 
 
 live = {"decoded": Live(), "compensated": Live()}
+shown = []  # a digest of every picture the compensator passes to the sink, in order
 
 
 class CountingReader:
@@ -80,6 +82,7 @@ class Copying(stabflow.Compensator):
 
     def compensate(self, picture, warp):
         output = dataclasses.replace(picture, planes=[plane.copy() for plane in picture.planes])
+        shown.append(hashlib.sha1(b"".join(plane.tobytes() for plane in output.planes)).digest())
         live["compensated"].track(output)
         return output
 
@@ -97,7 +100,8 @@ FRAME_BYTES = 160 * 120 * 3 // 2  # a frame of the test clip, yuv420p
 def counted_run(write_pipeline, tmp_path, clip):
     """Run the test chain with a lookahead of 4 frames (moving average) on the 24-frame clip,
     through the counting source and compensator, with ``analysis.memory`` MiB; returns the
-    summary, the most pictures alive at once of each kind, the phases seen and the output."""
+    summary, the most pictures alive at once of each kind, the phases seen, the output and a
+    digest of each picture the compensator passed on."""
     plugin = tmp_path / "memory_probe.py"
     plugin.write_text(PROBE)
 
@@ -109,10 +113,7 @@ def counted_run(write_pipeline, tmp_path, clip):
             name=f"{name}.yaml", analysis=analysis,
             plugins=[str(TEST_STAGES), str(plugin), str(EXAMPLES / "moving_average.py")],
             stages={"source": "counting-av", "compensator": "copying",
-                    "smoother": {"name": "moving-average", "radius": 4},
-                    # x264 on one thread: its threads can differ by a few levels between two
-                    # encodes of the same frames when the machine is loaded
-                    "sink": {"name": "av", "threads": 1}})
+                    "smoother": {"name": "moving-average", "radius": 4}})
         pipeline = Pipeline.from_yaml(path)
         phases = set()
         messages = bus.Bus()
@@ -122,7 +123,7 @@ def counted_run(write_pipeline, tmp_path, clip):
         module = next(p for n, p in pipeline.config.plugins.manager.list_name_plugin()
                       if n.endswith("memory_probe.py"))
         most = {kind: counter.most for kind, counter in module.live.items()}
-        return summary, most, phases, output
+        return summary, most, phases, output, module.shown
 
     return run
 
@@ -131,7 +132,7 @@ def test_a_lookahead_beyond_the_budget_decodes_twice_holding_one_frame_a_queue(c
                                                                                 clip):
     # 0.1 MiB: each queue's eighth (13 KB) is under one 28.8 KB frame, so a queue takes one at a
     # time; the lookahead's half (52 KB) cannot hold 4 + 1 frames: two passes.
-    held, most, phases, output = counted_run(0.1, "tight")
+    held, most, phases, output, held_shown = counted_run(0.1, "tight")
     assert phases == {"analyse", "render"}
     # One frame each in the decoding thread, in its queue and in the thread taking it (detect,
     # which keeps only the proxy, in the first pass; the warp in the second).
@@ -139,7 +140,7 @@ def test_a_lookahead_beyond_the_budget_decodes_twice_holding_one_frame_a_queue(c
     # One output each in the warping thread, the encoder's queue and the encoder.
     assert most["compensated"] <= 3
 
-    roomy, roomy_most, roomy_phases, roomy_output = counted_run(None, "default")
+    roomy, roomy_most, roomy_phases, roomy_output, roomy_shown = counted_run(None, "default")
     assert roomy_phases == {"render"}  # 64 MiB: one pass, the lookahead's frames held
     assert roomy_most["decoded"] >= 4 + 1  # what the tight budget would otherwise have held
 
@@ -148,7 +149,9 @@ def test_a_lookahead_beyond_the_budget_decodes_twice_holding_one_frame_a_queue(c
     tight, default, source = probe(output), probe(roomy_output), probe(clip)
     assert tight["pts"] == default["pts"] == source["pts"]
     assert tight["audio_packets"] == default["audio_packets"] == source["audio_packets"]
-    assert all(np.array_equal(a, b) for a, b in zip(tight["frames"], default["frames"]))
+    # The same pictures reach the sink, bit for bit. (Not the encoded frames: two x264 encodes
+    # of the same pictures have differed by a few levels in their last frames on a busy machine.)
+    assert len(held_shown) == 24 and held_shown == roomy_shown
     assert np.array_equal(held.path, roomy.path)
     assert np.array_equal(held.desired, roomy.desired)
 
