@@ -54,13 +54,18 @@ def analysis_seconds(pipeline: Pipeline, frames, video) -> float:
     return time.perf_counter() - started
 
 
+def pipeline_from_spec(spec: str) -> Pipeline:
+    """``spec``: a preset name or YAML file, then ``:key=value,...`` overrides."""
+    name, _, settings = spec.partition(":")
+    path = Path(name) if name.endswith((".yaml", ".yml")) else preset_path(name)
+    return Pipeline.from_yaml(path, overrides=[s for s in settings.split(",") if s])
+
+
 def analysis_fps(spec: str, clip: Path, repeat: int = 3, limit: int = 300
                  ) -> tuple[float, int, object]:
     """``spec`` (a preset name or YAML file, then ``:key=value,...``) over ``clip``'s first
     ``limit`` frames: (frames per second, median of ``repeat`` passes; frames; the stream)."""
-    name, _, settings = spec.partition(":")
-    path = Path(name) if name.endswith((".yaml", ".yml")) else preset_path(name)
-    pipeline = Pipeline.from_yaml(path, overrides=[s for s in settings.split(",") if s])
+    pipeline = pipeline_from_spec(spec)
     frames, video = decoded(pipeline, clip, limit)
     seconds = statistics.median(analysis_seconds(pipeline, frames, video)
                                 for _ in range(repeat))
