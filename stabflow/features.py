@@ -98,10 +98,13 @@ def best_matches(distance: np.ndarray, ratio: float, mutual: bool) -> tuple[np.n
     optionally the mutual check (the best in reverse too), and each column claimed once, by
     its closest row."""
     rows = np.arange(distance.shape[0])
-    two_best = np.argpartition(distance, 1, axis=1)[:, :2]  # column 0 holds the nearest
-    best = two_best[:, 0]
-    best_d, second_d = distance[rows, best], distance[rows, two_best[:, 1]]
-    keep = best_d < ratio * second_d
+    best = np.argmin(distance, axis=1)
+    best_d = distance[rows, best]
+    # The second best is the row's minimum once its best is masked: two reductions, several
+    # times faster than argpartition on a 500 x 500 matrix. A tie for the best fails the test.
+    rest = distance.copy()
+    rest[rows, best] = np.inf
+    keep = best_d < ratio * rest.min(axis=1)
     if mutual:
         keep &= np.argmin(distance, axis=0)[best] == rows
     curr, prev_index = rows[keep], best[keep]
