@@ -7,8 +7,8 @@ or 1/4 of the frame held near the centre, busy or plain, under a still, panning 
 camera, with 1° of roll shake and translation shake of 3 px per 160 px of width, at the row's
 size and background contrast. Each pipeline's analysis stages run over every frame through the
 public per-frame step (``Analysis.step``, the proxy built as the runner builds it, at the
-pipeline's ``analysis.width``). A cell gives the clips off by more than the limit and the
-worst path error.
+pipeline's ``analysis.width``). A cell gives the clips off by more than the limit, and the
+worst and the mean path error.
 
 Usage: ``python bench/followed_subject.py [--frames 45] [PIPELINE[:key=value,...] ...]``
 (default: the paper's frame-wide features with trust alone, then the default pipeline).
@@ -71,7 +71,8 @@ def main(argv=None) -> None:
     parser.add_argument("--frames", type=int, default=45)
     parser.add_argument("--limit", type=float, default=0.5, help="px RMS")
     args = parser.parse_args(argv)
-    print(f"clips off by more than {args.limit} px RMS, of 18 per row (worst path error):")
+    print(f"clips off by more than {args.limit} px RMS, of 18 per row (worst and mean path "
+          f"error):")
     print("| clips | " + " | ".join(args.pipelines) + " |")
     print("|---" * (len(args.pipelines) + 1) + "|")
     for width, height, contrast in ROWS:
@@ -83,8 +84,8 @@ def main(argv=None) -> None:
                              background_contrast=contrast, seed=seed, **camera(kind, width))
             for spec in args.pipelines:
                 errors[spec].append(path_error(spec, clip))
-        cells = [f"{np.count_nonzero(np.array(e) > args.limit)} (worst {max(e):.2f} px)"
-                 for e in errors.values()]
+        cells = [f"{np.count_nonzero(np.array(e) > args.limit)} (worst {max(e):.2f} px, "
+                 f"mean {np.mean(e):.3f})" for e in errors.values()]
         print(f"| {width}x{height}, background contrast {contrast:.2g} | " + " | ".join(cells)
               + " |", flush=True)
 
