@@ -100,8 +100,8 @@ def best_matches(distance: np.ndarray, ratio: float, mutual: bool) -> tuple[np.n
     rows = np.arange(distance.shape[0])
     best = np.argmin(distance, axis=1)
     best_d = distance[rows, best]
-    # The second best is the row's minimum once its best is masked: two reductions, several
-    # times faster than argpartition on a 500 x 500 matrix. A tie for the best fails the test.
+    # The second best is the row's minimum once its best is masked: two reductions, cheaper
+    # than partitioning every row. A tie for the best fails the test.
     rest = distance.copy()
     rest[rows, best] = np.inf
     keep = best_d < ratio * rest.min(axis=1)
