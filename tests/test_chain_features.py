@@ -205,3 +205,32 @@ def test_klt_and_ransac_feed_every_motion_model(motion):
         assert error.max() < 0.5, (index, error.max())  # over the whole frame
         on = on_objects(clip, index, matches.curr_xy)
         assert np.count_nonzero(estimate.used & on) <= 0.05 * np.count_nonzero(on) + 1
+
+
+def test_best_matches_keeps_what_the_ratio_test_and_the_mutual_check_accept():
+    """Against a brute-force reading of the rules on random distances, with ties planted: a
+    row's nearest column is kept when it is under ``ratio`` times the second nearest (a tie for
+    the nearest never is), the column's nearest row is that row (mutual), and a column claimed
+    twice goes to the closer row."""
+    from stabflow.features import best_matches
+
+    rng = np.random.default_rng(11)
+    for trial in range(20):
+        distance = rng.integers(0, 50, size=(30, 25)).astype(np.float32)  # many ties
+        if trial % 2:
+            distance[3, :] = 7.0  # a row that is all one tie
+        for mutual in (True, False):
+            rows, columns = best_matches(distance, 0.8, mutual)
+            expected = {}
+            for row in range(distance.shape[0]):
+                ordered = np.sort(distance[row])
+                column = int(np.argmin(distance[row]))
+                if not ordered[0] < 0.8 * ordered[1]:
+                    continue
+                if mutual and int(np.argmin(distance[:, column])) != row:
+                    continue
+                if column not in expected or distance[row, column] < \
+                        distance[expected[column], column]:
+                    expected[column] = row
+            assert sorted(zip(rows.tolist(), columns.tolist())) == \
+                sorted((row, column) for column, row in expected.items())
