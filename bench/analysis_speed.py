@@ -40,12 +40,18 @@ def decoded(pipeline: Pipeline, clip: Path, limit: int):
     return frames, video
 
 
-def analysis_seconds(pipeline: Pipeline, frames, video) -> float:
-    """Wall time of one pass of the pipeline's analysis over ``frames``."""
+def started_analysis(pipeline: Pipeline, video) -> Analysis:
+    """Fresh analysis stages of ``pipeline``, told the stream's caps as the runner tells them."""
     analysis = Analysis.from_pipeline(pipeline)
     caps = Caps(video, analysis.kind)
     for stage in (analysis.features, analysis.clusterer, analysis.motion):
         stage.start(caps)
+    return analysis
+
+
+def analysis_seconds(pipeline: Pipeline, frames, video) -> float:
+    """Wall time of one pass of the pipeline's analysis over ``frames``."""
+    analysis = started_analysis(pipeline, video)
     width = pipeline.config.analysis["width"]
     started = time.perf_counter()
     for frame in frames:

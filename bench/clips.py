@@ -156,12 +156,17 @@ def cache_key(spec: GeneratedSpec) -> str:
     return hashlib.sha1(repr(spec).encode() + code).hexdigest()[:8]
 
 
+def synthetic_clip(spec: GeneratedSpec) -> SyntheticClip:
+    """The generated clip ``spec`` describes, with its ground truth (not rendered)."""
+    return make_clip(spec.width, spec.height, spec.frames, spec.shake_px, spec.shake_deg,
+                     spec.pan, objects=spec.objects, seed=spec.seed, sway_px=spec.sway_px,
+                     subject_area=spec.subject_area, subject_busy=spec.subject_busy,
+                     background_contrast=spec.background_contrast)
+
+
 def generate(spec: GeneratedSpec, folder: Path) -> BenchClip:
     """Render ``spec`` to ``folder/<name>.mp4`` (reused if already there) with its ground truth."""
-    synthetic = make_clip(spec.width, spec.height, spec.frames, spec.shake_px, spec.shake_deg,
-                          spec.pan, objects=spec.objects, seed=spec.seed, sway_px=spec.sway_px,
-                          subject_area=spec.subject_area, subject_busy=spec.subject_busy,
-                          background_contrast=spec.background_contrast)
+    synthetic = synthetic_clip(spec)
     path = folder / f"{spec.name}.mp4"
     if not path.exists():
         folder.mkdir(parents=True, exist_ok=True)

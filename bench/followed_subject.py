@@ -26,10 +26,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from stabflow import Analysis, Caps, VideoStream  # noqa: E402
+from stabflow import VideoStream  # noqa: E402
 from stabflow.synthetic import make_clip, make_proxy, trajectory_error  # noqa: E402
 
-from bench.analysis_speed import pipeline_from_spec  # noqa: E402
+from bench.analysis_speed import pipeline_from_spec, started_analysis  # noqa: E402
 
 #: (width, height, background contrast) of each row.
 ROWS = ((640, 360, 1.0), (640, 360, 1 / 3), (640, 360, 1 / 5), (160, 120, 1 / 3),
@@ -53,12 +53,9 @@ def camera(kind: str, width: int) -> dict:
 def path_error(spec: str, clip) -> float:
     """RMS translation error (px) of ``spec``'s analysis of ``clip`` against its true path."""
     pipeline = pipeline_from_spec(spec)
-    analysis = Analysis.from_pipeline(pipeline)
     video = VideoStream(clip.width, clip.height, Fraction(clip.fps), Fraction(1, clip.fps),
                         "yuv420p", frames=len(clip))
-    caps = Caps(video, analysis.kind)
-    for stage in (analysis.features, analysis.clusterer, analysis.motion):
-        stage.start(caps)
+    analysis = started_analysis(pipeline, video)
     width = pipeline.config.analysis["width"]
     path = [analysis.step(make_proxy(frame, width, index)).pose.vector
             for index, frame in enumerate(clip.frames())]

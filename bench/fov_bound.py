@@ -17,17 +17,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.clips import generated_specs  # noqa: E402
+from bench.clips import generated_specs, synthetic_clip  # noqa: E402
 from stabflow.geometry import RigidTransform, needed_zoom  # noqa: E402
-from stabflow.synthetic import make_clip  # noqa: E402
 
 
 def kept_share(spec) -> np.ndarray:
     """(N,) the share of each input frame a perfect, border-free correction of ``spec`` shows."""
-    clip = make_clip(spec.width, spec.height, spec.frames, spec.shake_px, spec.shake_deg,
-                     spec.pan, objects=spec.objects, seed=spec.seed, sway_px=spec.sway_px,
-                     subject_area=spec.subject_area, subject_busy=spec.subject_busy,
-                     background_contrast=spec.background_contrast)
+    clip = synthetic_clip(spec)
     warps = [(RigidTransform.from_vector(true) @ RigidTransform.from_vector(intended).inverse)
              .params for true, intended in zip(clip.poses, clip.intended)]
     return 1.0 / needed_zoom(np.array(warps), spec.width, spec.height) ** 2
