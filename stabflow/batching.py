@@ -21,6 +21,7 @@ import json
 import os
 import queue
 import signal
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
@@ -29,7 +30,7 @@ from typing import Iterable, Sequence
 
 from . import __version__
 from . import bus as messages
-from .errors import StabflowError, UsageError
+from .errors import StabflowError, Stopped, UsageError, check_stop
 from .files import write_atomically
 from .suggest import exception_line, one_line
 
@@ -291,6 +292,7 @@ def _stamp(path: Path) -> list | None:
 
 _PIPELINES: dict = {}  # per worker process: each spec's Pipeline, built once
 _UPDATES = None  # in a local pool's worker: the queue of (file name, fps) the batch reads
+_STOP: threading.Event | None = None  # in a local pool's worker: set by SIGTERM
 
 
 def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False) -> FileResult:
@@ -318,7 +320,7 @@ def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False) -> FileRe
                     updates.put((job.name, message.fps))
 
             bus.subscribe(forward, messages.Progress)
-        summary = pipeline.run(job.input, job.output, overwrite=True, bus=bus)
+        summary = pipeline.run(job.input, job.output, overwrite=True, bus=bus, stop=_STOP)
     except StabflowError as error:
         return FileResult(str(job.input), str(job.output), "failed",
                           seconds=time.perf_counter() - started, error=one_line(str(error)))
@@ -339,16 +341,14 @@ def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False) -> FileRe
 
 
 def _worker_init(updates) -> None:
-    """A pool worker leaves Ctrl-C to the batch, which stops it with SIGTERM (its runner then
-    removes the temporary output) and reports the file as interrupted."""
-    global _UPDATES
+    """A pool worker leaves Ctrl-C to the batch, which stops it with SIGTERM: its run ends at
+    the next frame (removing the temporary output) and the batch reports the file as
+    interrupted."""
+    global _UPDATES, _STOP
     _UPDATES = updates
+    _STOP = threading.Event()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, _raise_interrupt)
-
-
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, lambda signum, frame: _STOP.set())
 
 
 # -- executors -------------------------------------------------------------------------------
@@ -465,13 +465,15 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
           plugins: Sequence[str] = (), *, jobs: int | None = None, recursive: bool = False,
           template: str = DEFAULT_TEMPLATE, resume: bool = False, dry_run: bool = False,
           executor: str = "local", scheduler: str | None = None, file_plugins: bool = True,
-          metrics: bool = False, bus: messages.Bus | None = None) -> BatchReport:
+          metrics: bool = False, bus: messages.Bus | None = None,
+          stop: threading.Event | None = None) -> BatchReport:
     """Stabilize every input into ``output_dir`` with one pipeline; returns the report (also
     written to ``output_dir/stabflow-report.json``). ``jobs`` files at once (default: the
-    number of cores; with ``scheduler``, the cluster's worker threads); with ``metrics`` each output's measures (:mod:`stabflow.metrics`) go in
-    its result. Raises only for what stops the whole batch before it starts (a bad
-    pipeline, no inputs, a clash of output names) and for Ctrl-C or SIGTERM, after stopping its
-    workers; a file's own failure is in its result."""
+    number of cores; with ``scheduler``, the cluster's worker threads); with ``metrics`` each
+    output's measures (:mod:`stabflow.metrics`) go in its result. Raises only for what stops
+    the whole batch before it starts (a bad pipeline, no inputs, a clash of output names),
+    and, after stopping its workers, :class:`~stabflow.errors.Stopped` once ``stop`` is set
+    (or KeyboardInterrupt); a file's own failure is in its result."""
     started = time.perf_counter()
     if executor not in EXECUTORS:
         raise UsageError(f"--executor {executor}: unknown (choose {' or '.join(EXECUTORS)})")
@@ -513,7 +515,7 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
                 else LocalExecutor(jobs, _preload(config))
             tracker.workers = runner.jobs
             try:
-                _run_all(runner, spec, todo, results, state, settings, tracker, metrics)
+                _run_all(runner, spec, todo, results, state, settings, tracker, metrics, stop)
             finally:
                 runner.close()
                 for job in todo:  # what a stopped run may have left beside its output
@@ -526,14 +528,14 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
     return report
 
 
-def _run_all(runner, spec, todo, results, state, settings, tracker, measure) -> None:
-    """Keep ``runner.jobs`` files in flight until every one is done; on Ctrl-C (or SIGTERM,
-    which the CLI raises as an exception too), stop the workers, mark what had not finished as
-    interrupted, and re-raise."""
+def _run_all(runner, spec, todo, results, state, settings, tracker, measure, stop) -> None:
+    """Keep ``runner.jobs`` files in flight until every one is done; once ``stop`` is set (or
+    on Ctrl-C), stop the workers, mark what had not finished as interrupted, and raise."""
     pending = list(reversed(todo))
     running: dict = {}
     try:
         while pending or running:
+            check_stop(stop)
             while pending and len(running) < runner.jobs:
                 job = pending.pop()
                 running[runner.submit(spec, job, measure)] = (job, time.perf_counter())
@@ -578,9 +580,13 @@ def _wait_some(running: dict, updates, tracker) -> set:
 
 
 def _result(future, job: BatchJob) -> FileResult:
-    """A finished job's result; a worker that died (killed, out of memory) fails its file."""
+    """A finished job's result; a worker that died (killed, out of memory) fails its file, and
+    one told to stop on its own (SIGTERM from outside the batch) interrupts it."""
     try:
         return future.result()
+    except Stopped:
+        return FileResult(str(job.input), str(job.output), "interrupted",
+                          error="its worker was told to stop")
     except Exception as error:  # noqa: BLE001 - the worker itself failed
         return FileResult(str(job.input), str(job.output), "failed",
                           error=f"worker failed: {exception_line(error)}")

@@ -9,7 +9,6 @@ import shutil
 import signal
 import sys
 import threading
-from contextlib import contextmanager
 from pathlib import Path
 
 import click
@@ -97,8 +96,9 @@ class _Reporter:
             self._bar = None
 
     def guard(self, work, debug: bool, as_json: bool = False):
-        """``work()`` under :func:`_guarded`, the progress bar closed before anything prints."""
-        result = _guarded(work, debug, as_json, self.end_line)
+        """``work(stop)``, a run's, under :func:`_guarded`, the progress bar closed before
+        anything prints."""
+        result = _guarded(work, debug, as_json, self.end_line, stops=True)
         self.end_line()
         return result
 
@@ -111,47 +111,82 @@ class _Reporter:
 
 
 class Terminated(BaseException):
-    """SIGTERM or SIGHUP, raised in the main thread as SIGINT raises KeyboardInterrupt, so the
-    runner's cleanup (it catches BaseException) removes the temporary output."""
+    """The command was ended by SIGINT, SIGTERM or SIGHUP (``finished``: its work was done by
+    then); its exit code is 128 + the signal."""
 
-    def __init__(self, signum: int):
+    def __init__(self, signum: int, finished: bool = False):
         super().__init__(signum)
-        self.name = signal.Signals(signum).name
+        self.signum, self.finished = signum, finished
         self.exit_code = 128 + signum
 
+    def line(self) -> str:
+        name = signal.Signals(self.signum).name
+        what = "interrupted" if self.signum == signal.SIGINT else f"terminated ({name})"
+        return f"{what} after the command finished" if self.finished else \
+            f"{what}; no output written"
 
-@contextmanager
-def _terminating_signals_raise():
-    """While a command runs, SIGTERM and SIGHUP raise :class:`Terminated` (once: a second
-    signal does not interrupt the cleanup); the previous handlers are restored afterwards."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # handlers can only be installed from the main thread
-        return
-    raised = []
 
-    def handler(signum, frame):
-        if not raised:
-            raised.append(signum)
-            raise Terminated(signum)
+class _Signals:
+    """While a command runs, SIGINT (unless ignored, as in a background job), SIGTERM and
+    SIGHUP end it. For a command that ``stops`` gracefully (one that runs a pipeline) the first
+    only sets ``stop``, which a run honours at its next frame (removing its temporary output),
+    and a second raises :class:`Terminated` at once, for a stage stuck between frames; for the
+    others the first raises. Later ones are ignored, so the cleanup finishes. A run is not
+    interrupted by raising: an exception raised wherever the main thread happens to be can be
+    lost or replaced by library code that calls back into Python (numpy's comparison of
+    structured arrays in ``np.unique`` turns it into a TypeError). Handlers can only be
+    installed from the main thread; elsewhere nothing is installed."""
 
-    previous = {signum: signal.signal(signum, handler) for signum in TERMINATING}
-    try:
-        yield
-    finally:
-        for signum, old in previous.items():
+    def __init__(self, stops: bool):
+        self.stop = threading.Event()
+        self.received: list[int] = []
+        self._raise_at = 2 if stops else 1  # the signal that raises
+        self._previous: dict = {}
+
+    def __enter__(self) -> "_Signals":
+        if threading.current_thread() is threading.main_thread():
+            signums = list(TERMINATING)
+            if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+                signums.append(signal.SIGINT)
+            self._previous = {signum: signal.signal(signum, self._handle) for signum in signums}
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        self.received.append(signum)
+        self.stop.set()
+        if len(self.received) == self._raise_at:
+            raise Terminated(self.received[0])
+
+    def __exit__(self, *exc) -> None:
+        for signum, old in self._previous.items():
             signal.signal(signum, old)
 
+    def ended(self, finished: bool) -> Terminated | None:
+        """What ended the command, if a signal did: whatever the work raised after it
+        (Stopped, an error it caused) is reported as the signal."""
+        return Terminated(self.received[0], finished) if self.received else None
 
-def _guarded(work, debug: bool, as_json: bool = False, before_failing=None):
-    """Return ``work()``; any failure of it (Ctrl-C, SIGTERM and SIGHUP included) ends the
+
+def _guarded(work, debug: bool, as_json: bool = False, before_failing=None,
+             stops: bool = False):
+    """Return ``work()`` (with ``stops``: ``work(stop)``, ``stop`` an event the signals set,
+    for its runs to honour); any failure of it (Ctrl-C, SIGTERM and SIGHUP included) ends the
     command with one line on stderr (and with ``--json`` a JSON object on stdout) and its exit
-    code, after ``before_failing()``."""
-    with _terminating_signals_raise():
+    code, after ``before_failing()``; so does a signal received while it ran, even if it
+    finished."""
+    with _Signals(stops) as signals:
         try:
-            return work()
+            result = work(signals.stop) if stops else work()
+            signalled = signals.ended(finished=True)
+            if signalled is not None:
+                raise signalled
+            return result
         except BaseException as error:  # noqa: BLE001 - every failure becomes one line
             if before_failing is not None:
                 before_failing()
+            signalled = signals.ended(finished=False)
+            if signalled is not None and not isinstance(error, Terminated) and not debug:
+                error = signalled
             _fail(error, debug, as_json)
 
 
@@ -161,7 +196,7 @@ def _failure(error: BaseException) -> tuple[str, int]:
     if isinstance(error, KeyboardInterrupt):
         return "interrupted; no output written", EXIT_INTERRUPTED
     if isinstance(error, Terminated):
-        return f"terminated ({error.name}); no output written", error.exit_code
+        return error.line(), error.exit_code
     if isinstance(error, StabflowError):
         return one_line(str(error)), error.exit_code
     return f"internal error: {exception_line(error)} (run with --debug for a traceback)", 1
@@ -231,10 +266,10 @@ def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, ove
     """Run PIPELINE (default: the built-in default pipeline) on a video."""
     reporter = _Reporter(quiet)
 
-    def work():
+    def work(stop):
         runnable, bus = reporter.load(pipeline, overrides, plugins, file_plugins)
         return runnable.run(input_path, output_path, overwrite=overwrite, bus=bus,
-                            side_by_side=side_by_side)
+                            side_by_side=side_by_side, stop=stop)
 
     reporter.summary(reporter.guard(work, debug, as_json), as_json)
 
@@ -272,10 +307,10 @@ def analyze(arguments, output, export, overrides, plugins, file_plugins, overwri
         raise click.UsageError(f"expected one input, got {len(rest)}")
     reporter = _Reporter(quiet)
 
-    def work():
+    def work(stop):
         runnable, bus = reporter.load(pipeline, overrides, plugins, file_plugins)
         motion = runnable.analyze(Path(rest[0]), output if export == "json" else None,
-                                  overwrite=overwrite, bus=bus)
+                                  overwrite=overwrite, bus=bus, stop=stop)
         if export == "csv":
             motion.to_csv(output)
         return motion
@@ -307,10 +342,10 @@ def render(arguments, output, overrides, plugins, file_plugins, overwrite, quiet
         raise click.UsageError(f"expected IN and MOTION, got {len(rest)} arguments")
     reporter = _Reporter(quiet)
 
-    def work():
+    def work(stop):
         runnable, bus = reporter.load(pipeline, overrides, plugins, file_plugins)
         return runnable.render(Path(rest[0]), Path(rest[1]), output, overwrite=overwrite,
-                               bus=bus)
+                               bus=bus, stop=stop)
 
     reporter.summary(reporter.guard(work, debug, as_json), as_json)
 
@@ -387,15 +422,15 @@ def batch_command(arguments, output_dir, recursive, template, overrides, plugins
     pipeline, inputs = _pipeline_and(arguments, "INPUTS: give files, globs or folders")
     display = _BatchDisplay(quiet or as_json, json_progress)
 
-    def work():
+    def work(stop):
         bus = messages.Bus()
         display.attach(bus)
         return batch(inputs, output_dir, pipeline, overrides, plugins, jobs=jobs,
                      recursive=recursive, template=template, resume=resume,
                      dry_run=dry_run, executor=executor, scheduler=scheduler,
-                     file_plugins=file_plugins, metrics=measure, bus=bus)
+                     file_plugins=file_plugins, metrics=measure, bus=bus, stop=stop)
 
-    report = _guarded(work, debug, as_json, display.close)
+    report = _guarded(work, debug, as_json, display.close, stops=True)
     display.close()
     if as_json:
         click.echo(json.dumps(report.as_dict(), indent=2))

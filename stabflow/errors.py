@@ -41,3 +41,16 @@ class MediaError(StabflowError):
 
 class StageError(StabflowError):
     """A stage raised while processing; names the stage and the plugin providing it."""
+
+
+class Stopped(BaseException):
+    """A run ended early because its ``stop`` event was set (by a signal handler, a cancel
+    button): raised at the frame after, once its temporary output is removed. Not an
+    Exception, as KeyboardInterrupt is not: an ``except Exception`` in a stage or a script
+    does not take it for the run failing."""
+
+
+def check_stop(stop) -> None:
+    """Raise :class:`Stopped` if ``stop`` (a :class:`threading.Event`, or None) is set."""
+    if stop is not None and stop.is_set():
+        raise Stopped("stopped on request")

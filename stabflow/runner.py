@@ -41,7 +41,7 @@ from .config import PipelineConfig, build_config, load_pipeline
 from .analysis import Analysis, Exclusion
 from .files import publish
 from .motion import Motion
-from .errors import MediaError, StabflowError, StageError, UsageError
+from .errors import MediaError, StabflowError, StageError, UsageError, check_stop
 from .geometry import Transform
 from .stage import Caps, Frame, Picture, Proxy, Stage, call_stage
 
@@ -191,10 +191,12 @@ class Pipeline:
 
     def run(self, input=None, output=None, *, overwrite: bool = False,
             bus: messages.Bus | None = None, side_by_side: bool = False,
-            **overrides) -> RunSummary:
+            stop: threading.Event | None = None, **overrides) -> RunSummary:
         """Stabilize ``input`` into ``output``. ``overrides`` are YAML paths, e.g.
         ``run(a, b, **{"smoother.q_x": 0.1})``. ``side_by_side``: the output shows the input
-        (left) beside the stabilized frame (right), twice as wide, to compare them."""
+        (left) beside the stabilized frame (right), twice as wide, to compare them. ``stop``:
+        once set (from any thread), the run ends at its next frame, writes nothing and raises
+        :class:`~stabflow.errors.Stopped`."""
         config = self.config.with_overrides(overrides) if overrides else self.config
         source = Path(input) if input is not None else config.input
         target = Path(output) if output is not None else config.output
@@ -204,7 +206,7 @@ class Pipeline:
             raise UsageError("no output: give -o/--output or 'output:' in the pipeline")
         check_paths(source, target, overwrite)
         return _Run(config, source, target, bus or messages.Bus(),
-                    side_by_side=side_by_side).execute()
+                    side_by_side=side_by_side, stop=stop).execute()
 
     def frames(self, input, *, bus: messages.Bus | None = None):
         """The stabilized frames of ``input``, in order, as :class:`~stabflow.Frame` s (index,
@@ -236,23 +238,25 @@ class Pipeline:
             raise failure[0]
 
     def analyze(self, input, output=None, *, overwrite: bool = False,
-                bus: messages.Bus | None = None) -> Motion:
+                bus: messages.Bus | None = None, stop: threading.Event | None = None) -> Motion:
         """Measure ``input``'s camera motion (the analysis stages only: nothing is smoothed or
-        rendered) and, with ``output``, write it as a motion file (:mod:`stabflow.motion`)."""
+        rendered) and, with ``output``, write it as a motion file (:mod:`stabflow.motion`).
+        ``stop`` as for :meth:`run`."""
         source = Path(input)
         check_source(source)
         if output is not None:
             _check_target(source, Path(output), overwrite)
-        motion = _Run(self.config, source, None, bus or messages.Bus()).measure()
+        motion = _Run(self.config, source, None, bus or messages.Bus(), stop=stop).measure()
         if output is not None:
             motion.write(output)
         return motion
 
     def render(self, input, motion, output, *, overwrite: bool = False,
-               bus: messages.Bus | None = None, **overrides) -> RunSummary:
+               bus: messages.Bus | None = None, stop: threading.Event | None = None,
+               **overrides) -> RunSummary:
         """Stabilize ``input`` into ``output`` from a measured ``motion`` (a
         :class:`~stabflow.motion.Motion` or a motion file) with this pipeline's smoother and
-        compensator: the analysis is not run again."""
+        compensator: the analysis is not run again. ``stop`` as for :meth:`run`."""
         from . import motion as motions
 
         config = self.config.with_overrides(overrides) if overrides else self.config
@@ -260,7 +264,8 @@ class Pipeline:
         check_paths(source, target, overwrite)
         if not isinstance(motion, Motion):
             motion = motions.read(motion, self._size(config, source))
-        return _Run(config, source, target, bus or messages.Bus(), motion).execute()
+        return _Run(config, source, target, bus or messages.Bus(), motion,
+                    stop=stop).execute()
 
     @staticmethod
     def _size(config: PipelineConfig, source: Path) -> tuple[int, int]:
@@ -344,8 +349,9 @@ def _beside(left: Picture, right: Picture) -> Picture:
 class _Run:
     def __init__(self, config: PipelineConfig, source: Path, target: Path | None,
                  bus: messages.Bus, motion: Motion | None = None, sink: Stage | None = None,
-                 side_by_side: bool = False):
+                 side_by_side: bool = False, stop: threading.Event | None = None):
         self.config = config
+        self.stop = stop
         self.side_by_side = side_by_side  # the output shows the input beside the stabilized
         self.motion = motion  # rendering from a measured motion: no analysis
         self.source_path, self.target = source, target
@@ -385,6 +391,7 @@ class _Run:
             info, path, desired, frames, analysis_seconds = self._first_pass(temporary)
             if info.two_pass:
                 frames = self._render(temporary, path, desired)
+            check_stop(self.stop)  # asked to stop after the last frame: still nothing written
             if temporary is not None:
                 publish(temporary, self.target)
         except BaseException as error:
@@ -440,7 +447,7 @@ class _Run:
         path, desired = _Poses(components), _Poses(components)
         pending: deque[tuple[Frame, Transform]] = deque()
         with _Encoder(self, reader, temporary) as encoder:
-            progress = _Progress(self.bus, reader.streams.video.frames, "render")
+            progress = _Progress(self.bus, reader.streams.video.frames, "render", self.stop)
 
             def render(released) -> None:
                 self._check_release(released, len(pending))
@@ -480,7 +487,7 @@ class _Run:
         started = time.perf_counter()
         components = len(self.analysis.kind.components)
         path, desired = _Poses(components), _Poses(components)
-        progress = _Progress(self.bus, reader.streams.video.frames, "analyse")
+        progress = _Progress(self.bus, reader.streams.video.frames, "analyse", self.stop)
         for item in self._detected(reader):
             if not isinstance(item, _Detected):
                 continue  # passthrough packets are copied in the second pass
@@ -544,7 +551,7 @@ class _Run:
             measured = Motion(self.analysis.kind, video.width, video.height, video.fps,
                               video.time_base, settings=settings_key(self.config))
             self._two_pass = True  # only the proxies are kept
-            progress = _Progress(self.bus, video.frames, "analyse")
+            progress = _Progress(self.bus, video.frames, "analyse", self.stop)
             for item in self._detected(reader):
                 if not isinstance(item, _Detected):
                     continue
@@ -575,7 +582,7 @@ class _Run:
         # The analysis pass already reported what the source found; decode quietly this time.
         with self._open_source(quiet=True) as reader:
             with _Encoder(self, reader, temporary) as encoder:
-                progress = _Progress(self.bus, len(path), "render")
+                progress = _Progress(self.bus, len(path), "render", self.stop)
                 for item in _Pump(reader, self._queue(), "decode"):
                     if not isinstance(item, Frame):
                         encoder.put(item)
@@ -824,12 +831,17 @@ class _Framing:
 
 
 class _Progress:
-    def __init__(self, bus: messages.Bus, total: int | None, phase: str):
-        self.bus, self.total, self.phase = bus, total, phase
+    """A phase's frames: each one done is a progress message on the bus and the point where a
+    requested stop ends the run (between frames, where the run's cleanup can take over)."""
+
+    def __init__(self, bus: messages.Bus, total: int | None, phase: str,
+                 stop: threading.Event | None):
+        self.bus, self.total, self.phase, self.stop = bus, total, phase, stop
         self.count = 0
         self.started = time.perf_counter()
 
     def step(self) -> None:
+        check_stop(self.stop)
         self.count += 1
         elapsed = time.perf_counter() - self.started
         self.bus.post(messages.Progress("runner", self.count, self.total,
