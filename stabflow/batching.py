@@ -30,7 +30,7 @@ from typing import Iterable, Sequence
 
 from . import __version__
 from . import bus as messages
-from .errors import StabflowError, Stopped, UsageError, check_stop
+from .errors import StabflowError, StopFlag, Stopped, UsageError, check_stop
 from .files import write_atomically
 from .suggest import exception_line, one_line
 
@@ -292,7 +292,7 @@ def _stamp(path: Path) -> list | None:
 
 _PIPELINES: dict = {}  # per worker process: each spec's Pipeline, built once
 _UPDATES = None  # in a local pool's worker: the queue of (file name, fps) the batch reads
-_STOP: threading.Event | None = None  # in a local pool's worker: set by SIGTERM
+_STOP: StopFlag | None = None  # in a local pool's worker: set by SIGTERM
 
 
 def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False) -> FileResult:
@@ -346,7 +346,7 @@ def _worker_init(updates) -> None:
     interrupted."""
     global _UPDATES, _STOP
     _UPDATES = updates
-    _STOP = threading.Event()
+    _STOP = StopFlag()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, lambda signum, frame: _STOP.set())
 

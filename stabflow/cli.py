@@ -18,7 +18,7 @@ from . import bus as messages
 from .batching import DEFAULT_TEMPLATE, EXECUTORS
 from .config import (ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, file_plugins_allowed, load_pipeline,
                      resolve_plugin)
-from .errors import StabflowError, UsageError
+from .errors import StabflowError, StopFlag, UsageError
 from .plugins import PluginSet
 from .stage import KIND_TITLES
 from .suggest import did_you_mean, exception_line, one_line
@@ -138,7 +138,7 @@ class _Signals:
     installed from the main thread; elsewhere nothing is installed."""
 
     def __init__(self, stops: bool):
-        self.stop = threading.Event()
+        self.stop = StopFlag()
         self.received: list[int] = []
         self._raise_at = 2 if stops else 1  # the signal that raises
         self._previous: dict = {}
@@ -153,9 +153,9 @@ class _Signals:
 
     def _handle(self, signum, frame) -> None:
         self.received.append(signum)
-        self.stop.set()
         if len(self.received) == self._raise_at:
             raise Terminated(self.received[0])
+        self.stop.set()
 
     def __exit__(self, *exc) -> None:
         for signum, old in self._previous.items():

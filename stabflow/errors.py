@@ -50,7 +50,23 @@ class Stopped(BaseException):
     does not take it for the run failing."""
 
 
+class StopFlag:
+    """A stop for a signal handler to set: ``is_set`` as :class:`threading.Event`'s, ``set``
+    without a lock. Event.set takes one, and a second signal arriving in the middle of it would
+    run a handler that waits for that lock forever."""
+
+    def __init__(self):
+        self._set = False
+
+    def set(self) -> None:
+        self._set = True
+
+    def is_set(self) -> bool:
+        return self._set
+
+
 def check_stop(stop) -> None:
-    """Raise :class:`Stopped` if ``stop`` (a :class:`threading.Event`, or None) is set."""
+    """Raise :class:`Stopped` if ``stop`` (a :class:`threading.Event`, a :class:`StopFlag`,
+    or None) is set."""
     if stop is not None and stop.is_set():
         raise Stopped("stopped on request")

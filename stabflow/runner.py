@@ -194,9 +194,10 @@ class Pipeline:
             stop: threading.Event | None = None, **overrides) -> RunSummary:
         """Stabilize ``input`` into ``output``. ``overrides`` are YAML paths, e.g.
         ``run(a, b, **{"smoother.q_x": 0.1})``. ``side_by_side``: the output shows the input
-        (left) beside the stabilized frame (right), twice as wide, to compare them. ``stop``:
-        once set (from any thread), the run ends at its next frame, writes nothing and raises
-        :class:`~stabflow.errors.Stopped`."""
+        (left) beside the stabilized frame (right), twice as wide, to compare them. ``stop``: a
+        :class:`threading.Event` (in a signal handler, a :class:`~stabflow.errors.StopFlag`);
+        once it is set, from any thread, the run ends at its next frame, writes nothing and
+        raises :class:`~stabflow.errors.Stopped`."""
         config = self.config.with_overrides(overrides) if overrides else self.config
         source = Path(input) if input is not None else config.input
         target = Path(output) if output is not None else config.output
