@@ -53,6 +53,8 @@ SWALLOWING_STAGE = '''
 import os
 import signal
 import time
+from pathlib import Path
+
 import stabflow
 
 
@@ -73,7 +75,8 @@ class Swallow(stabflow.Compensator):
 
 class Stuck(stabflow.Compensator):
     name = "stuck"
-    description = "At frame 5, sends its own process a SIGHUP, then another, and never returns."
+    description = ("At frame 5, sends its own process a SIGHUP, then another, and does not "
+                   "return for 20 s unless interrupted (it then leaves a file saying so).")
 
     def compensate(self, picture, warp):
         self.frame = getattr(self, "frame", -1) + 1
@@ -81,8 +84,10 @@ class Stuck(stabflow.Compensator):
             os.kill(os.getpid(), signal.SIGHUP)
             time.sleep(0.2)  # the first signal only asks the run to stop at the next frame
             os.kill(os.getpid(), signal.SIGHUP)
-            while True:
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline:
                 time.sleep(0.01)
+            Path(__file__).with_name("not-interrupted").touch()
         return picture
 
 
@@ -161,6 +166,7 @@ def test_a_signal_stops_the_run_whatever_the_stage_does_with_it(write_pipeline, 
     assert result.exit_code == 129, result.output
     assert result.stderr.splitlines()[-1] == "stabflow: terminated (SIGHUP); no output written"
     assert os.listdir(out) == []
+    assert not (tmp_path / "not-interrupted").exists()
     assert signal.getsignal(signal.SIGHUP) is hangup_ignored
 
 
