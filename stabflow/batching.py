@@ -23,6 +23,7 @@ import queue
 import signal
 import threading
 import time
+import uuid
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -293,13 +294,17 @@ def _stamp(path: Path) -> list | None:
 _PIPELINES: dict = {}  # per worker process: each spec's Pipeline, built once
 _UPDATES = None  # in a local pool's worker: the queue of (file name, fps) the batch reads
 _STOP: StopFlag | None = None  # in a local pool's worker: set by SIGTERM
+STOPPED = "stopped before it finished"  # an interrupted file's error
 
 
-def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False) -> FileResult:
+def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False,
+             stop=None) -> FileResult:
     """Run one file (in a worker). The pipeline is built once per process and spec, so plugins
     are not loaded again for every file. A failure of the file is its result, never raised;
     in a local pool, ``(name, fps)`` goes to the batch twice a second while it runs. With
-    ``measure``, the output is measured against its input (:func:`stabflow.metrics.compare`)."""
+    ``measure``, the output is measured against its input (:func:`stabflow.metrics.compare`).
+    Once ``stop`` is set (by default, in a local pool, the worker's own, which SIGTERM sets),
+    the run ends at its next frame and the file is interrupted."""
     from .runner import Pipeline
 
     updates = _UPDATES
@@ -320,7 +325,11 @@ def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False) -> FileRe
                     updates.put((job.name, message.fps))
 
             bus.subscribe(forward, messages.Progress)
-        summary = pipeline.run(job.input, job.output, overwrite=True, bus=bus, stop=_STOP)
+        summary = pipeline.run(job.input, job.output, overwrite=True, bus=bus,
+                               stop=_STOP if stop is None else stop)
+    except Stopped:
+        return FileResult(str(job.input), str(job.output), "interrupted",
+                          seconds=time.perf_counter() - started, error=STOPPED)
     except StabflowError as error:
         return FileResult(str(job.input), str(job.output), "failed",
                           seconds=time.perf_counter() - started, error=one_line(str(error)))
@@ -347,8 +356,14 @@ def _worker_init(updates) -> None:
     global _UPDATES, _STOP
     _UPDATES = updates
     _STOP = StopFlag()
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _leave_ctrl_c_to_the_batch()
     signal.signal(signal.SIGTERM, lambda signum, frame: _STOP.set())
+
+
+def _leave_ctrl_c_to_the_batch() -> None:
+    """In a worker process (its main thread): ignore SIGINT, which a terminal's Ctrl-C sends to
+    the whole process group; the batch stops its workers its own way."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 # -- executors -------------------------------------------------------------------------------
@@ -440,21 +455,64 @@ class DaskExecutor:
                     self._cluster = LocalCluster(n_workers=jobs, threads_per_worker=1,
                                                  processes=True, dashboard_address=None)
                 self._client = Client(self._cluster)
+                # Its workers are in this terminal's process group: Ctrl-C is the batch's.
+                self._client.run(_leave_ctrl_c_to_the_batch)
         except (OSError, TimeoutError) as error:
             raise UsageError(f"--scheduler {scheduler}: cannot connect "
                              f"({exception_line(error)})") from None
         self.jobs = jobs or max(1, sum(self._client.nthreads().values()))
+        self._stop = ClusterStop(f"stabflow-stop-{uuid.uuid4().hex}")
 
     def submit(self, spec: PipelineSpec, job: BatchJob, measure: bool):
-        return self._client.submit(run_file, spec, job, measure, pure=False)
+        return self._client.submit(run_file, spec, job, measure, self._stop, pure=False)
 
     def stop(self, futures) -> None:
+        """Stop now: the running files end at their next frame, their runners removing the
+        temporary outputs, within ``STOP_WAIT`` seconds (a task cannot be interrupted, and
+        cancelling a running one leaves its worker busy until the nanny kills it); the
+        rest are cancelled."""
+        from distributed import Event, wait as dask_wait
+
+        Event(self._stop.name, client=self._client).set()
+        try:
+            dask_wait(list(futures), timeout=STOP_WAIT)
+        except TimeoutError:
+            pass
         self._client.cancel(list(futures), force=True)
 
     def close(self) -> None:
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()
+
+
+STOP_WAIT = 10.0  # seconds a stopped dask batch waits for its running files to stop
+
+
+class ClusterStop:
+    """A dask batch's stop as its tasks see it: the distributed.Event of that name, asked at
+    most twice a second (each question is a round trip to the scheduler). It travels with the
+    task as its name; one batch's stop leaves other work on the cluster alone."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self._set = False
+        self._asked = -1.0
+
+    def __getstate__(self):
+        return {"name": self.name}
+
+    def __setstate__(self, state):
+        self.__init__(state["name"])
+
+    def is_set(self) -> bool:
+        now = time.monotonic()
+        if not self._set and (self._asked < 0 or now - self._asked >= 0.5):
+            from distributed import Event
+
+            self._asked = now
+            self._set = Event(self.name).is_set()
+        return self._set
 
 
 # -- the batch -------------------------------------------------------------------------------
@@ -553,7 +611,7 @@ def _run_all(runner, spec, todo, results, state, settings, tracker, measure, sto
         runner.stop(list(running))
         for job in todo:
             results.setdefault(job, FileResult(str(job.input), str(job.output), "interrupted",
-                                               error="stopped before it finished"))
+                                               error=STOPPED))
         raise
 
 
@@ -580,13 +638,9 @@ def _wait_some(running: dict, updates, tracker) -> set:
 
 
 def _result(future, job: BatchJob) -> FileResult:
-    """A finished job's result; a worker that died (killed, out of memory) fails its file, and
-    one told to stop on its own (SIGTERM from outside the batch) interrupts it."""
+    """A finished job's result; a worker that died (killed, out of memory) fails its file."""
     try:
         return future.result()
-    except Stopped:
-        return FileResult(str(job.input), str(job.output), "interrupted",
-                          error="its worker was told to stop")
     except Exception as error:  # noqa: BLE001 - the worker itself failed
         return FileResult(str(job.input), str(job.output), "failed",
                           error=f"worker failed: {exception_line(error)}")

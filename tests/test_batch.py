@@ -152,6 +152,35 @@ def test_sigterm_stops_the_batch_and_leaves_no_partial_output(tree, tmp_path, wr
     assert set(statuses(report).values()) == {"interrupted"}
 
 
+def test_ctrl_c_stops_a_dask_batch_with_one_line_and_no_partial_output(tree, tmp_path,
+                                                                       write_pipeline):
+    """The terminal's Ctrl-C reaches the whole process group, the LocalCluster's workers too:
+    they leave it to the batch, whose running files stop at their next frame."""
+    pytest.importorskip("distributed")
+    plugin = tmp_path / "slow.py"
+    plugin.write_text(SLOW)
+    out = tmp_path / "out"
+    pipeline = write_pipeline(stages={"compensator": "slow"},
+                              plugins=[str(TEST_STAGES), str(plugin)])
+    process = subprocess.Popen(
+        [sys.executable, "-m", "stabflow", "batch", str(pipeline), str(tree / "beach.mp4"),
+         str(tree / "day 2" / "café.mkv"), "-o", str(out), "-j", "2", "-q",
+         "--executor", "dask"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 120
+    while not (out.exists() and leftovers(out)) and time.monotonic() < deadline:
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.05)  # until a file's temporary output exists
+    os.killpg(process.pid, signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert stderr.splitlines() == ["stabflow: interrupted; no output written"]
+    assert sorted(p.name for p in out.iterdir()) == [batching.REPORT_NAME]
+    report = json.loads((out / batching.REPORT_NAME).read_text())
+    assert set(statuses(report).values()) == {"interrupted"}
+
+
 def test_a_dask_local_cluster_runs_the_same_jobs(tree, tmp_path, write_pipeline):
     pytest.importorskip("distributed")
     out = tmp_path / "out"
