@@ -427,6 +427,35 @@ QUIET_WORKERS = {
 }
 
 
+STOP_WAIT = 10.0  # seconds a stopped dask batch waits for its running files to stop
+
+
+class ClusterStop:
+    """A dask batch's stop as its tasks see it: the distributed.Event of that name, asked at
+    most twice a second (each question is a round trip to the scheduler). It travels with the
+    task as its name; one batch's stop leaves other work on the cluster alone."""
+
+    def __init__(self, name: str):
+        self.name = name
+        self._set = False
+        self._asked = -1.0
+
+    def __getstate__(self):
+        return {"name": self.name}
+
+    def __setstate__(self, state):
+        self.__init__(state["name"])
+
+    def is_set(self) -> bool:
+        now = time.monotonic()
+        if not self._set and (self._asked < 0 or now - self._asked >= 0.5):
+            from distributed import Event
+
+            self._asked = now
+            self._set = Event(self.name).is_set()
+        return self._set
+
+
 class DaskExecutor:
     """The same jobs on a dask.distributed cluster: an existing one (``scheduler``, as
     ``tcp://host:port``; ``jobs`` None: as many files at once as its workers have threads) or,
@@ -484,35 +513,6 @@ class DaskExecutor:
         self._client.close()
         if self._cluster is not None:
             self._cluster.close()
-
-
-STOP_WAIT = 10.0  # seconds a stopped dask batch waits for its running files to stop
-
-
-class ClusterStop:
-    """A dask batch's stop as its tasks see it: the distributed.Event of that name, asked at
-    most twice a second (each question is a round trip to the scheduler). It travels with the
-    task as its name; one batch's stop leaves other work on the cluster alone."""
-
-    def __init__(self, name: str):
-        self.name = name
-        self._set = False
-        self._asked = -1.0
-
-    def __getstate__(self):
-        return {"name": self.name}
-
-    def __setstate__(self, state):
-        self.__init__(state["name"])
-
-    def is_set(self) -> bool:
-        now = time.monotonic()
-        if not self._set and (self._asked < 0 or now - self._asked >= 0.5):
-            from distributed import Event
-
-            self._asked = now
-            self._set = Event(self.name).is_set()
-        return self._set
 
 
 # -- the batch -------------------------------------------------------------------------------
