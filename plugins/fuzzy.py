@@ -94,13 +94,23 @@ class FuzzyClusterer(Clusterer):
         return Clustering(members, centroids[best], membership, best)
 
     def _centroids(self, values: np.ndarray) -> np.ndarray:
-        distinct = np.unique(values, axis=0)
+        distinct = distinct_rows(values)
         if len(distinct) <= self.props["k"]:
             return distinct  # every distinct value is its own centroid
         cv2.setRNGSeed(self.props["seed"])  # the calling thread's generator
         _, _, centroids = cv2.kmeans(values.astype(np.float32), self.props["k"], None,
                                      _KMEANS_STOP, 1, cv2.KMEANS_PP_CENTERS)
         return centroids.astype(np.float64)
+
+
+def distinct_rows(values: np.ndarray) -> np.ndarray:
+    """The distinct rows of a 2-D array in lexicographic order, as ``np.unique(values, axis=0)``
+    gives them, without its detour through a structured dtype (which promotes the row dtype in
+    Python, on every call: the clusterer's cost on every frame)."""
+    ordered = values[np.lexsort(values.T[::-1])]
+    keep = np.ones(len(ordered), dtype=bool)
+    keep[1:] = np.any(ordered[1:] != ordered[:-1], axis=1)
+    return ordered[keep]
 
 
 @hookimpl

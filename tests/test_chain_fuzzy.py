@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from stabflow_plugins.fuzzy import FuzzyClusterer
+from stabflow_plugins.fuzzy import FuzzyClusterer, distinct_rows
 
 
 def two_groups(rng, big=60, small=20):
@@ -123,3 +123,13 @@ def test_the_threshold_defaults_to_the_one_tuned_for_the_membership():
     assert FuzzyClusterer()._threshold == 0.9 and FuzzyClusterer().props["membership"] == "linear"
     assert FuzzyClusterer(membership="paper")._threshold == 0.3
     assert FuzzyClusterer(membership="paper", threshold=0.5)._threshold == 0.5
+
+
+@pytest.mark.parametrize("dims", [1, 2, 3])
+def test_distinct_rows_are_numpys_unique_rows(dims):
+    rng = np.random.default_rng(dims)
+    for n in (0, 1, 7, 300):
+        values = rng.integers(-3, 4, size=(n, dims)).astype(np.float64) / 2  # many repeats
+        values[: n // 3] = rng.normal(size=(n // 3, dims))
+        values[n // 2: n // 2 + 2] = -0.0  # -0.0 and 0.0 are one value
+        assert np.array_equal(distinct_rows(values), np.unique(values, axis=0))
