@@ -51,7 +51,8 @@ class SiftFeatures(DescribedFeatures):
             keypoints, descriptors = self._sift.detectAndCompute(proxy.image, None)
         else:
             keypoints = self.spread_keypoints(proxy, self._sift.detect(proxy.image, None))
-            keypoints, descriptors = self._sift.compute(proxy.image, keypoints)
+            if keypoints:  # OpenCV's compute fails on no keypoints in a 2-pixel-high image
+                keypoints, descriptors = self._sift.compute(proxy.image, keypoints)
         if not keypoints:
             descriptors = np.empty((0, 128), np.float32)
         return self.described(proxy, keypoints, descriptors)

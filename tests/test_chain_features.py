@@ -127,10 +127,12 @@ def test_matching_options_keep_tracks_unique(backend, mutual):
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_blank_frames_do_not_crash(backend):
+@pytest.mark.parametrize("height, width", [(120, 160), (2, 2)])  # 2x2: no keypoints either
+def test_blank_frames_do_not_crash(backend, height, width):
     features = backend()
     for index in range(3):
-        matches = track(features, make_proxy(np.zeros((120, 160, 3), np.uint8), 160, index))
+        frame = np.zeros((height, width, 3), np.uint8)
+        matches = track(features, make_proxy(frame, width, index))
         assert len(matches) == 0 and matches.sift_me.shape == (0, 3)
 
 
