@@ -59,6 +59,11 @@ _FIELD_ORDERS = {1: "progressive", 2: "tt", 3: "bb", 4: "tb", 5: "bt"}
 # priming and padding (AAC: up to 2048 samples, a quarter second at 8 kHz).
 _PRIMING = 0.3
 
+# A jump in a stream's timestamps that a container which may have them (MPEG-TS: segments
+# joined with cat, a broadcast's splices) is read across, as ffmpeg's dts_delta_threshold: any
+# jump of more than this, or back by more than a tenth of a second.
+_DISCONTINUITY = 10.0
+
 # Options that keep a probe of an encoder quiet where it logs by itself, not through FFmpeg's
 # log (x265 prints its banner to stderr each time it opens).
 _QUIET_PROBES = {"libx265": ("x265-params", "log-level=none")}
@@ -156,6 +161,7 @@ class AvReader:
         self.frames_read = 0
         self._first_time = self._last_time = None
         self._others_end = 0.0  # where the other streams' packets end, seconds
+        self._shifted = 0.0  # seconds a joined file's timestamps were moved by (_Joined)
         # Decode up to the first picture now: it carries the display rotation, the decoder's
         # pixel format and the colour tags the sink needs before writing its header, and a file
         # with no decodable picture fails before any output.
@@ -216,8 +222,11 @@ class AvReader:
         """Decoded video frames (PyAV's) and, if ``passing``, the packets of the other streams,
         in demux order. The other streams are read either way: where they end tells a cut file
         from one whose audio outlasts its video."""
+        joined = _Joined.of(self.container, self.path, self._post)
         try:
             for packet in self.container.demux(self.video, *others):
+                if joined is not None:
+                    joined.shift(packet)
                 if packet.stream.index != self.video.index:
                     if packet.pts is not None and packet.time_base:
                         end = (packet.pts + (packet.duration or 0)) * packet.time_base
@@ -239,6 +248,7 @@ class AvReader:
                                   f"{self.frames_read}: {_reason(error)}", self.frames_read))
             yield from self._drain()
             return
+        self._shifted = joined.offset if joined is not None else 0.0
         self._check_complete()
 
     def _drain(self):
@@ -261,15 +271,17 @@ class AvReader:
         step = video.seconds_per_frame
         if self.frames_read > 1:
             step = max(step, (self._last_time - self._first_time) / (self.frames_read - 1))
-        video_end = self._last_time + 2 * step - _seconds(stream.start_time, stream.time_base)
+        last, others_end = self._last_time - self._shifted, self._others_end - self._shifted
+        start = _seconds(stream.start_time, stream.time_base)
+        video_end = last + 2 * step - start
         declared = float(stream.frames / video.fps) if stream.frames and video.fps else 0.0
         declared = max(declared, _stream_duration(stream) or 0.0)
-        file_end = max(self._last_time + 2 * step, self._others_end) + _PRIMING - _seconds(
+        file_end = max(last + 2 * step, others_end) + _PRIMING - _seconds(
             self.container.start_time, Fraction(1, av.time_base))
         file_declared = (self.container.duration or 0) / av.time_base
         if video_end < declared or file_end < file_declared:
             self._post(BusWarning("source", f"{self.path}: video ends at "
-                                  f"{self._last_time:.3f} s but the file declares "
+                                  f"{last + step - start:.3f} s but the file declares "
                                   f"{max(declared, file_declared):.3f} s (truncated?); kept the "
                                   f"{self.frames_read} frames that decoded", self.frames_read))
 
@@ -311,6 +323,60 @@ def _stream_duration(stream) -> float | None:
         return float(stream.duration * stream.time_base)
     tag = re.fullmatch(r"(\d+):(\d+):(\d+(?:\.\d*)?)", stream.metadata.get("DURATION", ""))
     return (int(tag[1]) * 60 + int(tag[2])) * 60 + float(tag[3]) if tag else None
+
+
+class _Joined:
+    """Timestamps read across the discontinuities of a container that may have them (MPEG-TS
+    files joined with cat restart their clock), as ffmpeg does: when a packet's dts jumps from
+    where its stream's next one was due, every later packet of every stream is shifted by the
+    jump. Each stream finds the join on its own (the first to cross it sets the shift, the
+    others add what they still lack), so every stream stays in order."""
+
+    def __init__(self, path: Path, post):
+        self.path, self._post = path, post
+        self.offset = 0.0  # seconds added to every timestamp read
+        self._join = None  # where the last join was found, seconds: the others find it near
+        self._next: dict[int, float] = {}  # stream index -> its next dts due, seconds
+        self._read: dict[int, float] = {}  # stream index -> its last dts as read, seconds
+        self._step: dict[int, float] = {}  # stream index -> its shortest step forward, s
+
+    @classmethod
+    def of(cls, container, path: Path, post) -> "_Joined | None":
+        if not container.format.flags & av.format.Flags.ts_discont.value:
+            return None
+        return cls(path, post)
+
+    def shift(self, packet: av.Packet) -> None:
+        if packet.dts is None or not packet.time_base:
+            return
+        base, index = packet.time_base, packet.stream.index
+        read = float(packet.dts * base)
+        if read > self._read.get(index, read):
+            step = read - self._read[index]
+            self._step[index] = min(step, self._step.get(index, step))
+        self._read[index] = read
+        dts = read + self.offset
+        # Only a continuous stream tells a join: subtitles come when there is something to say.
+        due = self._next.get(index) if packet.stream.type in ("video", "audio") else None
+        if due is not None and (abs(dts - due) > _DISCONTINUITY or dts < due - 0.1):
+            if self._join is None or abs(due - self._join) > 1.0:
+                self._post(BusWarning("source", f"{self.path}: its timestamps jump by "
+                                      f"{dts - due:+.3f} s at {due:.3f} s; read on as one "
+                                      "timeline"))
+                self._join = due
+            self.offset += due - dts
+            dts = due
+        if self.offset:
+            ticks = round(self.offset / base)
+            packet.dts += ticks
+            if packet.pts is not None:
+                packet.pts += ticks
+        # How long the packet lasts: its duration, else (MPEG-TS leaves a video packet's 0)
+        # the stream's shortest step forward as read (no shift changes it, no gap in the
+        # stream lengthens it, so a stream read in order is never taken for one jumping back).
+        length = float(packet.duration * base) if packet.duration else \
+            self._step.get(index, 0.0)
+        self._next[index] = dts + length
 
 
 def _seconds(time, time_base) -> float:

@@ -405,6 +405,28 @@ def test_a_failed_encode_leaves_neither_output_nor_partial_file(tmp_path, clip, 
     assert not (tmp_path / "out.mp4").exists() and leftovers(tmp_path) == []
 
 
+def test_ts_files_joined_with_cat_are_read_as_one_timeline(tmp_path, stabilize):
+    """MPEG-TS segments concatenated byte for byte restart their clock; as ffmpeg, the second
+    one is read on after the first instead of being dropped as pictures out of order."""
+    parts = [tmp_path / "a.ts", tmp_path / "b.ts"]
+    for part in parts:
+        write_clip(part, n_frames=24)
+    joined = tmp_path / "joined.ts"
+    joined.write_bytes(b"".join(part.read_bytes() for part in parts))
+    single = stabilize(parts[0], tmp_path / "single.mp4")  # one segment: read as it is
+    assert single.warnings == [] and probe(tmp_path / "single.mp4")["pts"] == pytest.approx(
+        probe(parts[0])["pts"], abs=1e-3)
+    summary = stabilize(joined, tmp_path / "out.mp4")
+    out, part = probe(tmp_path / "out.mp4"), probe(parts[0])
+    assert summary.frames == len(out["pts"]) == 48
+    steps = np.diff(out["pts"])
+    assert steps.min() > 0 and steps[23] == pytest.approx(np.diff(part["pts"]).mean(), abs=0.02)
+    assert len(out["audio_packets"]) == 2 * len(part["audio_packets"])
+    jumps = [warning for warning in summary.warnings if "timestamps jump" in warning]
+    assert len(jumps) == 1 and jumps[0].startswith(f"{joined}: ")
+    assert not [warning for warning in summary.warnings if "out of order" in warning]
+
+
 @pytest.mark.parametrize("container", ["mp4", "mkv"])
 def test_the_same_input_and_pipeline_give_the_same_bytes(tmp_path, clip, stabilize, container):
     """Matroska writes a random SegmentUID unless told to be bitexact."""
