@@ -41,7 +41,7 @@ from .config import PipelineConfig, build_config, load_pipeline
 from .analysis import Analysis, Exclusion
 from .files import publish
 from .motion import Motion
-from .errors import MediaError, StabflowError, StageError, UsageError, check_stop
+from .errors import MediaError, StabflowError, StageError, Stopped, UsageError, check_stop
 from .geometry import Transform
 from .stage import Caps, Frame, Picture, Proxy, Stage, call_stage
 
@@ -303,10 +303,6 @@ def check_paths(source: Path, target: Path, overwrite: bool) -> None:
     _check_target(source, target, overwrite)
 
 
-class _Stopped(Exception):
-    """The consumer of :meth:`Pipeline.frames` left the loop: the run stops."""
-
-
 def _put_unless(handoff: queue.Queue, item, stopped: threading.Event) -> None:
     while not stopped.is_set():
         try:
@@ -315,7 +311,7 @@ def _put_unless(handoff: queue.Queue, item, stopped: threading.Event) -> None:
         except queue.Full:
             continue
     if item is not _END:
-        raise _Stopped()
+        raise Stopped("the consumer of Pipeline.frames left the loop")
 
 
 class _HandoffSink(Stage):
@@ -1050,7 +1046,7 @@ class _Encoder:
 
 
 def _as_sink_error(run: _Run, error: BaseException) -> BaseException:
-    if isinstance(error, (StabflowError, KeyboardInterrupt)):
+    if isinstance(error, (StabflowError, KeyboardInterrupt, Stopped)):
         return error
     return MediaError(f"{run.stages['sink']} failed writing {run.target}: "
                       f"{type(error).__name__}: {error}")
