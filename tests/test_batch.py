@@ -129,7 +129,9 @@ def test_clashing_names_and_bad_templates_are_refused_before_any_work(tree, tmp_
         batching.plan([tmp_path / "missing"], out)
 
 
-def test_sigterm_stops_the_batch_and_leaves_no_partial_output(tree, tmp_path, write_pipeline):
+def started_slow_batch(tree, tmp_path, write_pipeline, *options, **popen):
+    """``stabflow batch`` of two files through a slow compensator, with ``options``, as a
+    process (``popen``: more Popen arguments), once a file's temporary output exists."""
     plugin = tmp_path / "slow.py"
     plugin.write_text(SLOW)
     out = tmp_path / "out"
@@ -137,19 +139,28 @@ def test_sigterm_stops_the_batch_and_leaves_no_partial_output(tree, tmp_path, wr
                               plugins=[str(TEST_STAGES), str(plugin)])
     process = subprocess.Popen(
         [sys.executable, "-m", "stabflow", "batch", str(pipeline), str(tree / "beach.mp4"),
-         str(tree / "day 2" / "café.mkv"), "-o", str(out), "-j", "1", "-q"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60
+         str(tree / "day 2" / "café.mkv"), "-o", str(out), "-q", *options],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+    deadline = time.monotonic() + 120
     while not (out.exists() and leftovers(out)) and time.monotonic() < deadline:
         assert process.poll() is None, process.communicate()
-        time.sleep(0.05)  # until the first file's temporary output exists
+        time.sleep(0.05)
+    return process, out
+
+
+def assert_all_interrupted_and_nothing_left(out: Path) -> None:
+    assert sorted(p.name for p in out.iterdir()) == [batching.REPORT_NAME]
+    report = json.loads((out / batching.REPORT_NAME).read_text())
+    assert set(statuses(report).values()) == {"interrupted"}
+
+
+def test_sigterm_stops_the_batch_and_leaves_no_partial_output(tree, tmp_path, write_pipeline):
+    process, out = started_slow_batch(tree, tmp_path, write_pipeline, "-j", "1")
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 128 + signal.SIGTERM, stderr
     assert "terminated (SIGTERM)" in stderr
-    assert sorted(p.name for p in out.iterdir()) == [batching.REPORT_NAME]
-    report = json.loads((out / batching.REPORT_NAME).read_text())
-    assert set(statuses(report).values()) == {"interrupted"}
+    assert_all_interrupted_and_nothing_left(out)
 
 
 def test_ctrl_c_stops_a_dask_batch_with_one_line_and_no_partial_output(tree, tmp_path,
@@ -157,21 +168,9 @@ def test_ctrl_c_stops_a_dask_batch_with_one_line_and_no_partial_output(tree, tmp
     """The terminal's Ctrl-C reaches the whole process group, the LocalCluster's workers too:
     they leave it to the batch, whose running files stop at their next frame."""
     pytest.importorskip("distributed")
-    plugin = tmp_path / "slow.py"
-    plugin.write_text(SLOW)
-    out = tmp_path / "out"
-    pipeline = write_pipeline(stages={"compensator": "slow"},
-                              plugins=[str(TEST_STAGES), str(plugin)])
-    process = subprocess.Popen(
-        [sys.executable, "-m", "stabflow", "batch", str(pipeline), str(tree / "beach.mp4"),
-         str(tree / "day 2" / "café.mkv"), "-o", str(out), "-j", "2", "-q",
-         "--executor", "dask"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.monotonic() + 120
-    while not (out.exists() and leftovers(out)) and time.monotonic() < deadline:
-        assert process.poll() is None, process.communicate()
-        time.sleep(0.05)  # until a file's temporary output exists
+    process, out = started_slow_batch(
+        tree, tmp_path, write_pipeline, "-j", "2", "--executor", "dask",
+        start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     os.killpg(process.pid, signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
@@ -180,9 +179,7 @@ def test_ctrl_c_stops_a_dask_batch_with_one_line_and_no_partial_output(tree, tmp
     # dask says nothing of cancelled tasks, workers killed or KeyboardInterrupts
     assert not [line for line in lines if "WARNING" in line or "ERROR" in line
                 or "Traceback" in line], stderr
-    assert sorted(p.name for p in out.iterdir()) == [batching.REPORT_NAME]
-    report = json.loads((out / batching.REPORT_NAME).read_text())
-    assert set(statuses(report).values()) == {"interrupted"}
+    assert_all_interrupted_and_nothing_left(out)
 
 
 def test_a_dask_local_cluster_runs_the_same_jobs(tree, tmp_path, write_pipeline):
