@@ -49,6 +49,17 @@ def background_residual(video: Path, clean, subject_boxes: np.ndarray, fps: floa
     return jitter(np.array(poses), fps)[0]
 
 
+def path_residual(desired: np.ndarray, intended: np.ndarray, fps: float) -> float:
+    """What :func:`background_residual` measures when the analysis is exact and the warp
+    perfect, px: the jitter (:func:`jitter`) of each desired pose relative to the intended one
+    (``desired ∘ intended⁻¹``, the output's registration to the clean rendering). Run on a
+    smoother fed a generated clip's true camera path, it is the part of the background residual
+    that is the smoother's alone."""
+    relative = [(RigidTransform.from_vector(d) @ RigidTransform.from_vector(i).inverse).vector
+                for d, i in zip(desired, intended)]
+    return jitter(np.array(relative), fps)[0]
+
+
 def residual_motion(path: np.ndarray, intended: str) -> tuple[float, float]:
     """How far a stabilized output's motion (its :attr:`VideoMeasure.centre_path`) is from the
     ideal output motion, as RMS (translation px, rotation degrees) after removing the best fit

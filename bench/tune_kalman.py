@@ -4,19 +4,35 @@ their defaults beside it.
 Score: RMS of (desired − intended) over paths with i.i.d. shake (4 px, 1°) on top of a still
 camera, a linear pan, a pan that starts and stops, and a slow sway; 300 frames at 30 fps,
 3 seeds each; and the jitter left (RMS of the desired path's second difference in x and y; the
-shake alone has 13.9 px). Run: ``.venv/bin/python bench/tune_kalman.py``.
+shake alone has 13.9 px).
+
+Then the bench's generated followed-subject clips (:mod:`bench.clips`) with their true camera
+path given to the default pipeline's smoother, as it is and at other strengths and models: the
+background residual (:func:`bench.metrics.path_residual`) the smoother alone leaves, against
+the bench's limit. Run: ``.venv/bin/python bench/tune_kalman.py [paths|followed]``.
 """
 
 from __future__ import annotations
 
+import argparse
+import sys
 from fractions import Fraction
+from pathlib import Path
 
 import numpy as np
 
-from stabflow.stage import Caps, VideoStream
-from stabflow_plugins.gaussian import GaussianSmoother
-from stabflow_plugins.kalman import KalmanSmoother
-from stabflow_plugins.l1 import L1Smoother
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from stabflow.metrics import jitter  # noqa: E402
+from stabflow.stage import Caps, VideoStream  # noqa: E402
+from stabflow_plugins.gaussian import GaussianSmoother  # noqa: E402
+from stabflow_plugins.kalman import KalmanSmoother  # noqa: E402
+from stabflow_plugins.l1 import L1Smoother  # noqa: E402
+
+from bench.analysis_speed import pipeline_from_spec  # noqa: E402
+from bench.clips import generated_specs, synthetic_clip  # noqa: E402
+from bench.metrics import path_residual  # noqa: E402
+from bench.report import MAX_BACKGROUND_PX  # noqa: E402
 
 N = 300
 FPS = 30
@@ -61,7 +77,7 @@ def show(label: str, result: dict) -> None:
           "  ".join(f"{name} {p:5.2f}/{d:5.3f}" for name, (p, d, _) in result.items()))
 
 
-def main() -> None:
+def by_strength() -> None:
     for mode in ("causal", "rts"):
         print(f"kalman mode {mode}: by strength (s); per path px / °")
         for strength in (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0):
@@ -72,6 +88,62 @@ def main() -> None:
     print("the others, at their defaults")
     show("gaussian", score(GaussianSmoother))
     show("l1 (max_crop 0.1)", score(L1Smoother))
+
+
+def desired_path(spec: str, clip) -> np.ndarray:
+    """The desired path the smoother of ``spec`` (a preset, then ``:key=value,...``) makes of
+    ``clip``'s true camera path, pushed pose by pose as the runner pushes them."""
+    smoother = pipeline_from_spec(spec).build("smoother")
+    smoother.start(Caps(VideoStream(clip.width, clip.height, Fraction(clip.fps),
+                                    Fraction(1, clip.fps), "yuv420p", frames=len(clip)),
+                        clip.kind))
+    return np.array([d for pose in clip.poses for d in smoother.push(pose)] + smoother.finish())
+
+
+def followed_subject() -> None:
+    """Per setting, each followed-subject clip's smoother-alone background residual and the
+    worst of them; then what the bench's jitter-out figure says of an output that follows a
+    swaying clip's intended motion exactly."""
+    specs = [spec for spec in generated_specs(False, False) if spec.subject_area]
+    clips = {spec.name: synthetic_clip(spec) for spec in specs}
+    print(f"followed-subject clips, true camera path in: background residual (px) the smoother "
+          f"alone leaves (limit {MAX_BACKGROUND_PX})")
+    print(f"  {'setting':<34}" + "".join(f"{name[len('gen_follow_'):]:>12}" for name in clips)
+          + f"{'worst':>8}")
+    settings = [("default", "default")]
+    for model in ("constant-velocity", "constant-acceleration"):
+        for strength in np.arange(0.5, 1.25, 0.1):
+            keys = [f"smoother.strength={strength:.1f}"] + [f"smoother.model_{axis}={model}"
+                                                           for axis in ("x", "y", "theta")]
+            settings.append((f"{model} {strength:.1f} s", "default:" + ",".join(keys)))
+    best = None
+    for label, spec in settings:
+        residuals = [path_residual(desired_path(spec, clip), clip.intended, clip.fps)
+                     for clip in clips.values()]
+        print(f"  {label:<34}" + "".join(f"{r:12.3f}" for r in residuals)
+              + f"{max(residuals):8.3f}")
+        best = min(best or (np.inf, ""), (max(residuals), label))
+    print(f"  least worst: {best[1]}, {best[0]:.3f} px")
+    for spec in specs:
+        if spec.intended != "sway":
+            continue  # still or a linear pan: the intended motion has no jitter
+        clip = clips[spec.name]
+        desired = desired_path("default", clip)
+        print(f"{spec.name}: jitter (px, the bench's jitter-out measure) of the intended motion "
+              f"{jitter(clip.intended, clip.fps)[0]:.3f}, of the default's desired path "
+              f"{jitter(desired, clip.fps)[0]:.3f}")
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("part", nargs="?", choices=("paths", "followed"),
+                        help="only the synthetic paths by strength, or only the followed-subject "
+                        "clips (default: both)")
+    args = parser.parse_args(argv)
+    if args.part in (None, "paths"):
+        by_strength()
+    if args.part in (None, "followed"):
+        followed_subject()
 
 
 if __name__ == "__main__":

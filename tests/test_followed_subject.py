@@ -143,3 +143,18 @@ def test_the_output_holds_the_scene_still_behind_a_followed_subject(tmp_path):
     before = background_residual(source, clean, np.array(boxes), clip.fps)
     after = background_residual(target, clean, np.array(boxes), clip.fps)
     assert before > 4.0 and after < 0.2 * before, (before, after)
+
+
+def test_the_smoother_alone_part_of_the_background_residual_removes_the_intended_motion():
+    """``bench.metrics.path_residual`` scores a desired path against the intended one: the
+    intended sway itself, which the bench's 1-second jitter measure counts, scores 0; the
+    shaken path (i.i.d. 4 px per axis) scores that shake, less the part the 1-second average
+    keeps (a thirty-first of its variance at 30 fps)."""
+    from bench.metrics import path_residual
+    from stabflow.metrics import jitter
+
+    clip = make_clip(640, 360, 150, shake_px=4.0, shake_deg=1.0, sway_px=40.0, seed=8)
+    assert jitter(clip.intended, clip.fps)[0] > 2.0
+    assert path_residual(clip.intended, clip.intended, clip.fps) < 1e-9
+    expected = 4.0 * np.sqrt(2 * (1 - 1 / 31))
+    assert abs(path_residual(clip.poses, clip.intended, clip.fps) - expected) < 0.1 * expected
