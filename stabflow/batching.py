@@ -304,10 +304,12 @@ def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False,
     in a local pool, ``(name, fps)`` goes to the batch twice a second while it runs. With
     ``measure``, the output is measured against its input (:func:`stabflow.metrics.compare`).
     Once ``stop`` is set (by default, in a local pool, the worker's own, which SIGTERM sets),
-    the run ends at its next frame and the file is interrupted."""
+    the run ends at its next frame and the file is interrupted; set while its output is
+    measured, the file is done, without metrics."""
     from .runner import Pipeline
 
     updates = _UPDATES
+    stop = _STOP if stop is None else stop
     started = time.perf_counter()
     try:
         pipeline = _PIPELINES.get(spec)
@@ -325,8 +327,7 @@ def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False,
                     updates.put((job.name, message.fps))
 
             bus.subscribe(forward, messages.Progress)
-        summary = pipeline.run(job.input, job.output, overwrite=True, bus=bus,
-                               stop=_STOP if stop is None else stop)
+        summary = pipeline.run(job.input, job.output, overwrite=True, bus=bus, stop=stop)
     except Stopped:
         return FileResult(str(job.input), str(job.output), "interrupted",
                           seconds=time.perf_counter() - started, error=STOPPED)
@@ -342,9 +343,11 @@ def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False,
     if measure:
         from .metrics import compare
 
-        try:
-            result.metrics = compare(job.input, job.output).as_dict()
-        except Exception as error:  # noqa: BLE001 - the output is done; say why it has none
+        try:  # the output is done whatever happens here; its metrics say why they are missing
+            result.metrics = compare(job.input, job.output, stop=stop).as_dict()
+        except Stopped:
+            result.metrics = {"error": STOPPED}
+        except Exception as error:  # noqa: BLE001
             result.metrics = {"error": exception_line(error)}
     return result
 
@@ -401,7 +404,7 @@ class LocalExecutor:
 
     def stop(self, futures) -> None:
         """Stop now: queued files are cancelled, running ones are told to stop (SIGTERM: their
-        runners remove the temporary outputs)."""
+        runners remove the temporary outputs) and waited for, ``STOP_WAIT`` seconds at most."""
         # The pool has no public way to stop its workers before Python 3.14's
         # terminate_workers(); its process table goes when it shuts down, so read it first.
         processes = list((getattr(self._pool, "_processes", None) or {}).values())
@@ -409,6 +412,7 @@ class LocalExecutor:
         for process in processes:
             if process.is_alive():
                 process.terminate()
+        wait(list(futures), timeout=STOP_WAIT)
 
     def close(self) -> None:
         self._pool.shutdown(wait=True)
@@ -427,7 +431,7 @@ QUIET_WORKERS = {
 }
 
 
-STOP_WAIT = 10.0  # seconds a stopped dask batch waits for its running files to stop
+STOP_WAIT = 10.0  # seconds a stopped batch waits for its running files to stop
 
 
 class ClusterStop:
@@ -507,7 +511,8 @@ class DaskExecutor:
             dask_wait(list(futures), timeout=STOP_WAIT)
         except TimeoutError:
             pass
-        self._client.cancel(list(futures), force=True)
+        # A finished future keeps its result for the report; cancelling would release it.
+        self._client.cancel([future for future in futures if not future.done()], force=True)
 
     def close(self) -> None:
         self._client.close()
@@ -588,9 +593,19 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
 
 def _run_all(runner, spec, todo, results, state, settings, tracker, measure, stop) -> None:
     """Keep ``runner.jobs`` files in flight until every one is done; once ``stop`` is set (or
-    on Ctrl-C), stop the workers, mark what had not finished as interrupted, and raise."""
+    on Ctrl-C), stop the workers, keep what the running files returned (interrupted, or done
+    if they had finished), mark the rest interrupted, and raise."""
     pending = list(reversed(todo))
     running: dict = {}
+
+    def finish(job: BatchJob, result: FileResult, since: float) -> None:
+        results[job] = result
+        if result.status == "done":
+            state.record(job, settings)
+        else:
+            state.forget(job)
+        tracker.finished(result, time.perf_counter() - since, job.name)
+
     try:
         while pending or running:
             check_stop(stop)
@@ -600,15 +615,13 @@ def _run_all(runner, spec, todo, results, state, settings, tracker, measure, sto
                 tracker.started(job.name)
             for future in _wait_some(running, runner.updates, tracker):
                 job, since = running.pop(future)
-                result = _result(future, job)
-                results[job] = result
-                if result.status == "done":
-                    state.record(job, settings)
-                else:
-                    state.forget(job)
-                tracker.finished(result, time.perf_counter() - since, job.name)
+                finish(job, _result(future, job), since)
     except BaseException:
         runner.stop(list(running))
+        for future, (job, since) in running.items():
+            result = _stopped_result(future)
+            if result is not None:  # it ended on the stop, or finished before it
+                finish(job, result, since)
         for job in todo:
             results.setdefault(job, FileResult(str(job.input), str(job.output), "interrupted",
                                                error=STOPPED))
@@ -644,6 +657,19 @@ def _result(future, job: BatchJob) -> FileResult:
     except Exception as error:  # noqa: BLE001 - the worker itself failed
         return FileResult(str(job.input), str(job.output), "failed",
                           error=f"worker failed: {exception_line(error)}")
+
+
+def _stopped_result(future) -> FileResult | None:
+    """The result a running file's worker returned after the batch stopped it (interrupted;
+    done if it had already finished), or None: cancelled, still running, or its worker
+    killed."""
+    if not future.done() or future.cancelled():
+        return None
+    try:
+        result = future.result()
+    except BaseException:  # noqa: BLE001 - a worker killed on the stop: the file is interrupted
+        return None
+    return result if isinstance(result, FileResult) else None
 
 
 def _remove_partials(output: Path) -> None:

@@ -15,7 +15,7 @@ import click
 
 from . import __version__
 from . import bus as messages
-from .batching import DEFAULT_TEMPLATE, EXECUTORS
+from .batching import DEFAULT_TEMPLATE, EXECUTORS, REPORT_NAME
 from .config import (ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, file_plugins_allowed, load_pipeline,
                      resolve_plugin)
 from .errors import StabflowError, StopFlag, UsageError
@@ -110,20 +110,22 @@ class _Reporter:
             click.echo(summary.line())
 
 
+NOTHING_WRITTEN = "no output written"  # what a stopped command leaves, unless it says
+
+
 class Terminated(BaseException):
     """The command was ended by SIGINT, SIGTERM or SIGHUP (``finished``: its work was done by
-    then); its exit code is 128 + the signal."""
+    then; ``left``: what it leaves if not); its exit code is 128 + the signal."""
 
-    def __init__(self, signum: int, finished: bool = False):
+    def __init__(self, signum: int, finished: bool = False, left: str = NOTHING_WRITTEN):
         super().__init__(signum)
-        self.signum, self.finished = signum, finished
+        self.signum, self.finished, self.left = signum, finished, left
         self.exit_code = 128 + signum
 
     def line(self) -> str:
         name = signal.Signals(self.signum).name
         what = "interrupted" if self.signum == signal.SIGINT else f"terminated ({name})"
-        return f"{what} after the command finished" if self.finished else \
-            f"{what}; no output written"
+        return f"{what} after the command finished" if self.finished else f"{what}; {self.left}"
 
 
 class _Signals:
@@ -135,10 +137,12 @@ class _Signals:
     interrupted by raising: an exception raised wherever the main thread happens to be can be
     lost or replaced by library code that calls back into Python (numpy's comparison of
     structured arrays in ``np.unique`` turns it into a TypeError). Handlers can only be
-    installed from the main thread; elsewhere nothing is installed."""
+    installed from the main thread; elsewhere nothing is installed. ``left``: what a stopped
+    command leaves, for its last line."""
 
-    def __init__(self, stops: bool):
+    def __init__(self, stops: bool, left: str = NOTHING_WRITTEN):
         self.stop = StopFlag()
+        self.left = left
         self.received: list[int] = []
         self._raise_at = 2 if stops else 1  # the signal that raises
         self._previous: dict = {}
@@ -154,7 +158,7 @@ class _Signals:
     def _handle(self, signum, frame) -> None:
         self.received.append(signum)
         if len(self.received) == self._raise_at:
-            raise Terminated(self.received[0])
+            raise Terminated(self.received[0], left=self.left)
         self.stop.set()
 
     def __exit__(self, *exc) -> None:
@@ -164,17 +168,17 @@ class _Signals:
     def ended(self, finished: bool) -> Terminated | None:
         """What ended the command, if a signal did: whatever the work raised after it
         (Stopped, an error it caused) is reported as the signal."""
-        return Terminated(self.received[0], finished) if self.received else None
+        return Terminated(self.received[0], finished, self.left) if self.received else None
 
 
 def _guarded(work, debug: bool, as_json: bool = False, before_failing=None,
-             stops: bool = False):
+             stops: bool = False, left: str = NOTHING_WRITTEN):
     """Return ``work()`` (with ``stops``: ``work(stop)``, ``stop`` an event the signals set,
     for its runs to honour); any failure of it (Ctrl-C, SIGTERM and SIGHUP included) ends the
     command with one line on stderr (and with ``--json`` a JSON object on stdout) and its exit
     code, after ``before_failing()``; so does a signal received while it ran, even if it
-    finished."""
-    with _Signals(stops) as signals:
+    finished. ``left``: what a command stopped by a signal leaves, for that line."""
+    with _Signals(stops, left) as signals:
         try:
             result = work(signals.stop) if stops else work()
             signalled = signals.ended(finished=True)
@@ -194,7 +198,7 @@ def _failure(error: BaseException) -> tuple[str, int]:
     """What the user is told of ``error`` (for a StabflowError, its own message) and the exit
     code: the error's ``exit_code``, 128 + the signal for a signal, 1 for an internal error."""
     if isinstance(error, KeyboardInterrupt):
-        return "interrupted; no output written", EXIT_INTERRUPTED
+        return f"interrupted; {NOTHING_WRITTEN}", EXIT_INTERRUPTED
     if isinstance(error, Terminated):
         return error.line(), error.exit_code
     if isinstance(error, StabflowError):
@@ -430,7 +434,8 @@ def batch_command(arguments, output_dir, recursive, template, overrides, plugins
                      dry_run=dry_run, executor=executor, scheduler=scheduler,
                      file_plugins=file_plugins, metrics=measure, bus=bus, stop=stop)
 
-    report = _guarded(work, debug, as_json, display.close, stops=True)
+    kept = f"the files that finished are kept (see {Path(output_dir) / REPORT_NAME})"
+    report = _guarded(work, debug, as_json, display.close, stops=True, left=kept)
     display.close()
     if as_json:
         click.echo(json.dumps(report.as_dict(), indent=2))

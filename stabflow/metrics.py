@@ -30,6 +30,7 @@ import av
 import cv2
 import numpy as np
 
+from .errors import check_stop
 from .geometry import RigidTransform, area_inside
 
 #: Fraction of width/height left out on every side for the cropped ITF and for feature search.
@@ -53,7 +54,7 @@ class VideoMeasure:
     lost: int = 0  # frame pairs where the neutral estimator found no motion (identity used)
 
 
-def measure_video(path: Path) -> VideoMeasure:
+def measure_video(path: Path, stop=None) -> VideoMeasure:
     """Decode ``path`` once: ITF (whole and cropped) and the neutral camera path, twice over.
 
     ``path`` accumulates the frame-to-frame similarities, in the runner's convention (so it
@@ -61,12 +62,13 @@ def measure_video(path: Path) -> VideoMeasure:
     centre and its roll: the motion a viewer sees, which jitter and stability score. The two
     differ once the picture has moved away from frame 0's centre: in the accumulated path a roll
     or a zoom about the current centre also moves that offset, by roll × offset or zoom change ×
-    offset (a 1 % zoom on a 400 px pan: 4 px), which nobody sees as shake."""
+    offset (a 1 % zoom on a 400 px pan: 4 px), which nobody sees as shake. ``stop``: as for
+    :func:`luma_frames`."""
     psnr_whole, psnr_crop, identical, lost = [], [], 0, 0
     poses = [np.eye(3)]
     centre = [np.zeros(3)]
     previous = None
-    for luma in luma_frames(path):
+    for luma in luma_frames(path, stop):
         if previous is not None:
             whole, crop = _psnr(previous, luma), _psnr(_crop(previous), _crop(luma))
             if whole is None:
@@ -86,12 +88,15 @@ def measure_video(path: Path) -> VideoMeasure:
                         np.array(centre), lost)
 
 
-def luma_frames(path: Path):
-    """The Y plane of every decoded frame, uint8 (H, W): no colour conversion or range change."""
+def luma_frames(path: Path, stop=None):
+    """The Y plane of every decoded frame, uint8 (H, W): no colour conversion or range change.
+    Once ``stop`` (as for :func:`stabflow.errors.check_stop`) is set, the next frame raises
+    :class:`~stabflow.errors.Stopped`."""
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
         stream.thread_type = "AUTO"
         for frame in container.decode(stream):
+            check_stop(stop)
             if frame.format.name not in ("yuv420p", "yuvj420p", "yuv422p", "yuv444p", "gray"):
                 frame = frame.reformat(format="yuv420p")
             plane = frame.planes[0]
@@ -225,14 +230,16 @@ class Framing:
     distortion_min: float = 1.0  # worst frame: smaller / larger singular value, 1 for none
 
 
-def framing(source: Path, output: Path, every: int = 1) -> Framing | None:
+def framing(source: Path, output: Path, every: int = 1, stop=None) -> Framing | None:
     """Track each output frame back into the input frame it came from (same index): the
     similarity ``M`` with ``input = M(output)``. Output pixels whose ``M`` image lies outside
     the input are border (black, replicated, kept from earlier frames or blurred: none shows
     this frame); the input's area covered by ``M(output frame)`` is the field of view kept.
-    Frames whose mapping cannot be found are counted in ``lost`` and left out."""
+    Frames whose mapping cannot be found are counted in ``lost`` and left out. ``stop``: as for
+    :func:`luma_frames`."""
     borders, fovs, distortions, lost = [], [], [], 0
-    for index, (original, shown) in enumerate(zip(luma_frames(source), luma_frames(output))):
+    for index, (original, shown) in enumerate(zip(luma_frames(source, stop),
+                                                  luma_frames(output))):
         if index % every or original.shape != shown.shape:
             continue
         mapped = _output_to_input(shown, original)
@@ -352,14 +359,15 @@ class Comparison:
         return out
 
 
-def compare(source: Path, output: Path) -> Comparison:
-    """Measure ``source`` and its stabilized ``output`` (the same frames, in order)."""
-    before, after = measure_video(source), measure_video(output)
+def compare(source: Path, output: Path, stop=None) -> Comparison:
+    """Measure ``source`` and its stabilized ``output`` (the same frames, in order). Once
+    ``stop`` is set, the next frame decoded raises :class:`~stabflow.errors.Stopped`."""
+    before, after = measure_video(source, stop), measure_video(output, stop)
     fps = _rate(source)
     return Comparison(before.frames, after.frames, before.itf, after.itf,
                       jitter(before.centre_path, fps)[0], jitter(after.centre_path, fps)[0],
                       stability(before.centre_path), stability(after.centre_path),
-                      framing(source, output))
+                      framing(source, output, stop=stop))
 
 
 def _rate(path: Path) -> float:

@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from conftest import TEST_STAGES
 from media import leftovers, probe, write_clip
 from stabflow import batching
 from stabflow.cli import main
+from stabflow.errors import Stopped
 
 # A compensator that takes its time, so a batch can be stopped while a file is being written.
 SLOW = '''
@@ -159,8 +161,42 @@ def test_sigterm_stops_the_batch_and_leaves_no_partial_output(tree, tmp_path, wr
     process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 128 + signal.SIGTERM, stderr
-    assert "terminated (SIGTERM)" in stderr
+    assert stderr.splitlines()[-1] == (f"stabflow: terminated (SIGTERM); the files that "
+                                       f"finished are kept (see {out / batching.REPORT_NAME})")
     assert_all_interrupted_and_nothing_left(out)
+
+
+@pytest.mark.parametrize("executor", ["local", "dask"])
+def test_a_file_being_measured_when_the_batch_stops_is_done_and_resume_skips_it(
+        tmp_path, write_pipeline, executor):
+    """Stopped while an output is measured (``metrics``), that file is complete: the report
+    says done, its metrics that they were stopped, and the state records it, so ``resume``
+    skips it. The file not yet started is interrupted."""
+    if executor == "dask":
+        pytest.importorskip("distributed")
+    inputs, out, pipeline, stop = tmp_path / "in", tmp_path / "out", write_pipeline(), \
+        threading.Event()
+    inputs.mkdir()
+    for name in ("a.mp4", "b.mp4"):  # 640x360: measuring takes a while longer than the run
+        write_clip(inputs / name, n_frames=90, width=640, height=360)
+    files = [inputs / "a.mp4", inputs / "b.mp4"]
+
+    def stop_once_a_is_written():
+        deadline = time.monotonic() + 120
+        while not (out / "a.mp4").exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        stop.set()
+
+    threading.Thread(target=stop_once_a_is_written, daemon=True).start()
+    with pytest.raises(Stopped):
+        batching.batch(files, out, pipeline, jobs=1, metrics=True, stop=stop, executor=executor)
+    report = json.loads((out / batching.REPORT_NAME).read_text())
+    assert statuses(report) == {"a.mp4": "done", "b.mp4": "interrupted"}
+    assert report["files"][0]["metrics"] == {"error": batching.STOPPED}
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["a.mp4", batching.REPORT_NAME, batching.STATE_NAME])
+    again = batching.batch(files, out, pipeline, jobs=1, resume=True)
+    assert [f.status for f in again.files] == ["skipped", "done"]
 
 
 def test_ctrl_c_stops_a_dask_batch_with_one_line_and_no_partial_output(tree, tmp_path,
@@ -175,7 +211,8 @@ def test_ctrl_c_stops_a_dask_batch_with_one_line_and_no_partial_output(tree, tmp
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
     lines = stderr.splitlines()
-    assert lines[-1] == "stabflow: interrupted; no output written"
+    assert lines[-1] == (f"stabflow: interrupted; the files that finished are kept (see "
+                         f"{out / batching.REPORT_NAME})")
     # dask says nothing of cancelled tasks, workers killed or KeyboardInterrupts
     assert not [line for line in lines if "WARNING" in line or "ERROR" in line
                 or "Traceback" in line], stderr
