@@ -14,6 +14,13 @@ slower motion is kept, faster is removed, and the same motion in seconds is smoo
 any frame rate. ``q_x``, ``q_y`` and ``q_theta`` (px² or rad² per frame, against that r) set an
 axis's noise directly instead. The default strength gives, at 30 fps, q = 0.001 px² in x and y,
 the value tuned on real clips; ``bench/tune_kalman.py`` scores strengths on synthetic paths.
+
+At a clip's first and last frames the backward pass sees one side only, and a constant-velocity
+model carries the path on as a straight line: a motion that turns there (a sway) is cut short,
+and the output drifts from it in the clip's first and last second. With ``ends: forecast``
+each axis's end is carried on instead by the path's own motion, where that has proven
+predictable on the clip (:func:`end_forecast`): the way time series are extended by a forecast
+before a symmetric filter runs to their ends (as X-13ARIMA-SEATS does for seasonal adjustment).
 """
 
 from __future__ import annotations
@@ -42,6 +49,67 @@ def _axis_model(model: str, q: float, r: float):
     F = np.array([[1.0, 1.0, 0.5], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])[:order, :order]
     H = np.eye(1, order)
     return F, Q_discrete_white_noise(order, dt=1.0, var=q), H, np.eye(order) * r
+
+
+# ends: forecast. With Z the smoothing's frames (strength × fps): the last Z frames of the
+# smoothed path, where the end bends it, are left out; the forecast model is fitted to the FIT·Z
+# frames before them and backtested over the SPAN·Z frames before those, a forecast every STEP
+# frames, Z ahead; the path is carried on EXTRA·Z frames past the end.
+FIT, SPAN, STEP, EXTRA = 3, 3, 3, 0.5
+BETTER = 0.1  # the forecast's backtest error (mean square) at most this share of a line's
+WITHIN = 0.5  # ... and of the shake's variance r, while a line's is at least r
+
+
+def _autoregression(values: np.ndarray, steps: int) -> np.ndarray:
+    """``steps`` values on from ``values`` by the least-squares fit of
+    ``v[t] = c + a₁ v[t−1] + a₂ v[t−2]``: a second-order recurrence continues a line, a steady
+    sway (a sinusoid) and a decaying one exactly."""
+    design = np.column_stack([np.ones(len(values) - 2), values[1:-1], values[:-2]])
+    (c, a1, a2), *_ = np.linalg.lstsq(design, values[2:], rcond=None)
+    history = [values[-2], values[-1]]
+    for _ in range(steps):
+        history.append(c + a1 * history[-1] + a2 * history[-2])
+    return np.array(history[2:])
+
+
+def _line(values: np.ndarray, steps: int, fit: int) -> np.ndarray:
+    """``steps`` values on from the straight line fitted to the last ``fit`` of ``values``."""
+    t = np.arange(len(values) - fit, len(values), dtype=np.float64)
+    slope, offset = np.polyfit(t, values[-fit:], 1)
+    return offset + slope * (len(values) + np.arange(steps))
+
+
+def end_forecast(smoothed: np.ndarray, zone: int, r: float) -> tuple[np.ndarray, float] | None:
+    """How one axis of the path goes on past its last frame, if its own motion says so:
+    ``(values, variance)`` for the ``EXTRA × zone`` frames after ``smoothed`` (one axis of the
+    smoothed path, oldest first; ``zone``: the smoothing's frames), or None.
+
+    The last ``zone`` frames are left out (the end bends them). A second-order autoregression
+    fitted to the ``FIT × zone`` frames before them is backtested over the ``SPAN × zone``
+    frames before those: from every ``STEP``-th frame it forecasts ``zone`` frames, and so does
+    a straight line fitted to the ``zone`` frames before (what a constant-velocity model does).
+    The forecast is used only if a line was off by more than a measurement's noise ``r`` (mean
+    square), the autoregression by less than ``BETTER`` of the line's error and ``WITHIN`` of
+    ``r``: a motion that has kept its course through the clip, such as a steady sway. It then
+    forecasts from the end of its fit through the left-out frames and on; the values past the
+    end come with the variance of its backtest error plus ``r``, as measurements of the path
+    (the real frames there still weigh as they did)."""
+    known = smoothed[: len(smoothed) - zone]
+    fit, ahead = FIT * zone, zone
+    tested = known[-(fit + SPAN * zone + ahead):]
+    if len(tested) < fit + ahead + STEP or fit < 3:
+        return None
+    forecast_errors, line_errors = [], []
+    for origin in range(fit, len(tested) - ahead + 1, STEP):
+        truth = tested[origin: origin + ahead]
+        forecast_errors.append(np.mean((_autoregression(tested[origin - fit: origin], ahead)
+                                        - truth) ** 2))
+        line_errors.append(np.mean((_line(tested[:origin], ahead, zone) - truth) ** 2))
+    forecast_error, line_error = np.mean(forecast_errors), np.mean(line_errors)
+    if line_error < r or forecast_error > min(BETTER * line_error, WITHIN * r):
+        return None
+    extra = max(1, round(EXTRA * zone))
+    return _autoregression(known[-fit:], zone + extra)[zone:], float(forecast_error + r)
 
 
 class KalmanSmoother(PathSmoother):
@@ -84,6 +152,12 @@ class KalmanSmoother(PathSmoother):
                  "a shake of 1°) instead of strength's", minimum=0.0, nullable=True),
         Property("unreliable_scale", float, 1e4,
                  "measurement noise factor for poses from weak or cut frames", minimum=1.0),
+        Property("ends", str, "straight", "rts only: how the path goes on past the clip's "
+                 "first and last frames. straight: as the state model carries it (constant "
+                 "velocity: a straight line, which cuts short a sway turning there); forecast: "
+                 "as its own motion does, on each axis and end where that has proven "
+                 "predictable on the clip (holds about 9 × strength seconds of poses before "
+                 "the first release)", choices=("straight", "forecast")),
     )
     example = "stages:\n  smoother: {name: kalman, mode: rts, window: 48, strength: 1.5}"
 
@@ -91,8 +165,9 @@ class KalmanSmoother(PathSmoother):
     def check(cls, props: dict, given: frozenset) -> None:
         super().check(props, given)
         path = f"stages.{cls.kind}"
-        if props["window"] is not None and props["mode"] != "rts":
-            raise ConfigError(f"{path}.window", "only applies to mode: rts")
+        for key, idle in (("window", None), ("ends", "straight")):
+            if props[key] != idle and props["mode"] != "rts":
+                raise ConfigError(f"{path}.{key}", "only applies to mode: rts")
         if props["horizon_lock"]:
             for key in ("model_theta", "q_theta"):
                 if key in given:
@@ -112,7 +187,9 @@ class KalmanSmoother(PathSmoother):
 
     def prepare(self) -> int | None:
         """The smoothing of the path's axes (``zero`` ones are not filtered: their desired value
-        is exactly 0). The filter itself is built at the first pose (:meth:`_new_filter`)."""
+        is exactly 0). The filter itself is built at the first pose (:meth:`_new_filter`). With
+        ``ends: forecast`` the first poses are held until the start's forecast can be made
+        (:meth:`_forecast_start`), which adds to the lookahead."""
         self._axes = [i for i, axis in enumerate(self.transform.components)
                       if self.props[f"model_{axis}"] != "zero"]
         causal = self.props["mode"] == "causal" or not self._axes
@@ -124,7 +201,21 @@ class KalmanSmoother(PathSmoother):
         self._started = False
         self._means: deque[np.ndarray] = deque()
         self._covariances: deque[np.ndarray] = deque()
-        self._lag = 0 if causal else None if window is None else window + self._batch - 1
+        self._window_lag = 0 if causal else None if window is None else window + self._batch - 1
+        self._lag = self._window_lag
+        # ends: forecast. Until the start is forecast, every pose's measurement and noise are
+        # kept (to filter them again after the forecast); the forecast's own states lead the
+        # held ones (`_pseudo` of them) until released; released positions stay in `_history`,
+        # as far back as the end's forecast reads.
+        self._measurements: list | None = None
+        self._pseudo = 0
+        if self.props["ends"] == "forecast" and not causal:
+            self._zone = max(1, round(self.frames(self.props["strength"])))
+            self._measurements = []
+            self._hold = (3 + FIT + SPAN) * self._zone
+            self._history: deque[np.ndarray] = deque(maxlen=(2 + FIT + SPAN) * self._zone)
+            if self._lag is not None:
+                self._lag = max(self._lag, self._hold)
         return self._lag
 
     def _q(self, axis: str) -> float:
@@ -145,6 +236,8 @@ class KalmanSmoother(PathSmoother):
         names = [self.transform.components[i] for i in self._axes]
         blocks = [_axis_model(self.props[f"model_{axis}"], self._q(axis), SHAKE[axis])
                   for axis in names]
+        ends = np.cumsum([0] + [len(F) for F, _, _, _ in blocks])
+        self._blocks = [slice(first, last) for first, last in zip(ends[:-1], ends[1:])]
         F, Q, H, P0 = (block_diag(*parts) for parts in zip(*blocks))
         kf = KalmanFilter(dim_x=len(F), dim_z=len(self._axes))
         kf.F, kf.Q, kf.H, kf.P = F, Q, H, P0
@@ -158,6 +251,7 @@ class KalmanSmoother(PathSmoother):
                 self._filter = self._new_filter()
             kf = self._filter
             measured = pose[self._axes]
+            noise = self._R if reliable else self._R * self.props["unreliable_scale"]
             if not self._started:
                 # The first pose is the prior's mean (P₀: as uncertain as a measurement), and
                 # only that: updating with it as well would count it twice.
@@ -165,34 +259,126 @@ class KalmanSmoother(PathSmoother):
                 self._started = True
             else:
                 kf.predict()
-                kf.update(measured, R=self._R if reliable else
-                          self._R * self.props["unreliable_scale"])
+                kf.update(measured, R=noise)
             state = kf.x.copy()
         if self._lag == 0:
             return [self._desired(state)]
         self._means.append(state)
         self._covariances.append(kf.P.copy())
-        if self._lag is None or len(self._means) <= self._lag:
-            return []
-        oldest = self._smoothed()[: self._batch]  # the newest of them has `window` after it
-        for _ in oldest:
-            self._means.popleft()
-            self._covariances.popleft()
-        return [self._desired(mean) for mean in oldest]
+        if self._measurements is not None:
+            self._measurements.append((measured, noise))
+            if self._window_lag is None or len(self._measurements) < self._hold:
+                return []
+            self._forecast_start()
+        return self._release_due()
 
     def smooth_finish(self) -> list[np.ndarray]:
         if self._lag == 0 or not self._means:
             return []
-        desired = [self._desired(mean) for mean in self._smoothed()]
+        if self._measurements is not None:
+            self._forecast_start()
+        desired = self._release_due()
+        extra = self._forecast_end() if self.props["ends"] == "forecast" else 0
+        smoothed = self._smoothed()
+        desired += self._release_oldest(smoothed, len(smoothed) - self._pseudo - extra)
         self._means.clear()
         self._covariances.clear()
         return desired
 
-    def _smoothed(self) -> np.ndarray:
-        """The RTS backward pass over the filtered states held."""
-        means, _, _, _ = self._filter.rts_smoother(np.array(self._means),
-                                                   np.array(self._covariances))
-        return means
+    def _release_due(self) -> list[np.ndarray]:
+        """As fixed-lag smoother: while more than the window's lag is held, the oldest batch,
+        smoothed over the oldest lag + 1 frames (the newest released has ``window`` after it),
+        so that poses held longer (for the start's forecast, or to the end of a short clip)
+        are smoothed as they would have been without."""
+        released = []
+        while self._window_lag is not None and len(self._means) - self._pseudo > \
+                self._window_lag:
+            oldest = self._smoothed(self._pseudo + self._window_lag + 1)
+            released += self._release_oldest(oldest, self._batch)
+        return released
+
+    def _release_oldest(self, smoothed: np.ndarray, count: int) -> list[np.ndarray]:
+        """The desired poses of the ``count`` oldest frames held (after the start's forecast
+        states, dropped with them) from ``smoothed``, no longer held."""
+        first = self._pseudo
+        oldest = smoothed[first: first + count]
+        for _ in range(first + len(oldest)):
+            self._means.popleft()
+            self._covariances.popleft()
+        self._pseudo = 0
+        if self._measurements is None and self.props["ends"] == "forecast":
+            self._history.extend(self._positions(oldest))
+        return [self._desired(mean) for mean in oldest]
+
+    def _positions(self, states) -> np.ndarray:
+        """(N, axes): the filtered axes' positions of ``states``."""
+        return np.array([(self._filter.H @ state).reshape(-1) for state in states])
+
+    def _forecasts(self, positions: np.ndarray):
+        """Per filtered axis, :func:`end_forecast` of its ``positions`` (oldest first)."""
+        return [end_forecast(positions[:, j], self._zone, self._R[j, j])
+                for j in range(positions.shape[1])]
+
+    def _pseudo_noise(self, forecasts) -> tuple[int, np.ndarray]:
+        """How many frames the forecasts carry the path on, and the measurement noise of
+        those frames: a forecast's variance on its axis; on an axis without one, no
+        information."""
+        steps = max(len(found[0]) for found in forecasts if found is not None)
+        variances = [found[1] if found is not None else self._R[j, j] * 1e12
+                     for j, found in enumerate(forecasts)]
+        return steps, np.diag(variances)
+
+    def _forecast_start(self) -> None:
+        """Carry the path on before frame 0 where it has proven predictable (read backwards
+        in time): filter again from the forecast's first frame, through the forecast, then
+        through every measurement held."""
+        measurements, self._measurements = self._measurements, None
+        positions = self._positions(self._smoothed())
+        forecasts = self._forecasts(positions[::-1])
+        if all(found is None for found in forecasts):
+            return
+        steps, noise = self._pseudo_noise(forecasts)
+        before = np.array([found[0][::-1] if found is not None else
+                           np.full(steps, positions[0, j]) for j, found in enumerate(forecasts)]).T
+        kf = self._filter = self._new_filter()
+        kf.x = kf.H.T @ before[0][:, None]
+        for j, found in enumerate(forecasts):
+            if found is None:  # no prior there: the axis starts at frame 0, as it did
+                block = self._blocks[j]
+                kf.P[block, block] *= 1e12
+        self._means, self._covariances = deque([kf.x.copy()]), deque([kf.P.copy()])
+        for measured, measurement_noise in [(value, noise) for value in before[1:]] + \
+                measurements:
+            kf.predict()
+            kf.update(measured, R=measurement_noise)
+            self._means.append(kf.x.copy())
+            self._covariances.append(kf.P.copy())
+        self._pseudo = steps
+
+    def _forecast_end(self) -> int:
+        """Carry the path on after its last frame where it has proven predictable: the
+        filter goes on through the forecast. Returns how many frames it added."""
+        held = self._positions(self._smoothed()[self._pseudo:])
+        positions = np.concatenate([np.array(self._history).reshape(-1, held.shape[1]), held])
+        forecasts = self._forecasts(positions)
+        if all(found is None for found in forecasts):
+            return 0
+        steps, noise = self._pseudo_noise(forecasts)
+        after = np.array([found[0] if found is not None else np.full(steps, positions[-1, j])
+                          for j, found in enumerate(forecasts)]).T
+        kf = self._filter
+        for value in after:
+            kf.predict()
+            kf.update(value, R=noise)
+            self._means.append(kf.x.copy())
+            self._covariances.append(kf.P.copy())
+        return steps
+
+    def _smoothed(self, count: int | None = None) -> np.ndarray:
+        """The RTS backward pass over the filtered states held (the ``count`` oldest)."""
+        means, covariances = list(self._means)[:count], list(self._covariances)[:count]
+        smoothed, _, _, _ = self._filter.rts_smoother(np.array(means), np.array(covariances))
+        return smoothed
 
     def _desired(self, state) -> np.ndarray:
         desired = np.zeros(len(self.transform.components))

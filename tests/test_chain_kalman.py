@@ -5,10 +5,11 @@ import numpy as np
 import pytest
 
 from stabflow.errors import ConfigError
+from stabflow.metrics import moving_average
 from stabflow.smoothing import CUTOFF
 from stabflow.stage import Caps, VideoStream
 from stabflow_plugins.gaussian import GaussianSmoother
-from stabflow_plugins.kalman import KalmanSmoother
+from stabflow_plugins.kalman import KalmanSmoother, end_forecast
 
 
 def caps(fps=30):
@@ -187,6 +188,79 @@ def test_constant_acceleration_follows_a_slow_sway_that_constant_velocity_lags()
     (velocity_end, velocity), (acceleration_end, acceleration) = errors.values()
     assert velocity_end > 1.0 and acceleration_end < 0.4 * velocity_end
     assert acceleration < 0.9 * velocity
+
+
+def swaying(n, seed, fps=30):
+    """±40 px in x (±20 in y) over 4 s, as the benchmark's swaying clips, and under 4 px of
+    i.i.d. shake."""
+    phase = 2 * np.pi * np.arange(n) / (4 * fps)
+    intended = np.column_stack([40 * np.sin(phase), 20 * (1 - np.cos(phase)), np.zeros(n)])
+    return intended, intended + np.random.default_rng(seed).normal(size=(n, 3)) * [4, 4, 0]
+
+
+def shake_left(desired, intended, fps=30):
+    """Per frame, the squared shake an output following ``desired`` shows against the intended
+    motion: the error less its 1-second moving average, as the benchmark's jitter measures it
+    (a slow drift of the error is no shake)."""
+    error = desired - intended
+    return np.sum((error - moving_average(error, fps))[:, :2] ** 2, axis=1)
+
+
+@pytest.mark.parametrize("n, window", [(150, 48), (150, None), (400, 48)])
+def test_forecast_ends_follow_a_steady_sway_through_the_clip_s_first_and_last_second(n, window):
+    """A straight line carries the sway on past the clip's ends, so the output shakes as it
+    misses the sway's turns in the first and last second; the sway's own forecast follows
+    them. The fixed-lag smoother holds the start (within its lookahead) and keeps enough of
+    the released path for the end, on a clip longer than that hold too."""
+    intended, shaken = swaying(n, seed=5)
+    second = 30
+    left = {}
+    for ends in ("straight", "forecast"):
+        smoother = KalmanSmoother(strength=0.8, window=window, ends=ends)
+        smoother.start(caps())
+        desired = []
+        for pushed, pose in enumerate(shaken, start=1):
+            desired += smoother.push(pose)
+            if smoother.lookahead is not None:
+                assert pushed - len(desired) <= smoother.lookahead
+        shake = shake_left(np.array(desired + smoother.finish()), intended)
+        left[ends] = [float(np.sqrt(np.mean(shake[part]))) for part in
+                      (slice(0, second), slice(n - second, n), slice(None))]
+    (start, end, whole), (forecast_start, forecast_end, forecast_whole) = left.values()
+    assert start > 1.0 and end > 1.0
+    assert forecast_start < 0.8 * start and forecast_end < 0.5 * end
+    assert forecast_whole < 0.75 * whole
+
+
+@pytest.mark.parametrize("window", [48, None])
+def test_forecast_ends_leave_a_path_without_a_steady_course_as_it_was(window):
+    """A still camera's shake and a hand-held wander (a random walk of the velocity) have no
+    motion that predicts itself: every released pose is the straight ends' own, bit for bit."""
+    rng = np.random.default_rng(3)
+    still = rng.normal(size=(300, 3)) * [4.0, 4.0, np.radians(1.0)]
+    wander = np.cumsum(np.cumsum(rng.normal(size=(300, 3)) * [0.3, 0.3, 1e-4], axis=0), axis=0)
+    for path in (still, wander + still):
+        straight = run(KalmanSmoother(strength=0.8, window=window), path)
+        forecast = run(KalmanSmoother(strength=0.8, window=window, ends="forecast"), path)
+        np.testing.assert_array_equal(forecast, straight)
+
+
+def test_end_forecast_continues_a_sinusoid_and_refuses_noise():
+    """On a smoothed sway the forecast goes on along it; on shake alone there is none."""
+    t = np.arange(150)
+    sway = 40 * np.sin(2 * np.pi * t / 120)
+    values, variance = end_forecast(sway, zone=24, r=16.0)
+    after = 40 * np.sin(2 * np.pi * (150 + np.arange(len(values))) / 120)
+    assert len(values) == 12 and np.abs(values - after).max() < 0.5 and 16.0 <= variance < 24.0
+    assert end_forecast(np.random.default_rng(0).normal(size=150) * 4, zone=24, r=16.0) is None
+
+
+def test_forecast_ends_hold_about_nine_strengths_before_the_first_release():
+    smoother = KalmanSmoother(strength=0.8, window=48, ends="forecast")
+    smoother.start(caps(30))
+    assert smoother.lookahead == 9 * 24
+    with pytest.raises(ConfigError, match=r"stages.smoother.ends: only applies to mode: rts"):
+        KalmanSmoother(mode="causal", ends="forecast")
 
 
 def test_settings_without_effect_are_refused():
