@@ -7,9 +7,10 @@ camera, a linear pan, a pan that starts and stops, and a slow sway; 300 frames a
 shake alone has 13.9 px).
 
 Then the bench's generated followed-subject clips (:mod:`bench.clips`) with their true camera
-path given to the default pipeline's smoother, as it is and at other strengths and models: the
-background residual (:func:`bench.metrics.path_residual`) the smoother alone leaves, against
-the bench's limit. Run: ``.venv/bin/python bench/tune_kalman.py [paths|followed]``.
+path given to the default pipeline's smoother, as it is, with straight ends, and at other
+strengths and models (with the default's ends): the background residual
+(:func:`bench.metrics.path_residual`) the smoother alone leaves, against the bench's limit.
+Run: ``.venv/bin/python bench/tune_kalman.py [paths|followed]``.
 """
 
 from __future__ import annotations
@@ -110,7 +111,8 @@ def followed_subject() -> None:
           f"alone leaves (limit {MAX_BACKGROUND_PX})")
     print(f"  {'setting':<34}" + "".join(f"{name[len('gen_follow_'):]:>12}" for name in clips)
           + f"{'worst':>8}")
-    settings = [("default", "default")]
+    settings = [("default", "default"),
+                ("default, ends straight", "default:smoother.ends=straight")]
     for model in ("constant-velocity", "constant-acceleration"):
         for strength in np.arange(0.5, 1.25, 0.1):
             keys = [f"smoother.strength={strength:.1f}"] + [f"smoother.model_{axis}={model}"

@@ -58,6 +58,7 @@ def _axis_model(model: str, q: float, r: float):
 FIT, SPAN, STEP, EXTRA = 3, 3, 3, 0.5
 BETTER = 0.1  # the forecast's backtest error (mean square) at most this share of a line's
 WITHIN = 0.5  # ... and of the shake's variance r, while a line's is at least r
+UNKNOWN = 1e12  # variance factor of what carries no information (an axis without a forecast)
 
 
 def _autoregression(values: np.ndarray, steps: int) -> np.ndarray:
@@ -156,8 +157,9 @@ class KalmanSmoother(PathSmoother):
                  "first and last frames. straight: as the state model carries it (constant "
                  "velocity: a straight line, which cuts short a sway turning there); forecast: "
                  "as its own motion does, on each axis and end where that has proven "
-                 "predictable on the clip (holds about 9 × strength seconds of poses before "
-                 "the first release)", choices=("straight", "forecast")),
+                 "predictable on the clip (which takes a clip of at least 5 × strength "
+                 "seconds; holds 9 × strength seconds of poses before the first release)",
+                 choices=("straight", "forecast")),
     )
     example = "stages:\n  smoother: {name: kalman, mode: rts, window: 48, strength: 1.5}"
 
@@ -306,7 +308,7 @@ class KalmanSmoother(PathSmoother):
             self._means.popleft()
             self._covariances.popleft()
         self._pseudo = 0
-        if self._measurements is None and self.props["ends"] == "forecast":
+        if self.props["ends"] == "forecast":
             self._history.extend(self._positions(oldest))
         return [self._desired(mean) for mean in oldest]
 
@@ -324,7 +326,7 @@ class KalmanSmoother(PathSmoother):
         those frames: a forecast's variance on its axis; on an axis without one, no
         information."""
         steps = max(len(found[0]) for found in forecasts if found is not None)
-        variances = [found[1] if found is not None else self._R[j, j] * 1e12
+        variances = [found[1] if found is not None else self._R[j, j] * UNKNOWN
                      for j, found in enumerate(forecasts)]
         return steps, np.diag(variances)
 
@@ -345,7 +347,7 @@ class KalmanSmoother(PathSmoother):
         for j, found in enumerate(forecasts):
             if found is None:  # no prior there: the axis starts at frame 0, as it did
                 block = self._blocks[j]
-                kf.P[block, block] *= 1e12
+                kf.P[block, block] *= UNKNOWN
         self._means, self._covariances = deque([kf.x.copy()]), deque([kf.P.copy()])
         for measured, measurement_noise in [(value, noise) for value in before[1:]] + \
                 measurements:
