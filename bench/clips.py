@@ -39,8 +39,9 @@ class BenchClip:
     intended: str | None = None  # "still", "pan" or "sway": the ideal output motion (generated)
     role: str = ""  # what the clip is for in the report
     clean: SyntheticClip | None = field(default=None, repr=False)  # the scene at the intended
-    # motion, without shake, subject or objects (followed-subject clips: background residual)
-    subject_boxes: np.ndarray | None = field(default=None, repr=False)  # (N, 4) x0 y0 x1 y1
+    # motion, without shake, subject or objects (generated clips: background residual)
+    object_boxes: list | None = field(default=None, repr=False)  # per frame, (x0, y0, x1, y1)
+    # of each moving object or subject in view
 
 
 def real_clips(folder: Path) -> list[BenchClip]:
@@ -93,6 +94,9 @@ class GeneratedSpec:
     background_contrast: float = 1.0
 
 
+FOLLOWED = "followed subject"  # the role of the clips the background target applies to
+
+
 def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
     """Static and panning clips with moving objects at 640x360, a longer copy of the static one
     for the memory-versus-length check, and a 1080p clip for speed if no real one exists."""
@@ -105,7 +109,7 @@ def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
         GeneratedSpec("gen_static_objects_long", "still", frames=long, seed=1,
                       role="memory vs length"),
     ]
-    follow = dict(frames=short, objects=0, role="followed subject")
+    follow = dict(frames=short, objects=0, role=FOLLOWED)
     specs += [
         GeneratedSpec("gen_follow_busy", "still", subject_area=0.1, seed=5, **follow),
         GeneratedSpec("gen_follow_weak", "still", subject_area=0.1, background_contrast=1 / 3,
@@ -171,14 +175,14 @@ def generate(spec: GeneratedSpec, folder: Path) -> BenchClip:
     if not path.exists():
         folder.mkdir(parents=True, exist_ok=True)
         _encode_frames(synthetic, path)
-    clean = boxes = None
-    if spec.subject_area:
-        clean = dataclasses.replace(synthetic, poses=synthetic.intended, objects=[])
-        boxes = np.array([_box(synthetic.object_mask(index)) for index in range(len(synthetic))])
+    clean = dataclasses.replace(synthetic, poses=synthetic.intended, objects=[])
+    alone = [dataclasses.replace(synthetic, objects=[obj]) for obj in synthetic.objects]
+    boxes = [[_box(mask) for mask in (one.object_mask(index) for one in alone) if mask.any()]
+             for index in range(len(synthetic))]
     return BenchClip(spec.name, path, synthetic.fps, spec.width, spec.height, len(synthetic),
                      fixed_camera=spec.intended == "still", generated=True,
                      true_poses=synthetic.poses, intended=spec.intended, role=spec.role,
-                     clean=clean, subject_boxes=boxes)
+                     clean=clean, object_boxes=boxes)
 
 
 def _box(mask: np.ndarray) -> tuple[int, int, int, int]:

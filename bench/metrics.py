@@ -17,13 +17,14 @@ from stabflow.metrics import (MARGIN, Framing, VideoMeasure, framing, jitter,  #
 from stabflow.synthetic import trajectory_error
 
 
-def background_residual(video: Path, clean, subject_boxes: np.ndarray, fps: float) -> float:
-    """Shake left on the scene behind a followed subject, px: each frame of ``video`` is
-    registered to the clean rendering of the same frame (``clean``: the scene at the intended
-    motion, no shake, no subject) on background pixels only (corners outside the subject's
-    box, grown by a tenth of the frame for what a stabilizer moves it), and the jitter of
-    that registration (:func:`jitter`) is the residual. The input scores its whole shake; a
-    perfect stabilizer, 0."""
+def background_residual(video: Path, clean, object_boxes, fps: float) -> float:
+    """Shake left on the scene (behind a followed subject, or around moving objects), px: each
+    frame of ``video`` is registered to the clean rendering of the same frame (``clean``: the
+    scene at the intended motion, no shake, no subject or objects) on background pixels only
+    (corners outside ``object_boxes[frame]``, each ``(x0, y0, x1, y1)`` grown by a tenth of the
+    frame for what a stabilizer moves it), and the jitter of that registration
+    (:func:`jitter`) is the residual. The input scores its whole shake; a perfect stabilizer,
+    0, whatever the intended motion."""
     poses = []
     for index, shown in enumerate(luma_frames(video)):
         if index >= len(clean):
@@ -33,9 +34,9 @@ def background_residual(video: Path, clean, subject_boxes: np.ndarray, fps: floa
         mask = np.zeros_like(reference)
         dy, dx = int(h * MARGIN), int(w * MARGIN)
         mask[dy: h - dy, dx: w - dx] = 255
-        x0, y0, x1, y1 = subject_boxes[index]
         grow = w // 10
-        mask[max(0, y0 - grow): y1 + grow, max(0, x0 - grow): x1 + grow] = 0
+        for x0, y0, x1, y1 in object_boxes[index]:
+            mask[max(0, y0 - grow): y1 + grow, max(0, x0 - grow): x1 + grow] = 0
         tracked = track(reference, shown, mask, 400, max(8, round(w / 80)), window=21, levels=4)
         matrix = None
         if tracked is not None:

@@ -52,7 +52,8 @@ class Row:
     border_max: float | None = None
     fov_mean: float | None = None  # neutral tracker: share of the input frame shown
     fov_min: float | None = None
-    background_px: float | None = None  # followed-subject clips: shake left on the scene
+    background_px: float | None = None  # generated clips: shake left on the scene
+    followed_subject: bool = False  # a followed-subject clip: the background target applies
     identical_pairs: int = 0
     lost_pairs: int = 0
     commands: list[str] = field(default_factory=list)
@@ -137,9 +138,11 @@ Legend (all figures from the same run; every output measured by the same neutral
   global_motions.trf, debug=1, accumulated). GT step: RMS px error of the frame-to-frame
   motions (no accumulation, so no drift). On the "{TRANSCODE}" row these columns give the
   neutral estimator on the input against the truth: the measurement's own noise floor.
-- background: followed-subject clips only: each output frame registered (corners outside the
-  subject's box, Lucas-Kanade, RANSAC similarity) to the clean rendering of the scene at the
-  intended motion, and the jitter of that registration, px: the shake left on the scene.
+- background: generated clips: each output frame registered (corners outside the subject's
+  and the moving objects' boxes, Lucas-Kanade, RANSAC similarity) to the clean rendering of the
+  scene at the intended motion, and the jitter of that registration, px: the shake left on the
+  scene, whatever the intended motion (a sway's own turns count in jitter, not here). Its
+  target (≤ 0.5 px) is the followed-subject clips'.
 - out resid: the stabilized output's motion as seen (as for jitter) minus the best fit of the
   intended motion (a constant for a still camera, a straight line for a linear pan), RMS px / °:
   0 is a perfectly still output or perfectly uniform pan.
@@ -246,7 +249,7 @@ def _followed_subject(by, clips) -> dict:
     checks = []
     for clip in clips:
         row, vs = by.get((clip, "stabflow default")), by.get((clip, "vid.stab"))
-        if row is None or row.background_px is None:
+        if row is None or row.background_px is None or not row.followed_subject:
             continue
         source = by.get((clip, TRANSCODE))
         checks.append((row.background_px <= MAX_BACKGROUND_PX,

@@ -120,6 +120,7 @@ def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.To
     """The input's own figures, the plain transcode's cost, and (generated clips) the neutral
     estimator's error on the input: the floor under every measured output figure."""
     row = Row(clip.name, report.TRANSCODE, source.frames, f"{clip.width}x{clip.height}",
+              followed_subject=clip.role == clip_sources.FOLLOWED,
               itf_in=source.itf, itf_crop_in=source.itf_crop,
               jitter_in_px=metrics.jitter(source.centre_path, clip.fps)[0],
               e2e_fps=source.frames / plain.seconds, e2e_seconds=plain.seconds,
@@ -130,7 +131,7 @@ def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.To
         row.gt_step_px = metrics.step_error(source.path, clip.true_poses)
     if clip.clean is not None:
         row.background_px = metrics.background_residual(clip.path, clip.clean,
-                                                        clip.subject_boxes, clip.fps)
+                                                        clip.object_boxes, clip.fps)
     return row
 
 
@@ -139,6 +140,7 @@ def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.Vid
     output = metrics.measure_video(run.output)
     jitter_px, jitter_deg = metrics.jitter(output.centre_path, clip.fps)
     row = Row(clip.name, tool, output.frames, f"{clip.width}x{clip.height}",
+              followed_subject=clip.role == clip_sources.FOLLOWED,
               itf_in=source.itf, itf_out=output.itf, itf_crop_in=source.itf_crop,
               itf_crop_out=output.itf_crop,
               jitter_in_px=metrics.jitter(source.centre_path, clip.fps)[0],
@@ -167,7 +169,7 @@ def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.Vid
                                                                         clip.intended)
     if clip.clean is not None:
         row.background_px = metrics.background_residual(run.output, clip.clean,
-                                                        clip.subject_boxes, clip.fps)
+                                                        clip.object_boxes, clip.fps)
     return row
 
 

@@ -139,9 +139,9 @@ def test_the_output_holds_the_scene_still_behind_a_followed_subject(tmp_path):
     boxes = []
     for index in range(len(clip)):
         rows, columns = np.nonzero(clip.object_mask(index))
-        boxes.append((columns.min(), rows.min(), columns.max() + 1, rows.max() + 1))
-    before = background_residual(source, clean, np.array(boxes), clip.fps)
-    after = background_residual(target, clean, np.array(boxes), clip.fps)
+        boxes.append([(columns.min(), rows.min(), columns.max() + 1, rows.max() + 1)])
+    before = background_residual(source, clean, boxes, clip.fps)
+    after = background_residual(target, clean, boxes, clip.fps)
     assert before > 4.0 and after < 0.2 * before, (before, after)
 
 
