@@ -26,6 +26,7 @@ before a symmetric filter runs to their ends (as X-13ARIMA-SEATS does for season
 from __future__ import annotations
 
 from collections import deque
+from itertools import islice
 
 import numpy as np
 
@@ -321,14 +322,26 @@ class KalmanSmoother(PathSmoother):
         return [end_forecast(positions[:, j], self._zone, self._R[j, j])
                 for j in range(positions.shape[1])]
 
-    def _pseudo_noise(self, forecasts) -> tuple[int, np.ndarray]:
-        """How many frames the forecasts carry the path on, and the measurement noise of
-        those frames: a forecast's variance on its axis; on an axis without one, no
-        information."""
+    def _carried(self, forecasts, filler: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The frames the forecasts carry the path on, ``(steps, axes)`` values in time order,
+        and their measurement noise: a forecast's variance on its axis; on an axis without one,
+        ``filler``'s value and no information."""
         steps = max(len(found[0]) for found in forecasts if found is not None)
+        values = np.array([found[0] if found is not None else np.full(steps, filler[j])
+                           for j, found in enumerate(forecasts)]).T
         variances = [found[1] if found is not None else self._R[j, j] * UNKNOWN
                      for j, found in enumerate(forecasts)]
-        return steps, np.diag(variances)
+        return values, np.diag(variances)
+
+    def _filter_on(self, measurements) -> None:
+        """Predict and update the filter through ``(measured, noise)`` pairs, holding each
+        state."""
+        kf = self._filter
+        for measured, noise in measurements:
+            kf.predict()
+            kf.update(measured, R=noise)
+            self._means.append(kf.x.copy())
+            self._covariances.append(kf.P.copy())
 
     def _forecast_start(self) -> None:
         """Carry the path on before frame 0 where it has proven predictable (read backwards
@@ -336,12 +349,11 @@ class KalmanSmoother(PathSmoother):
         through every measurement held."""
         measurements, self._measurements = self._measurements, None
         positions = self._positions(self._smoothed())
-        forecasts = self._forecasts(positions[::-1])
+        forecasts = [None if found is None else (found[0][::-1], found[1])
+                     for found in self._forecasts(positions[::-1])]
         if all(found is None for found in forecasts):
             return
-        steps, noise = self._pseudo_noise(forecasts)
-        before = np.array([found[0][::-1] if found is not None else
-                           np.full(steps, positions[0, j]) for j, found in enumerate(forecasts)]).T
+        before, noise = self._carried(forecasts, positions[0])
         kf = self._filter = self._new_filter()
         kf.x = kf.H.T @ before[0][:, None]
         for j, found in enumerate(forecasts):
@@ -349,13 +361,8 @@ class KalmanSmoother(PathSmoother):
                 block = self._blocks[j]
                 kf.P[block, block] *= UNKNOWN
         self._means, self._covariances = deque([kf.x.copy()]), deque([kf.P.copy()])
-        for measured, measurement_noise in [(value, noise) for value in before[1:]] + \
-                measurements:
-            kf.predict()
-            kf.update(measured, R=measurement_noise)
-            self._means.append(kf.x.copy())
-            self._covariances.append(kf.P.copy())
-        self._pseudo = steps
+        self._filter_on([(value, noise) for value in before[1:]] + measurements)
+        self._pseudo = len(before)
 
     def _forecast_end(self) -> int:
         """Carry the path on after its last frame where it has proven predictable: the
@@ -365,21 +372,15 @@ class KalmanSmoother(PathSmoother):
         forecasts = self._forecasts(positions)
         if all(found is None for found in forecasts):
             return 0
-        steps, noise = self._pseudo_noise(forecasts)
-        after = np.array([found[0] if found is not None else np.full(steps, positions[-1, j])
-                          for j, found in enumerate(forecasts)]).T
-        kf = self._filter
-        for value in after:
-            kf.predict()
-            kf.update(value, R=noise)
-            self._means.append(kf.x.copy())
-            self._covariances.append(kf.P.copy())
-        return steps
+        after, noise = self._carried(forecasts, positions[-1])
+        self._filter_on([(value, noise) for value in after])
+        return len(after)
 
     def _smoothed(self, count: int | None = None) -> np.ndarray:
         """The RTS backward pass over the filtered states held (the ``count`` oldest)."""
-        means, covariances = list(self._means)[:count], list(self._covariances)[:count]
-        smoothed, _, _, _ = self._filter.rts_smoother(np.array(means), np.array(covariances))
+        means, covariances = (np.array(list(islice(held, count)))
+                              for held in (self._means, self._covariances))
+        smoothed, _, _, _ = self._filter.rts_smoother(means, covariances)
         return smoothed
 
     def _desired(self, state) -> np.ndarray:
