@@ -73,7 +73,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help=f"only these checks ({', '.join(CHECKS)}); repeatable or "
                              "comma-separated")
     parser.add_argument("--pipeline", default="default",
-                        help="the stabflow pipeline (pipelines/<name>.yaml; default: default)")
+                        help="the stabflow pipeline (stabflow/pipelines/<name>.yaml; default: default)")
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the figures here")
     args = parser.parse_args(argv)
     args.only = [name for item in args.only for name in item.split(",") if name] or list(CHECKS)

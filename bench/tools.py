@@ -20,7 +20,7 @@ import numpy as np
 from bench.metrics import read_vidstab_motions
 
 HERE = Path(__file__).resolve().parent
-PIPELINES = HERE.parent / "pipelines"
+PIPELINES = HERE.parent / "stabflow" / "pipelines"
 X264 = ["-c:v", "libx264", "-preset", "medium", "-crf", "18", "-pix_fmt", "yuv420p"]
 STABFLOW_SINK = ["sink.codec=libx264", "sink.preset=medium", "sink.crf=18", "sink.pix_fmt=yuv420p"]
 
@@ -146,7 +146,7 @@ def vidstab(source: Path, work: Path, variant: str = "vid.stab") -> ToolRun:
 
 
 def stabflow(pipeline: str, source: Path, work: Path) -> ToolRun:
-    """A stabflow pipeline (``pipelines/<pipeline>.yaml``) through ``bench/stabflow_job.py``."""
+    """A stabflow pipeline (``stabflow/pipelines/<pipeline>.yaml``) through ``bench/stabflow_job.py``."""
     output = work / f"stabflow_{pipeline}.mp4"
     result = work / f"stabflow_{pipeline}.json"
     yaml = PIPELINES / f"{pipeline}.yaml"

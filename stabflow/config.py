@@ -115,9 +115,9 @@ class Override:
 
 
 def preset_path(name: str = "default") -> Path:
-    """The pipeline file of a built-in preset (``pipelines/NAME.yaml``; ``default`` is what
+    """The pipeline file of a built-in preset (``stabflow/pipelines/NAME.yaml``; ``default`` is what
     ``stabflow run`` uses without a pipeline)."""
-    return Path(str(resources.files("stabflow_pipelines") / f"{name}.yaml"))
+    return Path(str(resources.files("stabflow.pipelines") / f"{name}.yaml"))
 
 
 def load_yaml(path: Path) -> dict:

@@ -139,7 +139,7 @@ SIFT_OVERFLOW = ("stages.features.max_features: features stage 'sift' (plugin 's
 
 def test_a_stage_constructor_refusing_a_setting_is_a_pipeline_error(tmp_path):
     target = tmp_path / "x.mp4"
-    for command in (["validate", EXAMPLES.parent / "pipelines" / "default.yaml"],
+    for command in (["validate", EXAMPLES.parent / "stabflow" / "pipelines" / "default.yaml"],
                     ["run", "-i", tmp_path / "clip.mp4", "-o", target]):
         result = invoke(*command, "--set", "features.grid=0",
                         "--set", "features.max_features=999999999999")

@@ -81,7 +81,7 @@ def test_dark_frames_are_flagged_and_do_not_jerk_the_picture(tmp_path):
     assert np.abs(np.diff(correction[:, :2], axis=0)).max() < 15
 
 
-PRESETS = sorted((Path(__file__).parent.parent / "pipelines").glob("*.yaml"))
+PRESETS = sorted(PIPELINES.glob("*.yaml"))
 
 
 @pytest.mark.parametrize("preset", PRESETS, ids=lambda p: p.stem)

@@ -1,4 +1,4 @@
-"""A seeded fuzzer over the shipped pipelines: every mutation of ``pipelines/*.yaml`` validates
+"""A seeded fuzzer over the shipped pipelines: every mutation of ``stabflow/pipelines/*.yaml`` validates
 or fails with a one-line StabflowError (never another exception), and quickly.
 
 Mutations of the parsed file (keys deleted, renamed or added, values swapped for another type
@@ -21,7 +21,7 @@ from stabflow.cli import main
 from stabflow.config import load_pipeline
 from stabflow.errors import StabflowError
 
-PIPELINES = sorted((Path(__file__).parent.parent / "pipelines").glob("*.yaml"))
+PIPELINES = sorted((Path(__file__).parent.parent / "stabflow" / "pipelines").glob("*.yaml"))
 SEED = 20261215
 CASES = 400
 CLI_EVERY = 8  # every 8th case also goes through `stabflow validate`
