@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))  # the working tree's stabflow, as bench/run.py se
 
 import stabflow  # noqa: E402
 from stabflow import bus as messages  # noqa: E402
-from stabflow.runner import RunSummary  # noqa: E402
+from stabflow.records import RunSummary  # noqa: E402
 from stabflow.synthetic import make_clip  # noqa: E402
 from bench import tools  # noqa: E402
 

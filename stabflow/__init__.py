@@ -55,10 +55,14 @@ def __getattr__(name):
         from .runner import Pipeline
 
         return Pipeline
-    if name in ("Analysis", "AnalysisStep", "Exclusion"):
+    if name in ("Analysis", "AnalysisStep"):
         from . import analysis
 
         return getattr(analysis, name)
+    if name == "Exclusion":
+        from .regions import Exclusion
+
+        return Exclusion
     if name in ("PathSmoother", "CropWindow"):
         from . import smoothing
 

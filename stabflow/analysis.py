@@ -11,12 +11,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
 
 from . import bus as messages
-from .config import read_mask
 from .errors import StageError
 from .geometry import Transform
+from .regions import Exclusion
 from .stage import (Clusterer, FeatureBackend, Matches, MotionEstimate, MotionModel, Proxy,
                     call_stage)
 
@@ -36,39 +35,6 @@ class AnalysisStep:
     def reliable(self) -> bool:
         """Whether the smoother may trust the pose (the first frame's identity is exact)."""
         return self.estimate is None or self.estimate.reliable
-
-
-class Exclusion:
-    """Regions of the frame never used for motion: rectangles ``[x, y, width, height]`` in
-    shares of the frame from its top-left corner, and/or a mask (an (h, w) bool array, True:
-    excluded) stretched over the frame. Points are centre-origin, as everywhere."""
-
-    def __init__(self, regions=(), mask: np.ndarray | None = None):
-        self.regions = np.array(regions, dtype=np.float64).reshape(-1, 4)
-        self.mask = mask
-
-    @classmethod
-    def from_analysis(cls, analysis: dict) -> "Exclusion | None":
-        """From a pipeline's ``analysis`` section; None when it excludes nothing."""
-        path = analysis.get("exclude_mask")
-        mask = read_mask(path, "analysis.exclude_mask") if path else None
-        regions = analysis.get("exclude") or ()
-        return cls(regions, mask) if len(regions) or mask is not None else None
-
-    def covers(self, points: np.ndarray, width: int, height: int) -> np.ndarray:
-        """(N,) bool: which points of a ``width`` x ``height`` frame lie in an excluded region."""
-        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        share = (points + [width / 2.0, height / 2.0]) / [width, height]  # 0..1 from top-left
-        covered = np.zeros(len(points), bool)
-        for x, y, w, h in self.regions:
-            covered |= ((share[:, 0] >= x) & (share[:, 0] < x + w) &
-                        (share[:, 1] >= y) & (share[:, 1] < y + h))
-        if self.mask is not None:
-            rows, columns = self.mask.shape
-            column = np.clip((share[:, 0] * columns).astype(np.int64), 0, columns - 1)
-            row = np.clip((share[:, 1] * rows).astype(np.int64), 0, rows - 1)
-            covered |= self.mask[row, column]
-        return covered
 
 
 class Analysis:

@@ -7,7 +7,7 @@ its error is kept in the report. Outputs appear under their final name only when
 runner writes a hidden temporary file beside it and renames it at the end).
 
 A state file in the output folder (:data:`STATE_NAME`) records every finished file: its input's
-size and modification time, the pipeline's settings (:func:`settings_key`) and the output's size
+size and modification time, the pipeline's settings (:meth:`stabflow.config.PipelineConfig.settings_digest`) and the output's size
 and modification time. With ``resume`` a file whose record still matches is skipped; every other
 file (new, changed, failed or interrupted) is done again.
 """
@@ -15,7 +15,6 @@ file (new, changed, failed or interrupted) is done again.
 from __future__ import annotations
 
 import glob
-import hashlib
 import importlib.util
 import json
 import os
@@ -29,7 +28,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from . import __version__
 from . import bus as messages
 from .errors import StabflowError, StopFlag, Stopped, UsageError, check_stop
 from .files import write_atomically
@@ -228,16 +226,6 @@ def plan(inputs: Sequence[str | os.PathLike], output_dir: str | os.PathLike,
         claimed[resolved] = file
         jobs.append(BatchJob(file, output, relative.as_posix()))
     return jobs
-
-
-def settings_key(config) -> str:
-    """A digest of what decides an output besides its input: every stage with all its
-    properties, the analysis settings and stabflow's version. Equal settings, equal key."""
-    described = {"version": __version__, "analysis": config.analysis,
-                 "stages": {kind: [stage.info.name, stage.props]
-                            for kind, stage in sorted(config.stages.items())}}
-    text = json.dumps(described, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 class BatchState:
@@ -546,7 +534,7 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
     spec = PipelineSpec(None if pipeline is None else str(pipeline), tuple(overrides),
                         tuple(plugins), file_plugins)
     config = spec.load()  # also checks the pipeline before any file
-    settings = settings_key(config)
+    settings = config.settings_digest()
     output_dir = Path(output_dir)
     work = plan(list(inputs), output_dir, template, recursive)
     if not work:

@@ -7,6 +7,8 @@ Every error is a :class:`ConfigError` naming its YAML path, e.g.
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 import os
 import sys
 from collections.abc import Callable
@@ -15,13 +17,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import cv2
-import numpy as np
 import yaml
 
 from .errors import ConfigError
 from .plugins import PluginSet, is_file_spec, resolve_spec
 from .properties import Property, YamlLoader, parse_cli_value, validate_properties
+from .regions import check_regions, read_mask
 from .stage import KINDS, StageInfo
 from .suggest import did_you_mean, exception_line, key_text, one_line, shown
 
@@ -93,6 +94,18 @@ class PipelineConfig:
     base_dir: Path | None = None
     extra_plugins: tuple = ()
     file_plugins: bool = True  # whether plugins given as .py files may load
+
+    def settings_digest(self) -> str:
+        """A digest of what decides an output besides its input: every stage with all its
+        properties, the analysis settings and stabflow's version. Equal settings, equal digest
+        (a batch's resume state and a motion file record it)."""
+        from . import __version__
+
+        described = {"version": __version__, "analysis": self.analysis,
+                     "stages": {kind: [stage.info.name, stage.props]
+                                for kind, stage in sorted(self.stages.items())}}
+        text = json.dumps(described, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def with_overrides(self, overrides) -> "PipelineConfig":
         """This pipeline with ``{yaml.path: value}`` or ``["key=value"]`` overrides applied."""
@@ -315,33 +328,6 @@ def _build(raw, base_dir, extra_plugins, file_plugins, note) -> PipelineConfig:
     return PipelineConfig(stages, analysis, plugins, paths["input"], paths["output"], raw=raw,
                           base_dir=base_dir, extra_plugins=extra_plugins,
                           file_plugins=file_plugins)
-
-
-def check_regions(regions: list, path: str) -> None:
-    """Each region must be ``[x, y, width, height]``, numbers in shares of the frame: x and y in
-    [0, 1), width and height in (0, 1]."""
-    for index, region in enumerate(regions):
-        where = f"{path}[{index}]"
-        if not isinstance(region, list) or len(region) != 4 or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) for v in region):
-            raise ConfigError(where, f"must be [x, y, width, height] (numbers), got "
-                              f"{shown(region)}")
-        x, y, width, height = region
-        if not (0 <= x < 1 and 0 <= y < 1 and 0 < width <= 1 and 0 < height <= 1):
-            raise ConfigError(where, "x and y must be in [0, 1) and width and height in (0, 1] "
-                              f"(shares of the frame), got {shown(region)}")
-
-
-def read_mask(path: str, key: str) -> np.ndarray:
-    """The mask image as an (h, w) bool array (light pixels: excluded), or a ConfigError."""
-    try:
-        data = np.fromfile(path, np.uint8)  # imdecode: any path, and no OpenCV log line
-    except OSError as error:
-        raise ConfigError(key, f"cannot read '{path}': {error.strerror or error}") from None
-    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if len(data) else None
-    if image is None:
-        raise ConfigError(key, f"cannot read '{path}' as an image")
-    return image > 127
 
 
 def _check_path_kind(motion: StageInfo, smoother: StageInfo) -> None:

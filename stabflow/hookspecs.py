@@ -8,7 +8,7 @@ import pluggy
 
 if TYPE_CHECKING:
     from .registry import StageRegistry
-    from .runner import PipelineInfo, RunSummary
+    from .records import PipelineInfo, RunSummary
 
 hookspec = pluggy.HookspecMarker("stabflow")
 

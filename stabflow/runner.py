@@ -28,7 +28,7 @@ import time
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +38,9 @@ from threadpoolctl import threadpool_limits
 
 from . import bus as messages
 from .config import PipelineConfig, build_config, load_pipeline
-from .analysis import Analysis, Exclusion
+from .analysis import Analysis
+from .records import PipelineInfo, RunSummary
+from .regions import Exclusion
 from .files import publish
 from .motion import Motion
 from .errors import MediaError, StabflowError, StageError, Stopped, UsageError, check_stop
@@ -112,62 +114,6 @@ class _Detected:
     proxy: Proxy
     features: Any
     pts: int | None = None  # the frame's, kept when the frame is not
-
-
-@dataclass
-class PipelineInfo:
-    """Handed to ``stabflow_start_pipeline`` and ``stabflow_finish_pipeline``."""
-
-    input: Path
-    output: Path
-    stages: dict[str, str]  # kind -> stage name
-    two_pass: bool
-    # Frames between a frame's decoding and its output (the smoother's lookahead) in a single
-    # pass; None in two passes (the whole clip is analysed first).
-    latency: int | None = None
-
-
-@dataclass
-class RunSummary:
-    input: str
-    output: str
-    frames: int
-    seconds: float
-    fps: float
-    analysis_fps: float
-    weak_frames: int
-    cuts: int
-    warnings: list[str] = field(default_factory=list)
-    crop: dict | None = None  # the compensator's crop: min, mean, max share of each dimension
-    border: dict | None = None  # share of output pixels not showing the frame: mean, max
-    components: tuple[str, ...] = ("x", "y", "theta")  # what a row of path and desired holds
-    latency: int | None = None  # frames each frame waited for later ones (None: two passes)
-    path: np.ndarray | None = field(default=None, repr=False)  # (N, C) accumulated camera path
-    desired: np.ndarray | None = field(default=None, repr=False)  # (N, C) smoothed path
-
-    def as_dict(self) -> dict:
-        data = asdict(self)
-        data.pop("path"), data.pop("desired")
-        return data
-
-    def line(self) -> str:
-        flagged = f", {self.weak_frames} weak" if self.weak_frames else ""
-        cuts = f", {self.cuts} cuts" if self.cuts else ""
-        passes = ", two passes" if self.latency is None else f", latency {self.latency} frames"
-        return (f"{self.frames} frames in {self.seconds:.1f} s ({self.fps:.1f} fps{flagged}{cuts}"
-                f"{', %d warnings' % len(self.warnings) if self.warnings else ''}"
-                f"{self._framing_text()}{passes}) -> {self.output}")
-
-    def _framing_text(self) -> str:
-        """``, crop 8.0 %`` (static) or ``, crop 2.1-8.0 % (mean 5.2 %)``, and the border."""
-        if not self.crop:
-            return ""
-        low, mean, high = (100 * self.crop[k] for k in ("min", "mean", "max"))
-        text = f", crop {high:.1f} %" if high - low < 0.05 else \
-            f", crop {low:.1f}-{high:.1f} % (mean {mean:.1f} %)"
-        if self.border and self.border["max"] > 0:
-            text += f", border up to {100 * self.border['max']:.1f} %"
-        return text
 
 
 class Pipeline:
@@ -541,12 +487,10 @@ class _Run:
 
     def measure(self):
         """Analyse the clip only: its motion, frame by frame, keyed by pts."""
-        from .batching import settings_key
-
         with self._open_source() as reader:
             video = reader.streams.video
             measured = Motion(self.analysis.kind, video.width, video.height, video.fps,
-                              video.time_base, settings=settings_key(self.config))
+                              video.time_base, settings=self.config.settings_digest())
             self._two_pass = True  # only the proxies are kept
             progress = _Progress(self.bus, video.frames, "analyse", self.stop)
             for item in self._detected(reader):

@@ -1,6 +1,5 @@
 """The default chain end to end, through files, against the known shake of generated clips."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
