@@ -17,8 +17,8 @@ import numpy as np
 from stabflow import (AffineTransform, Clusterer, Matches, Property, SimilarityTransform,
                       Transform, TranslationTransform, hookimpl)
 from stabflow.errors import ConfigError
-from stabflow_plugins.rigid import (INLIER_PROPERTIES, SCREEN_PROPERTIES, ClusteredMotion,
-                                    fit_weights)
+from stabflow.clustered import (INLIER_PROPERTIES, SCREEN_PROPERTIES, ClusteredMotion,
+                                fit_weights)
 
 # OpenCV's MAGSAC++ (USAC) where this build has it; estimateAffinePartial2D takes only RANSAC
 # or LMedS (OpenCV 4 and 5), so the similarity model always uses RANSAC.

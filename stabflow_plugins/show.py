@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from stabflow import Picture, Property, Transform, hookimpl
-from stabflow_plugins.warp import WarpCompensator
+from stabflow.warping import WarpingCompensator
 
 # (B, G, R): the estimate's cluster, no cluster, then the other clusters in turn.
 ESTIMATE_BGR, NO_CLUSTER_BGR = (0, 200, 0), (0, 0, 230)
@@ -43,7 +43,7 @@ def colours(groups: np.ndarray, used: np.ndarray) -> list[tuple]:
     return [palette[int(g)] for g in groups]
 
 
-class ShowCompensator(WarpCompensator):
+class ShowCompensator(WarpingCompensator):
     """Draws each frame's matches coloured by cluster (green: the estimate's; red: none),
     filled if they carried the estimate, sized by trust."""
 
@@ -52,7 +52,7 @@ class ShowCompensator(WarpCompensator):
                    "(green: the one carrying the estimate, other colours: other clusters, red: "
                    "none), filled if used by the estimate, sized by trust, like vid.stab's "
                    "show=1; on the input, or on the stabilized output with warp: true.")
-    properties = WarpCompensator.properties + (
+    properties = WarpingCompensator.properties + (
         Property("warp", bool, False, "false: draw on the input as it is (vid.stab's show); "
                  "true: draw on the stabilized output (the features moved with it)"),
     )

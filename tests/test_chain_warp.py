@@ -147,7 +147,7 @@ def plan(compensator, warps):
 
 
 def test_needed_zoom_is_the_least_zoom_hiding_the_border():
-    from stabflow_plugins.warp import border_share, needed_zoom
+    from stabflow.warping import border_share, needed_zoom
 
     warps = [RigidTransform(), RigidTransform(translation=(20.0, 0.0)),
              RigidTransform(rotation=np.radians(3))]
@@ -198,7 +198,7 @@ def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns(
     compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
     plan(compensator, warps)
     zooms = compensator._zooms
-    from stabflow_plugins.warp import needed_zoom
+    from stabflow.warping import needed_zoom
     needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
     budget = 1 / 0.8
     assert np.all(zooms >= np.minimum(needed, budget) - 1e-9)
@@ -223,7 +223,7 @@ def test_blur_fills_the_uncovered_edge_with_picture_not_black():
 
 
 def test_planning_in_batches_gives_what_the_whole_clip_gives():
-    from stabflow_plugins.warp import PLAN_BATCH, _rate_limited, needed_zoom
+    from stabflow.warping import PLAN_BATCH, needed_zoom, rate_limited
 
     rng = np.random.default_rng(5)
     warps = [RigidTransform(rotation=rng.normal() * 0.01, translation=rng.normal(size=2) * 8)
@@ -231,7 +231,7 @@ def test_planning_in_batches_gives_what_the_whole_clip_gives():
     compensator = started(WarpCompensator(framing="adaptive", max_crop=0.2, zoom_rate=0.5))
     plan(compensator, warps)
     needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
-    expected = _rate_limited(np.minimum(needed, 1 / 0.8).astype(np.float32), 0.5 / 25)
+    expected = rate_limited(np.minimum(needed, 1 / 0.8).astype(np.float32), 0.5 / 25)
     np.testing.assert_allclose(compensator._zooms, expected, rtol=1e-6)  # stored as float32
     assert np.all(compensator._zooms >= np.minimum(needed, 1 / 0.8) - 1e-12)
 
