@@ -21,7 +21,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from stabflow import Analysis, Caps, Pipeline, Proxy  # noqa: E402
+from stabflow import Chain, Pipeline  # noqa: E402
 from stabflow.config import preset_path  # noqa: E402
 
 
@@ -40,23 +40,21 @@ def decoded(pipeline: Pipeline, clip: Path, limit: int):
     return frames, video
 
 
-def started_analysis(pipeline: Pipeline, video) -> Analysis:
-    """Fresh analysis stages of ``pipeline``, told the stream's caps as the runner tells them."""
-    analysis = Analysis.from_pipeline(pipeline)
-    caps = Caps(video, analysis.kind)
-    for stage in (analysis.features, analysis.clusterer, analysis.motion):
-        stage.start(caps)
-    return analysis
+def started_chain(pipeline: Pipeline, video) -> Chain:
+    """Fresh stages of ``pipeline``, started for the stream as a run starts them."""
+    chain = Chain.from_pipeline(pipeline)
+    chain.start(video)
+    return chain
 
 
 def analysis_seconds(pipeline: Pipeline, frames, video) -> float:
-    """Wall time of one pass of the pipeline's analysis over ``frames``."""
-    analysis = started_analysis(pipeline, video)
-    width = pipeline.config.analysis["width"]
+    """Wall time of one pass of the pipeline's analysis over ``frames`` (proxy, detection,
+    the analysis step), as a run's first pass does them."""
+    chain = started_chain(pipeline, video)
     started = time.perf_counter()
     for frame in frames:
-        proxy = Proxy.from_picture(frame.picture, width, frame.index)
-        analysis.step(proxy, analysis.detect(proxy))
+        proxy = chain.proxy(frame)
+        chain.step(proxy, chain.analysis.detect(proxy))
     return time.perf_counter() - started
 
 

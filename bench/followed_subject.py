@@ -19,17 +19,15 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from stabflow import VideoStream  # noqa: E402
-from stabflow.synthetic import make_clip, make_proxy, trajectory_error  # noqa: E402
+from stabflow.synthetic import make_clip, trajectory_error  # noqa: E402
 
-from bench.analysis_speed import pipeline_from_spec, started_analysis  # noqa: E402
+from bench.analysis_speed import pipeline_from_spec, started_chain  # noqa: E402
 
 #: (width, height, background contrast) of each row.
 ROWS = ((640, 360, 1.0), (640, 360, 1 / 3), (640, 360, 1 / 5), (160, 120, 1 / 3),
@@ -52,13 +50,9 @@ def camera(kind: str, width: int) -> dict:
 
 def path_error(spec: str, clip) -> float:
     """RMS translation error (px) of ``spec``'s analysis of ``clip`` against its true path."""
-    pipeline = pipeline_from_spec(spec)
-    video = VideoStream(clip.width, clip.height, Fraction(clip.fps), Fraction(1, clip.fps),
-                        "yuv420p", frames=len(clip))
-    analysis = started_analysis(pipeline, video)
-    width = pipeline.config.analysis["width"]
-    path = [analysis.step(make_proxy(frame, width, index)).pose.vector
-            for index, frame in enumerate(clip.frames())]
+    chain = started_chain(pipeline_from_spec(spec), clip.stream())
+    path = [chain.step(chain.proxy(clip.video_frame(index))).pose.vector
+            for index in range(len(clip))]
     return trajectory_error(path, clip.poses)[0]
 
 

@@ -24,6 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from stabflow import Chain, RigidTransform  # noqa: E402
 from stabflow.metrics import jitter  # noqa: E402
 from stabflow.stage import Caps, VideoStream  # noqa: E402
 from stabflow_plugins.gaussian import GaussianSmoother  # noqa: E402
@@ -37,7 +38,16 @@ from bench.report import MAX_BACKGROUND_PX  # noqa: E402
 
 N = 300
 FPS = 30
-CAPS = Caps(VideoStream(640, 360, Fraction(FPS), Fraction(1, FPS), "yuv420p"))
+VIDEO = VideoStream(640, 360, Fraction(FPS), Fraction(1, FPS), "yuv420p")
+
+
+def smoothed(smoother, path: np.ndarray, video: VideoStream = VIDEO,
+             kind=RigidTransform) -> np.ndarray:
+    """The desired path ``smoother`` makes of ``path``, started and pushed as a run does it
+    (:meth:`stabflow.Chain.smooth_path`)."""
+    chain = Chain({"smoother": smoother}, transform=kind)
+    chain.start(video)
+    return chain.smooth_path(path)
 
 
 def intended_paths() -> dict[str, np.ndarray]:
@@ -59,10 +69,7 @@ def score(make, seeds=(0, 1, 2)) -> dict[str, tuple[float, float, float]]:
         for seed in seeds:
             rng = np.random.default_rng(seed)
             shaken = intended + rng.normal(size=(N, 3)) * [4.0, 4.0, np.radians(1.0)]
-            smoother = make()
-            smoother.start(CAPS)
-            desired = np.array([d for pose in shaken for d in smoother.push(pose)] +
-                               smoother.finish())
+            desired = smoothed(make(), shaken)
             errors.append(desired - intended)
             jitters.append(np.sum(np.diff(desired[:, :2], 2, axis=0) ** 2, axis=1))
         errors = np.concatenate(errors)
@@ -83,7 +90,7 @@ def by_strength() -> None:
         print(f"kalman mode {mode}: by strength (s); per path px / °")
         for strength in (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 3.0):
             smoother = KalmanSmoother(mode=mode, strength=strength)
-            smoother.start(CAPS)
+            smoother.start(Caps(VIDEO))
             label = f"{strength:g} s (q_x {smoother._q('x'):.2g})"
             show(label, score(lambda: KalmanSmoother(mode=mode, strength=strength)))
     print("the others, at their defaults")
@@ -94,11 +101,8 @@ def by_strength() -> None:
 def desired_path(spec: str, clip) -> np.ndarray:
     """The desired path the smoother of ``spec`` (a preset, then ``:key=value,...``) makes of
     ``clip``'s true camera path, pushed pose by pose as the runner pushes them."""
-    smoother = pipeline_from_spec(spec).build("smoother")
-    smoother.start(Caps(VideoStream(clip.width, clip.height, Fraction(clip.fps),
-                                    Fraction(1, clip.fps), "yuv420p", frames=len(clip)),
-                        clip.kind))
-    return np.array([d for pose in clip.poses for d in smoother.push(pose)] + smoother.finish())
+    return smoothed(pipeline_from_spec(spec).build("smoother"), clip.poses, clip.stream(),
+                    clip.kind)
 
 
 def followed_subject() -> None:

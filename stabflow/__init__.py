@@ -42,7 +42,7 @@ __all__ = [
     "Clusterer", "MotionModel", "Smoother", "Compensator", "Picture", "Frame", "Proxy", "Matches",
     "Clustering", "MotionEstimate", "Caps", "VideoStream", "Colour", "InputStreams",
     "PassthroughStream", "Analysis", "AnalysisStep", "Exclusion", "PathSmoother", "CropWindow",
-    "Pipeline", "batch",
+    "Pipeline", "Chain", "batch",
 ]
 
 
@@ -52,11 +52,15 @@ def __getattr__(name):
 
         return batch
     if name == "Pipeline":
-        from .runner import Pipeline
+        from .engine.pipeline import Pipeline
 
         return Pipeline
+    if name == "Chain":
+        from .engine.chain import Chain
+
+        return Chain
     if name in ("Analysis", "AnalysisStep"):
-        from . import analysis
+        from .engine import analysis
 
         return getattr(analysis, name)
     if name == "Exclusion":

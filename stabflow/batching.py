@@ -185,7 +185,7 @@ def _preload(config) -> list[str]:
     and the modules the pipeline's stages import at first use
     (:attr:`stabflow.Stage.lazy_imports`)."""
     lazy = [module for stage in config.stages.values() for module in stage.info.cls.lazy_imports]
-    return ["stabflow.runner", *dict.fromkeys(lazy)]
+    return ["stabflow.engine.pipeline", *dict.fromkeys(lazy)]
 
 
 def _glob_root(pattern: str) -> Path:
@@ -294,7 +294,7 @@ def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False,
     Once ``stop`` is set (by default, in a local pool, the worker's own, which SIGTERM sets),
     the run ends at its next frame and the file is interrupted; set while its output is
     measured, the file is done, without metrics."""
-    from .runner import Pipeline
+    from .engine.pipeline import Pipeline
 
     updates = _UPDATES
     stop = _STOP if stop is None else stop

@@ -51,7 +51,7 @@ class _Reporter:
 
     def load(self, pipeline, overrides, plugins, file_plugins):
         """The pipeline (its notes on stderr unless quiet) and a bus this reporter listens to."""
-        from .runner import Pipeline
+        from .engine.pipeline import Pipeline
 
         config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
                                note=None if self.quiet else _note)
@@ -367,7 +367,7 @@ def plot(arguments, output, overrides, plugins, file_plugins, debug):
     (x, y, roll), and the crop each frame needs to show no border."""
     from . import motion as motions
     from . import plot as plots
-    from .runner import Pipeline
+    from .engine.pipeline import Pipeline
 
     pipeline, rest = _pipeline_and(arguments, "MOTION")
     if len(rest) != 1:

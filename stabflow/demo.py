@@ -14,7 +14,7 @@ from pathlib import Path
 import av
 import numpy as np
 
-from .runner import Pipeline
+from .engine.pipeline import Pipeline
 from .synthetic import SyntheticClip, make_clip, trajectory_error
 
 

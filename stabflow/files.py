@@ -22,18 +22,26 @@ def publish(temporary: Path, target: Path) -> None:
                          "nothing was changed") from None
 
 
+def temporary_path(target: Path) -> Path:
+    """A new hidden file beside ``target``, ``.STEM.XXXXXXXX.partial.SUFFIX``: ending like it,
+    so a muxer is chosen by its name the same way, and never taken for a finished file."""
+    try:
+        handle, name = tempfile.mkstemp(prefix=f".{target.stem}.",
+                                        suffix=f".partial{target.suffix}", dir=target.parent)
+    except OSError as error:
+        raise MediaError(f"{target.parent}: cannot write there ({error.strerror})") from None
+    os.close(handle)
+    return Path(name)
+
+
 def write_atomically(path: Path, write, newline: str | None = None) -> None:
     """``write(handle)`` into a temporary text file beside ``path``, then :func:`publish` it:
     never half a file, and an existing one stays as it was if writing fails."""
+    temporary = temporary_path(path)
     try:
-        handle, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".partial",
-                                        dir=path.parent)
-    except OSError as error:
-        raise MediaError(f"{path.parent}: cannot write there ({error.strerror})") from None
-    try:
-        with os.fdopen(handle, "w", newline=newline) as out:
+        with open(temporary, "w", newline=newline) as out:
             write(out)
-        publish(Path(name), path)
+        publish(temporary, path)
     except BaseException:
-        Path(name).unlink(missing_ok=True)
+        temporary.unlink(missing_ok=True)
         raise

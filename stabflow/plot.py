@@ -11,20 +11,22 @@ import numpy as np
 from .errors import UsageError
 from .geometry import needed_zoom
 from .motion import Motion
-from .stage import Caps, VideoStream
+from .engine.chain import Chain
+from .stage import VideoStream
+
+
+def smoother_chain(motion: Motion, pipeline) -> Chain:
+    """The pipeline's smoother, started for the stream the motion was measured on."""
+    chain = Chain.from_pipeline(pipeline, kinds=("smoother",), transform=motion.kind)
+    chain.start(VideoStream(motion.width, motion.height, motion.fps,
+                            motion.time_base or Fraction(1, 1000), "yuv420p",
+                            frames=len(motion)))
+    return chain
 
 
 def smoothed(motion: Motion, pipeline) -> np.ndarray:
     """The desired path the pipeline's smoother makes of the motion's path, as a run would."""
-    smoother = pipeline.build("smoother")
-    video = VideoStream(motion.width, motion.height, motion.fps,
-                        motion.time_base or Fraction(1, 1000), "yuv420p", frames=len(motion))
-    smoother.start(Caps(video, motion.kind, smoother.crop))
-    desired = []
-    for pose, reliable in zip(motion.path(), motion.reliable()):
-        desired += smoother.push(pose, reliable)
-    desired += smoother.finish()
-    return np.array(desired)
+    return smoother_chain(motion, pipeline).smooth_path(motion.path(), motion.reliable())
 
 
 def plot(motion: Motion, pipeline, output: Path) -> None:
@@ -36,10 +38,11 @@ def plot(motion: Motion, pipeline, output: Path) -> None:
         import matplotlib.pyplot as plt
     except ImportError:
         raise UsageError("stabflow plot needs matplotlib: pip install 'stabflow[plot]'") from None
-    path, desired = motion.path(), smoothed(motion, pipeline)
+    path = motion.path()
+    chain = smoother_chain(motion, pipeline)
+    desired = chain.smooth_path(path, motion.reliable())
     kind = motion.kind
-    warps = np.stack([kind.from_vector(p).params @ kind.from_vector(d).inverse.params
-                      for p, d in zip(path, desired)])
+    warps = np.stack([chain.warp(p, d).params for p, d in zip(path, desired)])
     crop = 1.0 - 1.0 / needed_zoom(warps, motion.width, motion.height)
     seconds = np.arange(len(path)) * (1.0 / float(motion.fps) if motion.fps else 1.0)
     unit = "s" if motion.fps else "frame"

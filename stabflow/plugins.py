@@ -6,20 +6,18 @@ and API users never share state through globals.
 
 from __future__ import annotations
 
-import functools
 import importlib
-import importlib.machinery
+import importlib.metadata
 import importlib.util
 import os
-import re
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
 
 import pluggy
 
 from . import hookspecs
+from .environment import env_flag
 from .errors import PluginError, StabflowError
 from .registry import StageRegistry
 
@@ -39,7 +37,7 @@ class PluginSet:
     def __init__(self, extra=()):
         self.manager = pluggy.PluginManager("stabflow")
         self.manager.add_hookspecs(hookspecs)
-        self._load_entry_points(third_party=os.environ.get(DISABLE_AUTOLOAD, "") in ("", "0"))
+        self._load_entry_points(third_party=not env_flag(DISABLE_AUTOLOAD))
         for spec in extra:
             self.add(spec)
         self.registry = StageRegistry(self._calling_plugin)
@@ -92,10 +90,16 @@ class PluginSet:
             raise PluginError(f"plugin '{name}': {error}") from error
 
     def _load_entry_points(self, third_party: bool) -> None:
+        """The entry points of group ``stabflow``: the built-in stages (stabflow's own, or
+        where stabflow is not installed, :func:`_builtin_entry_points`) and, with
+        ``third_party``, every other distribution's."""
         loaded: dict[str, str] = {}
-        for entry_point in entry_points(group=ENTRY_POINT_GROUP):
-            dist = getattr(entry_point, "dist", None)
-            if not third_party and (dist is None or dist.name != DISTRIBUTION):
+        found = [(entry, _distribution(entry) == DISTRIBUTION)
+                 for entry in entry_points(group=ENTRY_POINT_GROUP)]
+        if not any(builtin for _, builtin in found):
+            found = [(entry, True) for entry in _builtin_entry_points()] + found
+        for entry_point, builtin in found:
+            if not (builtin or third_party):
                 continue
             if entry_point.name in loaded:
                 if loaded[entry_point.name] == entry_point.value:
@@ -124,92 +128,24 @@ class PluginSet:
         return "<unknown>"
 
 
-@dataclass(frozen=True)
-class Distribution:
-    """Where an entry point comes from: only the name, all the loader asks of it."""
-
-    name: str  # as its metadata folder spells it
-
-
-@dataclass(frozen=True)
-class EntryPoint:
-    """An entry point as ``importlib.metadata.EntryPoint`` has it: ``name``, ``value``
-    (``module`` or ``module:attribute``), ``group``, ``dist`` and :meth:`load`."""
-
-    name: str
-    value: str
-    group: str
-    dist: Distribution
-
-    def load(self):
-        """The module the value names, or the attribute of it after the colon."""
-        reference = self.value.split("[", 1)[0]  # extras ("[name]") play no part in loading
-        module, _, attribute = reference.partition(":")
-        target = importlib.import_module(module.strip())
-        return functools.reduce(getattr, filter(None, attribute.strip().split(".")), target)
-
-
 def entry_points(group: str) -> list:
-    """The entry points of ``group``, found as ``importlib.metadata.entry_points(group=...)``
-    finds them (each distribution once: the first of its name on ``sys.path``) but read from the
-    ``*.dist-info`` and ``*.egg-info`` folders directly, because importing importlib.metadata
-    (it brings in the email package) would cost start-up more than loading the plugins does.
-    A path entry that is a zip file or an egg, or another finder of distributions on
-    ``sys.meta_path``, is left to importlib.metadata."""
-    finders = [finder for finder in sys.meta_path
-               if getattr(finder, "find_distributions", None) is not None]
-    if any(finder is not importlib.machinery.PathFinder for finder in finders):
-        return _metadata_entry_points(group)
-    seen: set[str] = set()
-    found = []
-    for entry in sys.path:
-        if not isinstance(entry, str):
-            return _metadata_entry_points(group)
-        folder = entry or "."
-        try:
-            children = os.listdir(folder)
-        except OSError:
-            if os.path.exists(folder):
-                return _metadata_entry_points(group)  # a zip file
-            continue
-        if folder.endswith(".egg"):
-            return _metadata_entry_points(group)
-        for child in children:
-            if not child.lower().endswith((".dist-info", ".egg-info")):
-                continue
-            name = child.rpartition(".")[0].partition("-")[0]
-            key = re.sub(r"[-_.]+", "_", name).lower()
-            if key in seen:
-                continue  # shadowed by the one found earlier on the path
-            seen.add(key)
-            found += _read_entry_points(os.path.join(folder, child), group, Distribution(name))
-    return found
+    """The installed entry points of ``group`` (``importlib.metadata``'s)."""
+    return list(importlib.metadata.entry_points(group=group))
 
 
-def _read_entry_points(metadata: str, group: str, dist: Distribution) -> list[EntryPoint]:
-    """The ``group`` section of a distribution's ``entry_points.txt`` (none if it has none),
-    parsed as importlib.metadata parses it."""
-    try:
-        with open(os.path.join(metadata, "entry_points.txt"), encoding="utf-8") as handle:
-            text = handle.read()
-    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError):
-        return []
-    found, section = [], None
-    for line in map(str.strip, text.splitlines()):
-        if not line or line.startswith("#"):
-            continue
-        if line.startswith("[") and line.endswith("]"):
-            section = line.strip("[]")
-        elif section == group:
-            name, _, value = line.partition("=")
-            found.append(EntryPoint(name.strip(), value.strip(), group, dist))
-    return found
+def _distribution(entry_point) -> str | None:
+    """The name of the distribution declaring ``entry_point`` (None when unknown)."""
+    return getattr(getattr(entry_point, "dist", None), "name", None)
 
 
-def _metadata_entry_points(group: str) -> list:
-    from importlib.metadata import entry_points as metadata_entry_points
+def _builtin_entry_points() -> list:
+    """The built-in stages as stabflow's own entry points name them, from
+    :data:`stabflow_plugins.BUILTINS`: a source checkout that was never installed has no
+    metadata to read them from, and loads them all the same."""
+    from stabflow_plugins import BUILTINS
 
-    return list(metadata_entry_points(group=group))
+    return [importlib.metadata.EntryPoint(name, module, ENTRY_POINT_GROUP)
+            for name, module in BUILTINS.items()]
 
 
 def _impl_codes(hook) -> dict:

@@ -11,13 +11,14 @@ a point of frame 0 to where it is seen in frame t (``path[t] = motion_t @ path[t
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import Iterator
 
 import cv2
 import numpy as np
 
 from .geometry import RigidTransform, Transform, wrap_angle
-from .stage import Picture, Proxy
+from .stage import Frame, Picture, Proxy, VideoStream
 
 
 @dataclass
@@ -70,6 +71,19 @@ class SyntheticClip:
     def frames(self) -> Iterator[np.ndarray]:
         for index in range(len(self)):
             yield self.frame(index)
+
+    def stream(self) -> VideoStream:
+        """The clip as a stream, for a chain's ``start``: its size, rate and frame count (a
+        time base of one frame)."""
+        rate = Fraction(self.fps).limit_denominator(1001)
+        return VideoStream(self.width, self.height, rate, 1 / rate, "gray", frames=len(self))
+
+    def video_frame(self, index: int) -> Frame:
+        """Frame ``index`` as a pipeline :class:`Frame` of its :meth:`stream`: one grey plane
+        (the luma :func:`make_proxy` measures on), pts = index."""
+        grey = cv2.cvtColor(self.frame(index), cv2.COLOR_BGR2GRAY)
+        return Frame(index, index, 1 / Fraction(self.fps).limit_denominator(1001),
+                     Picture([grey], [(1.0, 1.0)], self.width, self.height, [0.0]))
 
     def object_mask(self, index: int) -> np.ndarray:
         """(H, W) bool, True where a moving object covers frame ``index``."""

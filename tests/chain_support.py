@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from stabflow import Analysis
+from fractions import Fraction
+
+from stabflow import Analysis, Chain, VideoStream
 from stabflow.synthetic import SyntheticClip, make_proxy
 from stabflow_plugins.fuzzy import FuzzyClusterer
 from stabflow_plugins.rigid import RigidMotion
@@ -21,11 +23,25 @@ def default_analysis(seed: int = 0, exclude=None) -> Analysis:
     return Analysis(SiftFeatures(), FuzzyClusterer(seed=seed), RigidMotion(), exclude=exclude)
 
 
-def analyse(clip: SyntheticClip, proxy_width: int | None = None, frames=None, seed: int = 0,
+def started(analysis: Analysis, stream: VideoStream) -> Analysis:
+    """``analysis`` with its stages started for ``stream``, as a run starts them."""
+    Chain({"features": analysis.features, "clusterer": analysis.clusterer,
+           "motion": analysis.motion}).start(stream)
+    return analysis
+
+
+def analyse(clip: SyntheticClip | None, proxy_width: int | None = None, frames=None, seed: int = 0,
             analysis: Analysis | None = None):
     """Per frame after the first: (Matches, MotionEstimate); and the accumulated path, (N, 3).
-    ``analysis`` defaults to the default chain's (:func:`default_analysis`)."""
-    analysis = analysis or default_analysis(seed)
+    ``analysis`` defaults to the default chain's (:func:`default_analysis`); its stages are
+    started for the clip's stream first."""
+    if clip is None:  # frames of their own: a stream of their size at 25 fps
+        frames = list(frames)
+        height, width = frames[0].shape[:2]
+        stream = VideoStream(width, height, Fraction(25), Fraction(1, 25), "gray", len(frames))
+    else:
+        stream = clip.stream()
+    analysis = started(analysis or default_analysis(seed), stream)
     frames = clip.frames() if frames is None else frames
     results, path = [], []
     for index, frame in enumerate(frames):

@@ -1,10 +1,13 @@
 import numpy as np
 import pytest
 
-from chain_support import analyse
-from stabflow import Picture, RigidTransform
+from stabflow import Chain, Picture, RigidTransform
+from stabflow.engine.chain import Stabilizer
 from stabflow.synthetic import make_clip
+from stabflow_plugins.fuzzy import FuzzyClusterer
 from stabflow_plugins.kalman import KalmanSmoother
+from stabflow_plugins.rigid import RigidMotion
+from stabflow_plugins.sift import SiftFeatures
 from stabflow_plugins.warp import WarpCompensator
 
 
@@ -68,17 +71,22 @@ def test_borders_and_zoom():
 
 
 def test_zero_smoother_makes_a_shaken_still_scene_still():
+    """The whole single-pass chain (the runner's loop) on a shaken still scene: the zero model
+    holds every frame at frame 0's view."""
     clip = make_clip(160, 120, n_frames=20, shake_px=4.0, shake_deg=1.0, seed=8)
-    _, path = analyse(clip)
-    smoother = KalmanSmoother(mode="causal", model_x="zero", model_y="zero", model_theta="zero")
-    compensator = WarpCompensator()
-    reference = clip.frame(0).astype(float)
+    chain = Chain({"features": SiftFeatures(), "clusterer": FuzzyClusterer(),
+                   "motion": RigidMotion(), "smoother": KalmanSmoother(
+                       mode="causal", model_x="zero", model_y="zero", model_theta="zero"),
+                   "compensator": WarpCompensator()}, {"width": 160})
+    chain.start(clip.stream())
+    stabilizer = Stabilizer(chain)
+    reference = clip.video_frame(0).picture.planes[0].astype(float)
     centre = (slice(15, 105), slice(20, 140))
-    for index, (frame, pose) in enumerate(zip(clip.frames(), path)):
-        (desired,) = smoother.push(pose)
-        warp = RigidTransform.from_vector(pose) @ RigidTransform.from_vector(desired).inverse
-        out = compensator.compensate(bgr_picture(frame), warp).planes[0]
-        assert np.abs(out[centre] - reference[centre]).mean() < 4.0, index
+    for index in range(len(clip)):
+        (out,) = stabilizer.push(clip.video_frame(index))
+        assert out.index == index
+        assert np.abs(out.picture.planes[0][centre] - reference[centre]).mean() < 4.0, index
+    assert stabilizer.finish() == []
 
 
 def test_keep_border_fills_uncovered_areas_from_the_previous_output():

@@ -9,13 +9,11 @@ import pytest
 
 from stabflow import Exclusion
 from stabflow.features import cell_weights, grid_cells, spread
-from stabflow.synthetic import make_clip, make_proxy, trajectory_error
+from stabflow.synthetic import make_clip, trajectory_error
 
 from chain_support import analyse, default_analysis
 
 CAMERA = {"still": {}, "pan": {"pan_px_per_frame": (0.5, 0.125)}, "sway": {"sway_px": 5.0}}
-LIMIT = pytest.mark.xfail(strict=True, reason="a busy subject holding a quarter of a weak frame "
-                          "still holds most of its textured cells (docs/default-chain.md)")
 
 
 @pytest.mark.parametrize("area, busy, contrast, camera", [
@@ -26,7 +24,7 @@ LIMIT = pytest.mark.xfail(strict=True, reason="a busy subject holding a quarter 
     (0.1, True, 0.33, "still"),
     (0.1, False, 0.33, "sway"),
     (0.25, False, 0.33, "pan"),
-    pytest.param(0.25, True, 0.33, "still", marks=LIMIT),
+    (0.25, True, 0.33, "still"),
 ])
 def test_the_scene_not_the_subject_is_measured(area, busy, contrast, camera):
     """160x120, 3 px and 1° of shake, background contrast 1 or ⅓: the strongest-500 features
@@ -80,19 +78,17 @@ def test_cell_weights_give_each_cell_one_vote():
 # -- regions the user excludes -----------------------------------------------------------------
 
 def test_an_excluded_region_is_never_used_for_motion():
-    """A burned-in overlay (frame-fixed, textured, a quarter of the frame) over a weak scene: the
-    chain follows the overlay unless its region is excluded."""
-    clip = make_clip(160, 120, 30, shake_px=3.0, shake_deg=1.0, subject_area=0.25, seed=3,
+    """A burned-in overlay (frame-fixed, textured, 30 % of the frame) over a weak scene: the
+    chain follows the overlay unless the region it covers is excluded."""
+    clip = make_clip(160, 120, 30, shake_px=3.0, shake_deg=1.0, subject_area=0.3, seed=3,
                      background_contrast=0.33)
     _, followed = analyse(clip)
-    box = np.argwhere(clip.object_mask(0))
+    box = np.argwhere(np.any([clip.object_mask(index) for index in range(len(clip))], axis=0))
     (top, left), (bottom, right) = box.min(axis=0), box.max(axis=0) + 1
     region = [left / 160, top / 120, (right - left) / 160, (bottom - top) / 120]
-    analysis = default_analysis(exclude=Exclusion([region]))
-    excluded = [analysis.step(make_proxy(frame, 160, index)).pose.vector
-                for index, frame in enumerate(clip.frames())]
+    _, excluded = analyse(clip, analysis=default_analysis(exclude=Exclusion([region])))
     assert trajectory_error(followed, clip.poses)[0] > 2.0
-    assert trajectory_error(np.array(excluded), clip.poses)[0] < 0.3
+    assert trajectory_error(excluded, clip.poses)[0] < 0.3
 
 
 def test_an_exclusion_mask_covers_what_its_light_pixels_cover():

@@ -8,7 +8,7 @@ import pytest
 
 import framework_stages
 from media import probe
-from stabflow import Analysis, Pipeline, Proxy, RigidTransform, Transform
+from stabflow import Chain, Pipeline, RigidTransform, Transform
 from stabflow.errors import ConfigError, StabflowError
 
 
@@ -19,16 +19,16 @@ def pipeline(**stages) -> Pipeline:
 
 
 def test_the_runner_and_analysis_step_measure_the_same_path(clip, tmp_path):
-    """One loop: the path a run reports is what Analysis.step gives on the decoded frames."""
+    """One loop: the path a run reports is what the chain's analysis step gives on the decoded
+    frames, its stages started for the stream as a run starts them."""
     default = pipeline()
     summary = default.run(clip, tmp_path / "out.mp4")
-    analysis = Analysis.from_pipeline(default)
-    width = default.config.analysis["width"]
+    chain = Chain.from_pipeline(default)
     poses = []
     with default.build("source").open(clip, video_only=True) as reader:
+        chain.start(reader.streams.video)
         for frame in reader:
-            step = analysis.step(Proxy.from_picture(frame.picture, width, frame.index))
-            poses.append(step.pose.vector)
+            poses.append(chain.step(chain.proxy(frame)).pose.vector)
     np.testing.assert_array_equal(np.array(poses), summary.path)
     assert summary.components == ("x", "y", "theta")
 

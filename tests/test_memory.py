@@ -12,7 +12,7 @@ import pytest
 from conftest import EXAMPLES, TEST_STAGES
 from media import probe
 from stabflow import Pipeline, bus
-from stabflow.runner import MIB, FrameBudget
+from stabflow.engine.budget import MIB, FrameBudget
 
 PROBE = '''
 import dataclasses

@@ -2,7 +2,6 @@
 failure names the plugin."""
 
 import importlib.metadata
-import sys
 
 import numpy as np
 import pytest
@@ -10,8 +9,8 @@ import pytest
 from conftest import EXAMPLES, TEST_STAGES
 from media import probe
 from stabflow import Pipeline
-from stabflow.errors import PluginError, StabflowError
-from stabflow.plugins import PluginSet, entry_points
+from stabflow.errors import PluginError, StabflowError, UsageError
+from stabflow.plugins import PluginSet
 
 BUILTINS = {("source", "av"): "av", ("sink", "av"): "av", ("features", "sift"): "sift",
             ("features", "orb"): "orb", ("features", "klt"): "klt",
@@ -58,45 +57,46 @@ def test_autoload_switch_keeps_the_builtins_and_drops_third_party_entry_points(m
         ("smoother", "identity"), ("smoother", "still"), ("compensator", "shift")}
 
 
-def test_entry_points_are_found_as_importlib_metadata_finds_them(tmp_path, monkeypatch):
-    """stabflow reads entry_points.txt itself (importing importlib.metadata is slow): the same
-    entry points, in the same order, each distribution taken from the first folder on the
-    path that has it, for the installed distributions and for some made here."""
-    def found(group):
-        ours = [(e.name, e.value, e.group) for e in entry_points(group=group)]
-        theirs = [(e.name, e.value, e.group) for e in importlib.metadata.entry_points(group=group)]
-        return ours, theirs
-
-    for group in ("stabflow", "console_scripts"):
-        ours, theirs = found(group)
-        assert ours == theirs and ours
-    first, second = tmp_path / "first", tmp_path / "second"
-    for folder, stem, text in [
-            (first, "shiny_stages-2.0.dist-info", "[stabflow]\nshiny = shiny.new\n"),
-            (second, "Shiny.Stages-1.0.dist-info", "[stabflow]\nshiny = shiny.old\n"),
-            (second, "legacy.egg-info", "# a comment\n[other]\nx = y\n\n[stabflow]\n"
-                                        "  legacy = legacy.stages:Plugin.hooks [extra]\n"),
-            (second, "no_entry_points-1.0.dist-info", None)]:
-        (folder / stem).mkdir(parents=True)
-        if text is not None:
-            (folder / stem / "entry_points.txt").write_text(text)
-    monkeypatch.setattr(sys, "path", [str(first), str(tmp_path / "missing"), str(second)])
-    ours, theirs = found("stabflow")
-    assert ours == theirs
-    assert sorted(ours) == [("legacy", "legacy.stages:Plugin.hooks [extra]", "stabflow"),
-                            ("shiny", "shiny.new", "stabflow")]
+def test_the_builtins_load_from_a_checkout_that_was_never_installed(monkeypatch):
+    """No distribution metadata at all (a bare source checkout on sys.path): the built-in
+    stages are registered under the same plugin names as their entry points give."""
+    monkeypatch.setattr("stabflow.plugins.entry_points", lambda group: [])
+    assert registered(PluginSet()) == BUILTINS
+    monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "1")
+    assert registered(PluginSet()) == BUILTINS
 
 
-def test_an_entry_point_loads_its_module_or_attribute(tmp_path, monkeypatch):
-    (tmp_path / "shiny_module.py").write_text("class Plugin:\n    hooks = 'the hooks'\n")
-    monkeypatch.syspath_prepend(str(tmp_path))
-    info = tmp_path / "shiny-1.0.dist-info"
-    info.mkdir()
-    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: shiny\nVersion: 1.0\n")
-    (info / "entry_points.txt").write_text("[stabflow]\nmodule = shiny_module\n"
-                                           "attribute = shiny_module:Plugin.hooks [extra]\n")
-    loaded = {e.name: e.load() for e in entry_points(group="stabflow") if e.dist.name == "shiny"}
-    assert loaded["module"].__name__ == "shiny_module" and loaded["attribute"] == "the hooks"
+def test_the_builtin_list_is_the_projects_entry_points():
+    tomllib = pytest.importorskip("tomllib")
+    from stabflow_plugins import BUILTINS as DECLARED
+
+    project = tomllib.loads((EXAMPLES.parent / "pyproject.toml").read_text())
+    assert project["project"]["entry-points"]["stabflow"] == DECLARED
+    installed = {e.name: e.value for e in importlib.metadata.entry_points(group="stabflow")
+                 if e.dist.name == "stabflow"}
+    assert installed == DECLARED
+
+
+@pytest.mark.parametrize("value, autoload", [("", True), ("0", True), ("false", True),
+                                             ("No", True), ("1", False), ("true", False),
+                                             ("ON", False)])
+def test_the_autoload_switch_reads_true_and_false_as_people_write_them(monkeypatch, value,
+                                                                       autoload):
+    theirs = importlib.metadata.EntryPoint("shiny", "shiny_missing_module", "stabflow")
+    real = list(importlib.metadata.entry_points(group="stabflow"))
+    monkeypatch.setattr("stabflow.plugins.entry_points", lambda group: real + [theirs])
+    monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", value)
+    if autoload:
+        with pytest.raises(PluginError, match="plugin 'shiny'"):
+            PluginSet()
+    else:
+        assert registered(PluginSet()) == BUILTINS
+
+
+def test_an_unreadable_autoload_switch_is_refused_by_name(monkeypatch):
+    monkeypatch.setenv("STABFLOW_DISABLE_PLUGIN_AUTOLOAD", "maybe")
+    with pytest.raises(UsageError, match="STABFLOW_DISABLE_PLUGIN_AUTOLOAD='maybe': expected"):
+        PluginSet()
 
 
 def test_plugins_load_from_module_names():

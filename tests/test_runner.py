@@ -8,7 +8,7 @@ import pytest
 
 from conftest import TEST_STAGES
 from media import probe
-from stabflow import Analysis, Picture, Pipeline, Proxy, bus
+from stabflow import Chain, Picture, Pipeline, Proxy, bus
 from stabflow.errors import MediaError, StageError
 
 WINDOW_PROBE = '''
@@ -164,7 +164,7 @@ def test_stages_work_on_numpy_frames_without_a_runner(write_pipeline):
 
     from media import textured_frames
 
-    analysis = Analysis.from_pipeline(Pipeline.from_yaml(write_pipeline()))
+    analysis = Chain.from_pipeline(Pipeline.from_yaml(write_pipeline())).analysis
     estimates = []
     for index, bgr in enumerate(textured_frames(3, shift=(2.0, -1.0))):
         grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)

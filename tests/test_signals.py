@@ -21,7 +21,7 @@ from media import write_clip
 from stabflow import batching, bus
 from stabflow.cli import main
 from stabflow.errors import Stopped
-from stabflow.runner import Pipeline
+from stabflow import Pipeline
 
 STABFLOW = str(Path(sys.executable).parent / "stabflow")
 

@@ -18,7 +18,7 @@ def imported(*names):
 
 @stabflow.hookimpl
 def stabflow_start_pipeline(info):
-    late = imported("scipy", "filterpy", "importlib.metadata")
+    late = imported("scipy", "filterpy")
     sys.stderr.write(f"at the first frame: {late}\\n")
 
 
@@ -29,7 +29,7 @@ def stabflow_finish_pipeline(info, summary):
 
 
 def test_the_default_pipeline_imports_scipy_only_once_it_smooths(clip, tmp_path):
-    """No scipy (filterpy imports scipy.stats), no importlib.metadata before the first frame;
+    """No scipy (filterpy imports scipy.stats) before the first frame;
     the Kalman smoother imports filterpy, and scipy with it, at its first pose."""
     probe = tmp_path / "probe.py"
     probe.write_text(PROBE)

@@ -12,14 +12,14 @@ from dataclasses import dataclass
 from typing import Any
 
 
-from . import bus as messages
-from .errors import StageError
-from .geometry import Transform
-from .regions import Exclusion
-from .stage import (Clusterer, FeatureBackend, Matches, MotionEstimate, MotionModel, Proxy,
+from .. import bus as messages
+from ..errors import StageError
+from ..geometry import Transform
+from ..regions import Exclusion
+from ..stage import (Clusterer, FeatureBackend, Matches, MotionEstimate, MotionModel, Proxy,
                     call_stage)
 
-_DETECT = object()  # step() was given no detection: detect on the spot
+DETECT_NOW = object()  # step()'s default: it was given no detection, so it detects on the spot
 
 
 @dataclass
@@ -40,9 +40,10 @@ class AnalysisStep:
 class Analysis:
     """The sequential part of motion measurement, one frame at a time.
 
-    ``Analysis(features, clusterer, motion)`` works on stages built on their own (as the tests
-    do) or from a pipeline (:meth:`from_pipeline`); with a ``bus`` it posts a Warning for every
-    weak or cut frame and a StageData message with each frame's pose. Stage failures are
+    ``Analysis(features, clusterer, motion)`` works on stages built on their own; a pipeline's,
+    started for its stream as a run starts them, is :class:`stabflow.Chain`'s ``analysis``.
+    With a ``bus`` it posts a Warning for every weak or cut frame and a StageData message with
+    each frame's pose. Stage failures are
     re-raised as :class:`~stabflow.errors.StageError` naming the stage, its plugin and the frame.
     The path is of the motion model's transform kind (``motion.transform``). With ``exclude``
     (an :class:`Exclusion`), matches starting or ending in an excluded region are dropped
@@ -59,21 +60,14 @@ class Analysis:
         self.weak = self.cuts = 0
         self._first = True
 
-    @classmethod
-    def from_pipeline(cls, pipeline, bus: messages.Bus | None = None) -> "Analysis":
-        """Fresh instances of a :class:`stabflow.Pipeline`'s analysis stages, with its
-        ``analysis.exclude`` and ``analysis.exclude_mask``."""
-        stages = (pipeline.build(kind) for kind in ("features", "clusterer", "motion"))
-        return cls(*stages, bus, Exclusion.from_analysis(pipeline.config.analysis))
-
     def detect(self, proxy: Proxy) -> Any:
         """The feature backend's frame-local work; may run on another thread, ahead of step."""
         return call_stage(self.features, f"frame {proxy.index}", self.features.detect, proxy)
 
-    def step(self, proxy: Proxy, detected: Any = _DETECT) -> AnalysisStep:
+    def step(self, proxy: Proxy, detected: Any = DETECT_NOW) -> AnalysisStep:
         """Match ``proxy`` (with what :meth:`detect` found on it, or detect now) against the
         previous frame, estimate the motion, update trust and return the new pose."""
-        if detected is _DETECT:
+        if detected is DETECT_NOW:
             detected = self.detect(proxy)
         index, features = proxy.index, self.features
         when = f"frame {index}"

@@ -1,0 +1,177 @@
+"""The public entry point: :class:`Pipeline`, a validated pipeline ready to run on any number of
+inputs (``run``, ``frames``, ``analyze``, ``render``). Everything that would lose data or cannot
+work is refused here, before any media is opened."""
+
+from __future__ import annotations
+
+import queue
+import threading
+from pathlib import Path
+
+from .. import bus as messages
+from ..config import PipelineConfig, build_config, load_pipeline
+from ..errors import MediaError, Stopped, UsageError
+from ..motion import Motion
+from ..records import RunSummary
+from ..stage import Frame, Sink, Stage, call_stage
+from .pump import END, put_until
+from .run import Run
+
+
+class Pipeline:
+    """A validated pipeline, ready to run on any number of inputs."""
+
+    def __init__(self, config: PipelineConfig):
+        self.config = config
+
+    @classmethod
+    def from_yaml(cls, path=None, overrides=(), plugins=()) -> "Pipeline":
+        """Load a pipeline file (``None``: the default pipeline) with ``key=value`` overrides."""
+        return cls(load_pipeline(path, overrides, plugins))
+
+    @classmethod
+    def from_dict(cls, raw: dict, plugins=()) -> "Pipeline":
+        return cls(build_config(raw, source=None, extra_plugins=plugins))
+
+    def build(self, kind: str) -> Stage:
+        """A fresh instance of the pipeline's stage of ``kind``, usable on its own."""
+        return self.config.stages[kind].build()
+
+    def run(self, input=None, output=None, *, overwrite: bool = False,
+            bus: messages.Bus | None = None, side_by_side: bool = False,
+            stop: threading.Event | None = None, **overrides) -> RunSummary:
+        """Stabilize ``input`` into ``output``. ``overrides`` are YAML paths, e.g.
+        ``run(a, b, **{"smoother.q_x": 0.1})``. ``side_by_side``: the output shows the input
+        (left) beside the stabilized frame (right), twice as wide, to compare them. ``stop``: a
+        :class:`threading.Event` (in a signal handler, a :class:`~stabflow.errors.StopFlag`);
+        once it is set, from any thread, the run ends at its next frame, writes nothing and
+        raises :class:`~stabflow.errors.Stopped`."""
+        config = self.config.with_overrides(overrides) if overrides else self.config
+        source = Path(input) if input is not None else config.input
+        target = Path(output) if output is not None else config.output
+        if source is None:
+            raise UsageError("no input: give -i/--input or 'input:' in the pipeline")
+        if target is None:
+            raise UsageError("no output: give -o/--output or 'output:' in the pipeline")
+        check_paths(source, target, overwrite)
+        return Run(config, source, target, bus or messages.Bus(),
+                   side_by_side=side_by_side, stop=stop).execute()
+
+    def frames(self, input, *, bus: messages.Bus | None = None):
+        """The stabilized frames of ``input``, in order, as :class:`~stabflow.Frame` s (index,
+        pts, time base and the picture, as the sink would encode it; ``frame.to_ndarray()``):
+        for embedding stabflow in other tools; no file is written. Leaving the loop early stops
+        the run."""
+        source = Path(input)
+        check_source(source)
+        handoff: queue.Queue = queue.Queue(maxsize=2)
+        sink = _HandoffSink(handoff)
+        failure: list[BaseException] = []
+
+        def work():
+            try:
+                Run(self.config, source, None, bus or messages.Bus(), sink=sink).execute()
+            except BaseException as error:  # handed to the consumer
+                failure.append(error)
+            finally:
+                put_until(handoff, END, sink.stopped.is_set)
+
+        thread = threading.Thread(target=work, daemon=True, name="stabflow-frames")
+        thread.start()
+        try:
+            while (frame := handoff.get()) is not END:
+                yield frame
+        finally:  # also when the consumer leaves early: the run stops at its next frame
+            sink.stopped.set()
+            thread.join()
+        if failure:
+            raise failure[0]
+
+    def analyze(self, input, output=None, *, overwrite: bool = False,
+                bus: messages.Bus | None = None, stop: threading.Event | None = None) -> Motion:
+        """Measure ``input``'s camera motion (the analysis stages only: nothing is smoothed or
+        rendered) and, with ``output``, write it as a motion file (:mod:`stabflow.motion`).
+        ``stop`` as for :meth:`run`."""
+        source = Path(input)
+        check_source(source)
+        if output is not None:
+            check_target(source, Path(output), overwrite)
+        motion = Run(self.config, source, None, bus or messages.Bus(), stop=stop).measure()
+        if output is not None:
+            motion.write(output)
+        return motion
+
+    def render(self, input, motion, output, *, overwrite: bool = False,
+               bus: messages.Bus | None = None, stop: threading.Event | None = None,
+               **overrides) -> RunSummary:
+        """Stabilize ``input`` into ``output`` from a measured ``motion`` (a
+        :class:`~stabflow.motion.Motion` or a motion file) with this pipeline's smoother and
+        compensator: the analysis is not run again. ``stop`` as for :meth:`run`."""
+        from .. import motion as motions
+
+        config = self.config.with_overrides(overrides) if overrides else self.config
+        source, target = Path(input), Path(output)
+        check_paths(source, target, overwrite)
+        if not isinstance(motion, Motion):
+            motion = motions.read(motion, self._size(config, source))
+        return Run(config, source, target, bus or messages.Bus(), motion, stop=stop).execute()
+
+    @staticmethod
+    def _size(config: PipelineConfig, source: Path) -> tuple[int, int]:
+        """The video's (width, height), from the pipeline's source stage."""
+        stage = config.stages["source"].build()
+        with call_stage(stage, f"opening {source}", stage.open, source, True) as reader:
+            return reader.streams.video.width, reader.streams.video.height
+
+
+def check_source(source: Path) -> None:
+    """An input that cannot be read is refused before anything is opened."""
+    if not source.exists():
+        raise MediaError(f"{source}: no such file")
+    if source.is_dir():
+        raise MediaError(f"{source}: is a directory, not a video file")
+    if source.stat().st_size == 0:
+        raise MediaError(f"{source}: is empty")
+
+
+def check_target(source: Path, target: Path, overwrite: bool) -> None:
+    """An output that would replace the input or an existing file (without ``overwrite``), or
+    that has nowhere to go, is refused before anything is opened (a usage error: exit 2)."""
+    if target.exists() and target.resolve() == source.resolve():
+        raise UsageError(f"{target}: output is the input; choose another output path")
+    if target.is_dir():
+        raise UsageError(f"{target}: output is a directory; give a file name")
+    if target.exists() and not overwrite:
+        raise UsageError(f"{target}: already exists (use --overwrite to replace it)")
+    if not target.parent.exists():
+        raise UsageError(f"{target.parent}: output directory does not exist")
+
+
+def check_paths(source: Path, target: Path, overwrite: bool) -> None:
+    """Refuse, before anything is opened, every input/output combination that would lose data."""
+    check_source(source)
+    check_target(source, target, overwrite)
+
+
+class _HandoffSink(Sink):
+    """The sink of :meth:`Pipeline.frames`: each encoded-to-be frame goes to the consumer."""
+
+    name, description = "frames", "frames handed to Pipeline.frames' consumer"
+
+    def __init__(self, handoff: queue.Queue):
+        super().__init__()
+        self.handoff = handoff
+        self.stopped = threading.Event()
+
+    def open(self, path, streams):
+        return self
+
+    def write(self, frame: Frame) -> None:
+        if not put_until(self.handoff, frame, self.stopped.is_set):
+            raise Stopped("the consumer of Pipeline.frames left the loop")
+
+    def passthrough(self, item) -> None:
+        """Other streams' packets have no place in a frame iterator."""
+
+    def close(self, complete: bool) -> None:
+        """Nothing to finish: the frames were handed over as they came."""

@@ -1,0 +1,318 @@
+"""One run of a pipeline on one input: decode -> analyse -> smooth -> compensate -> encode.
+
+Decode and encode run in their own threads behind bounded queues (:mod:`~stabflow.engine.pump`,
+:mod:`~stabflow.engine.encoder`), so both cores work and memory is bounded by the queues and
+the smoother's lookahead, never by the video's length. A third thread makes each frame's proxy
+and runs the feature backend's frame-local ``detect``, so that work overlaps decoding and the
+sequential analysis of the frames before it; it runs at a lower priority, so that it takes the
+encoder's idle moments rather than its cores.
+
+A run takes one of two shapes, decided once the stages have started and the first frame is
+decoded: a single pass (:class:`~stabflow.engine.chain.Stabilizer`: each frame encoded the
+smoother's lookahead after it was decoded), or two passes when the smoother (``lookahead`` None)
+or the compensator (framing over the whole clip) needs the whole camera path, or when the
+lookahead would hold more frames than :class:`~stabflow.engine.budget.FrameBudget` allows: the
+first pass analyses the clip keeping only the path (a few floats a frame) and queues only the
+proxies, the second decodes it again and renders.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from pathlib import Path
+
+from .. import bus as messages
+from ..config import PipelineConfig
+from ..errors import MediaError, PluginError, StageError, UsageError, check_stop
+from ..files import publish, temporary_path
+from ..geometry import Transform
+from ..motion import Motion
+from ..records import PipelineInfo, RunSummary
+from ..stage import Frame, Stage, call_stage
+from .budget import FrameBudget
+from .chain import CameraPath, Chain, Stabilizer
+from .encoder import Encoder
+from .progress import Framing, Progress
+from .pump import Detected, Peeked, Pump, Queue
+from .threads import one_thread_per_library_call
+
+#: Frames detected at once in the first pass of a two-pass run (no encoder runs then), for a
+#: backend whose ``detect`` may run concurrently; at most the number of cores.
+DETECT_WORKERS = 2
+
+
+class Run:
+    """A run of ``config`` on ``input_file`` into ``output_file`` (None: the sink hands the
+    frames on, as :meth:`stabflow.Pipeline.frames`' does). ``motion``: render from a measured
+    motion instead of analysing; ``sink`` replaces the pipeline's; ``stop``: once set, the run
+    ends at its next frame."""
+
+    def __init__(self, config: PipelineConfig, input_file: Path, output_file: Path | None,
+                 bus: messages.Bus, motion: Motion | None = None, sink: Stage | None = None,
+                 side_by_side: bool = False, stop: threading.Event | None = None):
+        self.config = config
+        self.stop = stop
+        self.motion = motion
+        self.input_file, self.output_file = input_file, output_file
+        self.bus = bus
+        self.chain = Chain.from_pipeline(config, bus, sink, side_by_side=side_by_side)
+        self.stages = self.chain.stages
+        self.analysis = self.chain.analysis
+        self.warnings: list[str] = []
+        self._framing = Framing()
+        self.budget = FrameBudget.from_analysis(config.analysis)
+        self._started = False
+        self._two_pass = False  # decided once the stages have started and a frame is decoded
+        self._detect_seconds = 0.0  # spent in _detect, on the detect thread(s)
+        self._detect_lock = threading.Lock()
+
+    # -- the two shapes of a run ------------------------------------------------------------
+
+    def execute(self) -> RunSummary:
+        collect = lambda message: self.warnings.append(message.text)  # noqa: E731
+        self.bus.subscribe(collect, messages.Warning)
+        self.bus.subscribe(self._framing.collect, messages.StageData)
+        try:
+            with one_thread_per_library_call():
+                return self._execute()
+        finally:
+            self.bus.unsubscribe(collect)
+            self.bus.unsubscribe(self._framing.collect)
+
+    def _execute(self) -> RunSummary:
+        started = time.perf_counter()
+        temporary = None if self.output_file is None else temporary_path(self.output_file)
+        try:
+            info, camera, frames, analysis_seconds = self._first_pass(temporary)
+            if info.two_pass:
+                frames = self._render(temporary, camera)
+            check_stop(self.stop)  # asked to stop after the last frame: still nothing written
+            if temporary is not None:
+                publish(temporary, self.output_file)
+        except BaseException as error:
+            if temporary is not None:
+                temporary.unlink(missing_ok=True)
+            if isinstance(error, Exception):
+                self.bus.post(messages.Error("runner", str(error)))
+            raise
+        seconds = time.perf_counter() - started
+        self.bus.post(messages.EndOfStream("runner", frames))
+        path = camera.measured.array()
+        summary = RunSummary(str(self.input_file), str(self.output_file), frames, seconds,
+                             frames / seconds if seconds else 0.0,
+                             len(path) / analysis_seconds if analysis_seconds else 0.0,
+                             self.analysis.weak, self.analysis.cuts, list(self.warnings),
+                             *self._framing.summary(), self.chain.kind.components,
+                             info.latency, path, camera.desired.array())
+        self._hook("stabflow_finish_pipeline", info=info, summary=summary)
+        return summary
+
+    def _hook(self, name: str, **arguments) -> None:
+        """Call a hook of the run: a plugin failing there is a run-time error (exit 1), since
+        media is open by then (and at the finish, the output is already in place)."""
+        try:
+            self.config.plugins.call(name, **arguments)
+        except PluginError as error:
+            written = f" ({self.output_file} was written)" \
+                if name == "stabflow_finish_pipeline" and self.output_file is not None else ""
+            raise StageError(f"{error}{written}") from error
+
+    def _info(self, two_pass: bool) -> PipelineInfo:
+        latency = None if two_pass else self.stages["smoother"].lookahead
+        return PipelineInfo(self.input_file, self.output_file,
+                            {kind: stage.name for kind, stage in self.stages.items()},
+                            two_pass, latency)
+
+    def _first_pass(self, temporary: Path | None):
+        """Analyse the clip (and render it, in a single-pass run): the pipeline's info, the
+        camera path, the frames written (None when a render pass is to follow) and the analysis
+        time. The reader is gone when this returns: PyAV frees a decoder (its threads'
+        pictures, some 30 MiB at 1080p) only with the last reference to it, which must not last
+        into the second pass."""
+        if self.motion is not None:
+            return self._from_motion()
+        with self._open_source() as reader:
+            items = Peeked(reader)
+            self._two_pass = self._needs_two_passes(items.frame_bytes)
+            info = self._info(self._two_pass)
+            self._hook("stabflow_start_pipeline", info=info)
+            if self._two_pass:
+                camera, analysis_seconds = self._analyse_only(items)
+                return info, camera, None, analysis_seconds
+            return (info, *self._single_pass(items, temporary))
+
+    def _needs_two_passes(self, frame_bytes: int) -> bool:
+        """Whether the whole path must be known before the first frame is rendered, or the
+        smoother's lookahead would hold more frames of ``frame_bytes`` than the budget allows
+        (read after the stages have started: a stage may decide from the stream's caps)."""
+        lookahead = self.stages["smoother"].lookahead
+        if lookahead is None or self.stages["compensator"].lookahead is None:
+            return True
+        return not self.budget.holds_lookahead(lookahead, frame_bytes)
+
+    def _analysed(self, reader, observe: bool = True):
+        """Each of the reader's items with its analysis step (None for another stream's item):
+        the one loop of every pass that analyses. Adds the time spent to ``_step_seconds``."""
+        for item in self._detected(reader):
+            if not isinstance(item, Detected):
+                yield item, None
+                continue
+            tick = time.perf_counter()
+            step = self.chain.step(item.proxy, item.features, observe=observe)
+            self._step_seconds += time.perf_counter() - tick
+            yield item, step
+
+    def _single_pass(self, reader: Peeked, temporary: Path | None):
+        stabilizer = Stabilizer(self.chain)
+        self._step_seconds = 0.0
+        with self._encoder(reader, temporary) as encoder:
+            progress = Progress(self.bus, reader.streams.video.frames, "render", self.stop)
+
+            def encode(frames) -> None:
+                for frame in frames:
+                    encoder.put(frame)
+                    progress.step()
+
+            for item, step in self._analysed(reader):
+                if step is None:
+                    encoder.put(item)
+                    continue
+                encode(stabilizer.push(item.frame, step))
+            encode(stabilizer.finish())
+        return (stabilizer.camera, len(stabilizer.camera.desired),
+                self._step_seconds + self._detect_seconds)
+
+    def _analyse_only(self, reader: Peeked) -> tuple[CameraPath, float]:
+        """The first pass of a two-pass run: the camera path and the desired one, no output."""
+        started = time.perf_counter()
+        self._step_seconds = 0.0
+        camera = self.chain.camera()
+        progress = Progress(self.bus, reader.streams.video.frames, "analyse", self.stop)
+        for item, step in self._analysed(reader):
+            if step is not None:  # other streams' packets are copied in the second pass
+                camera.push(step.pose.vector, step.reliable)
+                progress.step()
+        camera.finish()
+        return camera, time.perf_counter() - started
+
+    def _from_motion(self):
+        """The first pass when rendering from a measured motion: the stream is checked against
+        it, its path goes through the smoother; no frame is analysed (two passes, always)."""
+        motion = self.motion
+        with self._open_source() as reader:
+            video = reader.streams.video
+            if (video.width, video.height) != (motion.width, motion.height):
+                raise MediaError(f"{self.input_file}: is {video.width}x{video.height}, the "
+                                 f"motion was measured on {motion.width}x{motion.height}")
+        if motion.kind is not self.chain.kind:
+            raise UsageError(f"the motion is {motion.kind.kind}, the pipeline's motion model "
+                             f"measures {self.chain.kind.kind}: its smoother and "
+                             f"compensator expect that kind")
+        self._two_pass = True
+        info = self._info(True)
+        self._hook("stabflow_start_pipeline", info=info)
+        camera = self.chain.camera()
+        for pose, reliable in zip(motion.path(), motion.reliable()):
+            camera.push(pose, reliable)
+        camera.finish()
+        return info, camera, None, 0.0
+
+    def measure(self) -> Motion:
+        """Analyse the clip only: its motion, frame by frame, keyed by pts."""
+        with self._open_source() as reader:
+            video = reader.streams.video
+            measured = Motion(self.chain.kind, video.width, video.height, video.fps,
+                              video.time_base, settings=self.config.settings_digest())
+            self._two_pass = True  # only the proxies are kept
+            self._step_seconds = 0.0
+            progress = Progress(self.bus, video.frames, "analyse", self.stop)
+            for item, step in self._analysed(reader, observe=False):
+                if step is None:
+                    continue
+                estimate = step.estimate
+                if estimate is None:
+                    measured.append(item.pts, Transform(), "ok", len(step.matches), 0)
+                else:
+                    measured.append(item.pts, estimate.transform, estimate.status,
+                                    len(step.matches), estimate.n_used)
+                progress.step()
+        return measured
+
+    def _render(self, temporary: Path | None, camera: CameraPath) -> int:
+        """The second pass: every frame decoded again, warped by its planned warp, encoded."""
+        frames = len(camera.measured)
+        written = 0
+        # The analysis pass already reported what the source found; decode quietly this time.
+        with self._open_source(quiet=True) as reader:
+            with self._encoder(reader, temporary) as encoder:
+                progress = Progress(self.bus, frames, "render", self.stop)
+                for item in Pump(reader, self._queue(), "decode"):
+                    if not isinstance(item, Frame):
+                        encoder.put(item)
+                        continue
+                    if item.index >= frames:
+                        raise MediaError(f"{self.input_file}: decoded more frames the second "
+                                         f"time ({item.index + 1}) than the first ({frames})"
+                                         if self.motion is None else
+                                         f"{self.input_file}: has more frames than the motion "
+                                         f"({frames})")
+                    if self.motion is not None:
+                        self._check_pts(item)
+                    picture = self.chain.compensate(item, camera.warp(item.index))
+                    encoder.put(Frame(item.index, item.pts, item.time_base, picture))
+                    item = picture = None  # not kept while the next frame decodes
+                    written += 1
+                    progress.step()
+        if written != frames:
+            raise MediaError(f"{self.input_file}: decoded {written} frames the second time, "
+                             f"{frames} the first" if self.motion is None else
+                             f"{self.input_file}: has {written} frames, the motion {frames}")
+        return written
+
+    def _check_pts(self, frame: Frame) -> None:
+        """Rendering from a motion: each frame is the one the motion was measured on."""
+        expected = self.motion.pts[frame.index]
+        if expected is not None and frame.pts != expected:
+            raise MediaError(f"{self.input_file}: frame {frame.index} has pts {frame.pts}, the "
+                             f"motion's has {expected}: it was measured on another video")
+
+    def _open_source(self, quiet: bool = False):
+        source = self.stages["source"]
+        source.bus = None if quiet else self.bus
+        reader = call_stage(source, f"opening {self.input_file}", source.open, self.input_file)
+        if not self._started:  # the stages learn the stream once, before its first frame
+            self._started = True
+            self.chain.start(reader.streams.video)
+        return reader
+
+    def _encoder(self, reader, temporary: Path | None) -> Encoder:
+        return Encoder(self.stages["sink"], reader.streams, temporary, self.output_file,
+                       self._queue(), wide=self.chain.side_by_side)
+
+    # -- per-frame work ----------------------------------------------------------------------
+
+    def _queue(self) -> Queue:
+        """A queue between two of the run's threads: ``analysis.queue`` items, the budget's
+        share of bytes."""
+        return Queue(self.config.analysis["queue"], self.budget.queue)
+
+    def _detected(self, reader) -> Pump:
+        """The reader's items, each frame as :class:`Detected`: decoding and detection run on
+        threads of their own, each a queue ahead of the next."""
+        workers = 1
+        if self._two_pass and self.stages["features"].concurrent_detect:
+            workers = max(1, min(DETECT_WORKERS, os.cpu_count() or 1))  # no encoder to share with
+        return Pump(Pump(reader, self._queue(), "decode"), self._queue(), "detect",
+                    self._detect, yielding=True, workers=workers)
+
+    def _detect(self, frame: Frame) -> Detected:
+        """The frame-local part of the analysis; the detect thread runs it ahead of the step.
+        The first pass of a two-pass run lets the frame go here (it renders in the second)."""
+        started = time.perf_counter()
+        proxy = self.chain.proxy(frame)
+        found = self.analysis.detect(proxy)
+        with self._detect_lock:
+            self._detect_seconds += time.perf_counter() - started
+        return Detected(None if self._two_pass else frame, proxy, found, frame.pts)
