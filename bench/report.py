@@ -1,4 +1,6 @@
-"""Rows, the printed Markdown table, the legend and the PASS/FAIL verdicts of the benchmark."""
+"""Rows, the Markdown table, the legend, the PASS/FAIL verdicts and the whole report of the
+benchmark: :func:`document` is what ``bench/run.py`` prints and, after a full run, writes to
+``docs/benchmarks.md``."""
 
 from __future__ import annotations
 
@@ -384,3 +386,52 @@ def verdict_text(items: list[dict]) -> str:
         lines.append(f"- **{item['status']}** {item['target']}")
         lines.extend(f"    - {detail}" for detail in item["details"])
     return "\n".join(lines)
+
+
+ABOUT = """\
+stabflow's `default`, `fast`, `smooth` and (fixed-camera clips) `tripod` pipelines against
+ffmpeg's vid.stab (vidstabdetect + vidstabtransform: defaults, `smoothing=30`, and `tripod=1` on
+fixed-camera clips), on real clips and on generated clips with known shake, all encoded with
+the same settings (libx264, preset medium, crf 18). Written by `make bench` (`bench/run.py`) at
+the end of a full run; edits by hand are lost at the next one. The legend under the tables
+defines every column."""
+
+OTHER_BENCHMARKS = """\
+Beside `bench/run.py`, each printing its own figures: `bench/analysis_speed.py CLIP default
+fast` (the analysis alone, through `Analysis.step`), `bench/startup.py` (time to the first
+decoded frame), `bench/memory.py` (peak memory at 1080p and 4K, and with length),
+`bench/soak.py` (memory over 100,000 frames), `bench/batch.py` (files per minute with one and
+two jobs and on a dask LocalCluster), `bench/followed_subject.py` (on how many of 90 generated
+followed-subject clips the camera path is measured against the scene), `bench/tune_kalman.py`
+(the kalman smoother's strength on synthetic paths) and `bench/fov_bound.py` (the most of the
+picture a border-free stabilizer can keep while removing all of a generated clip's shake)."""
+
+
+def machine_text(env: dict) -> str:
+    """The machine and software the figures come from, from what ``env`` knows (no revision:
+    the figures describe a run, and the date says when)."""
+    parts = [f"{env['cpus']} CPUs" if env.get("cpus") else None, env.get("cpu"),
+             env.get("machine"), env.get("system"),
+             f"Python {env['python']}" if env.get("python") else None, env.get("ffmpeg"),
+             f"stabflow {env['stabflow']}" if env.get("stabflow") else None]
+    return ", ".join(part for part in parts if part) or "not recorded"
+
+
+def document(rows: list[Row], verdict_items: list[dict], *, command: str, seconds: float,
+             env: dict, date: str) -> str:
+    """The whole report in Markdown: what was compared, the run (command, date, machine), the
+    table, the verdict per target, the legend and the commands each tool ran."""
+    commands, shown = [], set()
+    for row in rows:
+        if row.tool not in shown:
+            shown.add(row.tool)
+            commands.extend(f"- {row.tool}: `{line}`" for line in row.commands)
+    parts = ["# Benchmarks", ABOUT,
+             f"Command: `{command}`  \nDate: {date}; wall time of the run: "
+             f"{seconds / 60:.1f} min  \nMachine: {machine_text(env)}",
+             table(rows), "## Targets", verdict_text(verdict_items), LEGEND.rstrip()]
+    if commands:
+        parts += ["Commands, as run on the first clip (the same on every clip):",
+                  "\n".join(commands)]
+    parts += ["## Other benchmarks", OTHER_BENCHMARKS]
+    return "\n\n".join(parts) + "\n"

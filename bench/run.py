@@ -3,7 +3,9 @@
 Not part of the tests. For every clip it measures ITF (input and output), residual jitter,
 ground-truth motion error where the truth is known, analysis and end-to-end speed, peak memory,
 and end-to-end time relative to a plain ffmpeg transcode with the same encoder settings, then
-checks the issue's targets. Results also go to ``<out>/results.json``.
+checks the issue's targets. Results also go to ``<out>/results.json``; a full run (every clip:
+no ``--only``, no ``--quick``, the real clips present) also writes the report to
+``docs/benchmarks.md``, which the README's benchmark summary points to.
 
 Run: ``.venv/bin/python bench/run.py [--clips DIR] [--quick] [--only NAME] [--repeat N]
 [--out bench-out]`` (``make bench`` installs ffmpeg with vid.stab first).
@@ -20,6 +22,7 @@ import subprocess
 import sys
 import time
 from dataclasses import asdict
+from datetime import datetime, timezone
 from functools import partial
 from pathlib import Path
 
@@ -31,6 +34,7 @@ from bench.clips import BenchClip  # noqa: E402
 from bench.report import Row  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs" / "benchmarks.md"
 STARTED = time.perf_counter()
 
 
@@ -174,7 +178,8 @@ def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.Vid
 
 
 def environment() -> dict:
-    """What the figures depend on: machine, ffmpeg, stabflow revision."""
+    """What the figures depend on: machine, ffmpeg, stabflow version and revision (the revision
+    goes to results.json only)."""
     def first_line(command):
         try:
             return subprocess.run(command, capture_output=True, text=True, cwd=ROOT,
@@ -182,30 +187,34 @@ def environment() -> dict:
         except (OSError, subprocess.CalledProcessError, IndexError):
             return None
     import stabflow
-    return {"cpus": os.cpu_count(), "machine": platform.machine(),
+    return {"cpus": os.cpu_count(), "cpu": cpu_model(), "machine": platform.machine(),
+            "system": f"{platform.system()} {platform.release()}",
             "python": platform.python_version(), "stabflow": stabflow.__version__,
             "git": first_line(["git", "describe", "--always", "--dirty"]),
             "ffmpeg": first_line(["ffmpeg", "-hide_banner", "-version"])}
 
 
-def print_report(rows: list[Row], verdict_items: list[dict], command: str, seconds: float,
-                 env: dict) -> None:
-    print("## stabflow benchmark\n")
-    print(f"Command: `{command}`  \nWall time of the run: {seconds / 60:.1f} min; "
-          f"{env['cpus']} CPUs; {env['ffmpeg']}; stabflow {env['stabflow']} ({env['git']})\n")
-    print(report.table(rows))
-    print()
-    print("### Targets\n")
-    print(report.verdict_text(verdict_items))
-    print()
-    print(report.LEGEND)
-    print("Commands, as run on the first clip (the same on every clip):")
-    shown = set()
-    for row in rows:
-        if row.tool not in shown:
-            shown.add(row.tool)
-            for command_line in row.commands:
-                print(f"- {row.tool}: `{command_line}`")
+def cpu_model() -> str | None:
+    """The processor's name from /proc/cpuinfo (Linux), else what platform says."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or None
+
+
+def full_run(args, clips: list[BenchClip]) -> bool:
+    """Every clip ran: the report may stand for the project in docs/benchmarks.md."""
+    return not args.only and not args.quick and any(clip.role == "real" for clip in clips)
+
+
+def write_docs(text: str, path: Path = DOCS) -> None:
+    """Replace ``path`` with ``text`` whole (a temporary file renamed), never half-written."""
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(text)
+    partial.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -218,18 +227,26 @@ def main(argv: list[str] | None = None) -> int:
         log("ffmpeg with vid.stab not found (make bench installs it): vid.stab rows skipped")
     args.out.mkdir(parents=True, exist_ok=True)
     rows: list[Row] = []
-    for clip in collect_clips(args):
+    clips = collect_clips(args)
+    for clip in clips:
         rows.extend(bench_clip(clip, args, have_vidstab))
     verdict_items = report.verdicts(rows)
     seconds = time.perf_counter() - STARTED
     env = environment()
-    print_report(rows, verdict_items, command, seconds, env)
+    text = report.document(rows, verdict_items, command=command, seconds=seconds, env=env,
+                           date=datetime.now(timezone.utc).strftime("%Y-%m-%d"))
+    print(text)
     results = {"command": command, "wall_seconds": seconds, "environment": env,
                "rows": [dict(asdict(row), itf_gain=row.itf_gain,
                              itf_crop_gain=row.itf_crop_gain) for row in rows],
                "verdicts": verdict_items}
     (args.out / "results.json").write_text(json.dumps(results, indent=2))
     log(f"wrote {args.out / 'results.json'}")
+    if full_run(args, clips):
+        write_docs(text)
+        log(f"wrote {DOCS}")
+    else:
+        log(f"not every clip ran (--only, --quick or no real clips): {DOCS} left as it is")
     return 0
 
 
