@@ -21,7 +21,7 @@ class SiftFeatures(DescribedFeatures):
 
     Orientations are radians in the geometry convention (x right, y down, positive turns +x
     towards +y): OpenCV's ``kp.angle`` grows in that same sense, so ``β = Δangle`` equals the
-    frame rotation θ (checked in ``tests/test_chain_sift.py``).
+    frame rotation θ (checked in ``tests/test_chain_features.py``).
     """
 
     name = "sift"
