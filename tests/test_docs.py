@@ -255,3 +255,18 @@ def test_docs_benchmarks_md_is_in_the_shape_the_bench_writes():
     assert "| " + " | ".join(report.COLUMNS) + " |" in text
     assert "## Targets" in text and report.LEGEND.splitlines()[0] in text
     assert not COMMIT.search(text), "a commit hash in docs/benchmarks.md"
+
+
+def test_every_file_the_docs_cite_exists():
+    """Backticked paths (``stabflow/motion.py``, ``tests/test_chain_fuzzy.py``) from the
+    repository's root, and Markdown links from the document's folder."""
+    missing = []
+    for document in DOCUMENTS:
+        text = document.read_text()
+        for path in re.findall(r"`((?:[\w-][\w.-]*/)+[\w.-]+\.(?:py|yaml|md))`", text):
+            if not (ROOT / path).exists():
+                missing.append(f"{document.name}: `{path}`")
+        for link in re.findall(r"\]\(([^)#:]+)(?:#[^)]*)?\)", text):
+            if not (document.parent / link).exists():
+                missing.append(f"{document.name}: ({link})")
+    assert not missing, missing
