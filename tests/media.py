@@ -28,7 +28,7 @@ def stabilizer(write_pipeline, **stages):
     and sink on ``source`` into ``target`` with sink settings; it returns the run's summary."""
     from conftest import TEST_STAGES
 
-    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av_io"], stages=stages)
+    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av"], stages=stages)
 
     def run(source: Path, target: Path, **sink):
         overrides = {f"sink.{key}": value for key, value in sink.items()}

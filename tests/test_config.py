@@ -400,7 +400,7 @@ def test_plugin_files_can_be_refused(write_pipeline, monkeypatch):
     monkeypatch.setenv("STABFLOW_NO_FILE_PLUGINS", "1")
     with pytest.raises(ConfigError, match=r"plugins\[0\]: refused"):
         load_pipeline(path)
-    assert load_pipeline(None, (), ["stabflow_plugins.av_io"]).stages["sink"].info.name == "av"
+    assert load_pipeline(None, (), ["stabflow_plugins.av"]).stages["sink"].info.name == "av"
 
 
 def test_a_module_name_that_is_a_file_here_is_refused_with_file_plugins_off(tmp_path,

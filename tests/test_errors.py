@@ -56,7 +56,7 @@ def stabflow_register_stages(registry):
 
 
 def pipeline_file(directory: Path, compensator: str = "shift", plugin: Path | None = None) -> Path:
-    plugins = [str(TEST_STAGES), "stabflow_plugins.av_io"] + ([str(plugin)] if plugin else [])
+    plugins = [str(TEST_STAGES), "stabflow_plugins.av"] + ([str(plugin)] if plugin else [])
     path = directory / "pipeline.yaml"
     path.write_text(yaml.safe_dump({"plugins": plugins,
                                     "stages": {**TEST_CHAIN, "compensator": compensator}}))

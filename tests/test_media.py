@@ -125,7 +125,7 @@ def test_encoder_settings_are_checked_before_any_media_is_opened(tmp_path, clip,
     ("sink.container=webm", "stages.sink.codec: webm cannot hold 'libx264' video"),
 ])
 def test_what_the_encoder_and_container_refuse_fails_validation(write_pipeline, setting, message):
-    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av_io"])
+    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av"])
     with pytest.raises(ConfigError, match=re.escape(message)):
         stabflow.Pipeline.from_yaml(pipeline, overrides=[setting])
 
@@ -199,10 +199,11 @@ def test_odd_sizes_are_padded_or_cropped_once_and_said(tmp_path, write_pipeline,
 
 
 def test_an_encoder_limit_no_adaptation_lifts_is_named(tmp_path, monkeypatch):
-    from stabflow_plugins import av_io
+    from stabflow_plugins.av import encoder
+    from stabflow_plugins.av.sink import AvSink
 
-    sink = av_io.AvSink()
-    monkeypatch.setattr(av_io, "_refusal", lambda *args: "refused anyway")  # every retry
+    sink = AvSink()
+    monkeypatch.setattr(encoder, "refusal", lambda *args: "refused anyway")  # every retry
     streams = stabflow.InputStreams(stabflow.VideoStream(641, 359, Fraction(25), Fraction(1, 25),
                                                          "yuv420p"))
     with pytest.raises(MediaError, match=re.escape(
@@ -373,16 +374,16 @@ def test_a_one_frame_video_is_stabilized(tmp_path, stabilize):
 
 def test_output_appears_only_complete_and_no_partial_file_remains(tmp_path, clip, stabilize,
                                                                    monkeypatch):
-    from stabflow_plugins import av_io
+    from stabflow_plugins.av.writer import AvWriter
 
     seen = []
-    write = av_io.AvWriter.write
+    write = AvWriter.write
 
     def spy(self, frame):
         seen.append(sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".mp4"))
         write(self, frame)
 
-    monkeypatch.setattr(av_io.AvWriter, "write", spy)
+    monkeypatch.setattr(AvWriter, "write", spy)
     stabilize(clip, tmp_path / "out.mp4")
     assert seen and all(names and "out.mp4" not in names for names in seen)
     assert all(".partial" in name for names in seen for name in names)
@@ -391,15 +392,15 @@ def test_output_appears_only_complete_and_no_partial_file_remains(tmp_path, clip
 
 def test_a_failed_encode_leaves_neither_output_nor_partial_file(tmp_path, clip, stabilize,
                                                                 monkeypatch):
-    from stabflow_plugins import av_io
+    from stabflow_plugins.av.writer import AvWriter
 
     def fail(self, frame):
         if frame.index == 5:
             raise av.error.InvalidDataError(1094995529, "disk on fire")
         return write(self, frame)
 
-    write = av_io.AvWriter.write
-    monkeypatch.setattr(av_io.AvWriter, "write", fail)
+    write = AvWriter.write
+    monkeypatch.setattr(AvWriter, "write", fail)
     with pytest.raises(MediaError, match="sink stage 'av'.*disk on fire"):
         stabilize(clip, tmp_path / "out.mp4")
     assert not (tmp_path / "out.mp4").exists() and leftovers(tmp_path) == []

@@ -21,7 +21,7 @@ import threading
 import weakref
 
 import stabflow
-from stabflow_plugins.av_io import AvSource
+from stabflow_plugins.av.source import AvSource
 
 
 class Live:

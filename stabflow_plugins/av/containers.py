@@ -1,0 +1,54 @@
+"""What a container (muxer) can hold and how it stores time: the codecs it takes, the audio
+encoder to transcode into where it cannot hold the input's audio, and its timestamp quirks."""
+
+from __future__ import annotations
+
+import functools
+import io
+
+import av
+
+from stabflow.errors import MediaError
+
+# Containers whose muxer would shift every stream so that the first packet (often an audio
+# priming packet before 0, as mp4 demuxes AAC) starts at 0; they store negative times as they are.
+KEEP_NEGATIVE_TS = {"matroska", "webm"}
+
+# Containers that store no presentation timestamps: the encoder must not reorder frames.
+NO_PTS_FORMATS = {"avi"}
+
+AUDIO_FALLBACKS = ("aac", "libopus", "libvorbis", "libmp3lame", "flac", "pcm_s16le")
+
+
+def can_hold(format_name: str, codec: av.Codec) -> bool:
+    """Whether the muxer can store ``codec``'s streams (decoder and encoder names differ, e.g.
+    srt and subrip, so codecs are compared by id)."""
+    return codec.id in _held_codec_ids(format_name)
+
+
+@functools.lru_cache(maxsize=None)
+def _held_codec_ids(format_name: str) -> frozenset:
+    with av.open(io.BytesIO(), "w", format=format_name) as container:
+        names = container.supported_codecs
+    held = set()
+    for name in names:
+        for mode in ("r", "w"):
+            try:
+                held.add(av.Codec(name, mode).id)
+                break
+            except (av.error.FFmpegError, ValueError):
+                continue
+    return frozenset(held)
+
+
+def audio_encoder(format_name: str, wanted: str) -> str:
+    """``wanted`` if the muxer holds it, else the first usual encoder it does (webm: opus)."""
+    for name in (wanted, *AUDIO_FALLBACKS):
+        try:
+            codec = av.Codec(name, "w")
+        except (av.error.FFmpegError, ValueError):
+            continue
+        if can_hold(format_name, codec):
+            return name
+    raise MediaError(f"stages.sink.audio_codec: {format_name} holds none of "
+                     f"{', '.join((wanted, *AUDIO_FALLBACKS))}")

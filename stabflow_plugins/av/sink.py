@@ -1,0 +1,74 @@
+"""The av sink: its settings, what is checked of them before any media is opened, and the
+writer it opens (:mod:`.writer`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import av
+
+from stabflow import InputStreams, Property, Sink
+from stabflow.errors import ConfigError
+
+from .containers import can_hold
+from .encoder import check_settings, parse_bitrate
+from .writer import AvWriter
+
+
+class AvSink(Sink):
+    name = "av"
+    description = ("Encodes with PyAV (libx264 by default) and remuxes every other stream "
+                   "untouched; output pts equal input pts.")
+    properties = (
+        Property("container", str, None, "container format (mp4, matroska, mov, ...); "
+                 "null: from the output file's extension", nullable=True),
+        Property("codec", str, "libx264", "video encoder"),
+        Property("crf", int, None, "constant rate factor; null: 18 where the encoder has one",
+                 minimum=0, maximum=63, nullable=True),
+        Property("preset", str, None, "encoder preset (x264/x265: ultrafast ... veryslow); "
+                 "null: medium where the encoder has presets", nullable=True),
+        Property("bitrate", str, None, "target bitrate such as 4M or 800k (instead of crf)",
+                 nullable=True),
+        Property("pix_fmt", str, None, "output pixel format; null: the source's, or the "
+                 "nearest the encoder supports", nullable=True),
+        Property("options", dict, {}, "raw encoder options passed to FFmpeg, e.g. {tune: film}"),
+        Property("audio_codec", str, "aac", "encoder for audio the container cannot hold as is"),
+        Property("odd_size", str, "pad", "a size the encoder's chroma subsampling cannot hold "
+                 "(641x359 in yuv420p): pad repeats the last column and row (642x360, every "
+                 "input pixel kept), crop drops them (640x358)", choices=("pad", "crop")),
+        Property("threads", int, 0, "encoder threads (0: as many as FFmpeg chooses)",
+                 minimum=0),
+    )
+    example = ("stages:\n  sink: {name: av, codec: libx264, crf: 18, preset: medium,\n"
+               "         options: {tune: film}}")
+
+    @classmethod
+    def check(cls, props: dict, given: frozenset) -> None:
+        """Everything about the encoder and container that can be known before any media is
+        opened: the encoder opens (on a small picture) with the settings, and the container,
+        when set, holds the codec (else it is checked when the output is opened)."""
+        name = props["codec"]
+        try:
+            codec = av.codec.Codec(name, "w")
+        except (av.error.FFmpegError, ValueError):
+            raise ConfigError("stages.sink.codec", f"no encoder '{name}' in this FFmpeg") from None
+        if codec.type != "video":
+            raise ConfigError("stages.sink.codec", f"'{name}' is not a video encoder")
+        formats = [f.name for f in codec.video_formats or ()]
+        if props["pix_fmt"] and formats and props["pix_fmt"] not in formats:
+            raise ConfigError("stages.sink.pix_fmt", f"'{name}' cannot encode "
+                              f"'{props['pix_fmt']}' (it can: {', '.join(formats)})")
+        if props["container"] and props["container"] not in av.formats_available:
+            raise ConfigError("stages.sink.container", f"no muxer '{props['container']}' in "
+                              "this FFmpeg")
+        if props["container"] and not can_hold(props["container"], codec):
+            raise ConfigError("stages.sink.codec", f"{props['container']} cannot hold '{name}' "
+                              "video (choose another codec or container)")
+        if props["bitrate"]:
+            if props["crf"] is not None:
+                raise ConfigError("stages.sink.bitrate", "cannot be combined with crf; set one")
+            parse_bitrate(props["bitrate"])
+        check_settings(codec, props, props["pix_fmt"] or (formats[0] if formats else "yuv420p"))
+
+    def open(self, path: Path, streams: InputStreams) -> AvWriter:
+        return AvWriter(Path(path), streams, self.props, self.post)
