@@ -61,7 +61,8 @@ Kinds and their contracts:
                 components it can smooth (None: any).
 ``compensator`` ``compensate(picture, warp) -> Picture``: resamples every plane so the output at
                 point p shows the input at ``warp(p)``; the picture returned has the input's
-                size, planes, dtypes and depth. ``lookahead`` ``None`` (read after ``start``)
+                size, planes, dtypes, depth and ``pix_fmt`` (``dataclasses.replace(picture,
+                planes=...)`` keeps them). ``lookahead`` ``None`` (read after ``start``)
                 asks for every frame's warp before the first frame: the runner then analyses
                 the clip in a first pass, calling ``plan(warp)`` with each frame's warp in order
                 and ``planned()`` after the last, then renders (framing that depends on the
@@ -72,6 +73,8 @@ Kinds and their contracts:
                 ``close(complete)``: encodes :class:`Frame` s and remuxes the passthrough items
                 into ``path`` (a temporary name the runner renames). ``streams`` is the
                 source's :class:`InputStreams`, the only thing a sink learns of the input.
+                ``check_output(path)``, called before any media is opened, refuses an output
+                the sink cannot write as named (a UsageError saying what to set).
 """
 
 from __future__ import annotations
@@ -171,7 +174,10 @@ class Picture:
     ``planes[i]`` is ``(h, w)`` or ``(h, w, channels)``, uint8 or uint16; ``scales[i]`` is the
     plane's ``(sx, sy)`` size relative to the frame (``(0.5, 0.5)`` for 4:2:0 chroma);
     ``black[i]`` is the sample value of black in that plane (16/128 for limited-range YUV).
-    ``planes[0]`` is always luma (or grey); ``depth`` is the bits per sample.
+    ``planes[0]`` is always luma (or grey); ``depth`` is the bits per sample. ``pix_fmt`` is
+    FFmpeg's name of the planes' format (one of :data:`stabflow.pixels.PLANAR`), None where it
+    is unknown (a picture built by hand); a compensator keeps it by returning
+    ``dataclasses.replace(picture, planes=...)``.
     """
 
     planes: list[np.ndarray]
@@ -180,6 +186,52 @@ class Picture:
     height: int
     black: list[float]
     depth: int = 8
+    pix_fmt: str | None = None
+
+    @classmethod
+    def from_av(cls, frame) -> "Picture":
+        """The samples of a PyAV ``av.VideoFrame``, as the av source reads them: in the frame's
+        own format where it is planar, else converted to the nearest planar one that loses
+        nothing (nv12 -> yuv420p, rgb24 -> gbrp; :func:`stabflow.pixels.working_format`), with
+        black as the frame's colour range says. The planes view the frame's buffers (no copy)."""
+        from . import pixels
+
+        fmt = pixels.working_format(frame.format)
+        if frame.format.name != fmt:
+            frame = frame.reformat(format=fmt)
+        bits = pixels.depth(fmt)
+        dtype = np.dtype(np.uint8 if bits <= 8 else "<u2")
+        planes, scales = [], []
+        for plane in frame.planes:
+            row = plane.line_size // dtype.itemsize
+            array = np.frombuffer(plane, dtype=dtype).reshape(plane.height, row)[:, : plane.width]
+            planes.append(array)
+            scales.append((plane.width / frame.width, plane.height / frame.height))
+        full_range = frame.color_range == 2  # AVCOL_RANGE_JPEG
+        return cls(planes, scales, frame.width, frame.height, pixels.black(fmt, full_range),
+                   bits, fmt)
+
+    def to_av(self):
+        """A new PyAV ``av.VideoFrame`` in ``pix_fmt`` holding a copy of the planes (no timing
+        and no colour tags: FFmpeg converts it as untagged video)."""
+        import av
+
+        if self.pix_fmt is None:
+            raise ValueError("the picture's pixel format is unknown (pix_fmt is None): build it "
+                             "with Picture.from_av or give pix_fmt")
+        frame = av.VideoFrame(self.width, self.height, self.pix_fmt)
+        for plane, array in zip(frame.planes, self.planes, strict=True):
+            row = plane.line_size // array.dtype.itemsize
+            target = np.frombuffer(plane, dtype=array.dtype).reshape(plane.height, row)
+            target[:, : plane.width] = array
+        return frame
+
+    def to_ndarray(self, format: str | None = None, **options) -> np.ndarray:
+        """The picture as one array, as PyAV's ``VideoFrame.to_ndarray`` gives it:
+        ``to_ndarray(format="rgb24")`` is ``(h, w, 3)`` uint8, ``format="gray"`` ``(h, w)``;
+        None keeps ``pix_fmt`` (laid out as PyAV lays it out). ``options`` are PyAV's
+        (``width``, ``height``, ``interpolation``, ``channel_last``, ...)."""
+        return self.to_av().to_ndarray(format=format, **options)
 
 
 @dataclass
@@ -190,6 +242,17 @@ class Frame:
     pts: int | None
     time_base: Fraction | None
     picture: Picture
+
+    @classmethod
+    def from_av(cls, frame, index: int) -> "Frame":
+        """A PyAV ``av.VideoFrame`` as the ``index``-th frame: its pts and time base, and its
+        samples as :meth:`Picture.from_av` reads them."""
+        return cls(index, frame.pts, frame.time_base, Picture.from_av(frame))
+
+    def to_ndarray(self, format: str | None = None, **options) -> np.ndarray:
+        """The frame's picture as one array, as PyAV's ``VideoFrame.to_ndarray``
+        (:meth:`Picture.to_ndarray`): ``frame.to_ndarray(format="rgb24")`` is ``(h, w, 3)``."""
+        return self.picture.to_ndarray(format, **options)
 
 
 @dataclass(frozen=True)
@@ -396,6 +459,12 @@ class Source(Stage):
 
 class Sink(Stage):
     kind = "sink"
+
+    def check_output(self, path) -> None:
+        """Refuse, before any media is opened, an output this sink cannot write as named (a
+        name that gives no container, a container that cannot hold the codec): raise
+        :class:`~stabflow.errors.UsageError` naming ``path`` (the output the user named, not
+        the temporary file) and what to set. The default accepts any."""
 
     def open(self, path, streams: "InputStreams"):
         raise NotImplementedError

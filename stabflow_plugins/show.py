@@ -11,6 +11,8 @@ unstabilized, as vid.stab draws them; ``warp: true`` draws on the stabilized out
 
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 
@@ -83,8 +85,8 @@ class ShowCompensator(WarpCompensator):
         if self.props["warp"]:
             picture = super().compensate(picture, warp)
         else:
-            picture = Picture([plane.copy() for plane in picture.planes], picture.scales,
-                              picture.width, picture.height, picture.black, picture.depth)
+            picture = dataclasses.replace(picture,
+                                          planes=[plane.copy() for plane in picture.planes])
         if drawn is None:
             return picture
         previous, current, used, trust, bgr = drawn

@@ -5,6 +5,8 @@
 (no correction) and ``still`` for no motion at all; ``shift`` applies only translation.
 """
 
+import dataclasses
+
 import cv2
 import numpy as np
 
@@ -84,8 +86,7 @@ class Shift(stabflow.Compensator):
         planes = []
         for plane, (sx, sy) in zip(picture.planes, picture.scales):
             planes.append(np.roll(plane, (-round(dy * sy), -round(dx * sx)), axis=(0, 1)))
-        return stabflow.Picture(planes, picture.scales, picture.width, picture.height,
-                                picture.black, picture.depth)
+        return dataclasses.replace(picture, planes=planes)
 
 
 @stabflow.hookimpl

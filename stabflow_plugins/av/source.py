@@ -12,12 +12,11 @@ from fractions import Fraction
 from pathlib import Path
 
 import av
-import numpy as np
 
-from stabflow import Frame, InputStreams, PassthroughStream, Picture, Property, Source, VideoStream
+from stabflow import Frame, InputStreams, PassthroughStream, Property, Source, VideoStream
 from stabflow.bus import Warning as BusWarning
 from stabflow.errors import MediaError
-from stabflow.pixels import black, depth, working_format
+from stabflow.pixels import working_format
 
 from .colour import FIELD_ORDERS, colour_of
 from .ffmpeg_log import reason
@@ -30,7 +29,8 @@ PRIMING = 0.3
 
 class AvSource(Source):
     name = "av"
-    description = "Decodes any file FFmpeg reads (mp4, mkv, avi, mov; h264, hevc, vp9, ...) with PyAV."
+    description = ("Decodes any file FFmpeg reads (mp4, mkv, avi, mov; h264, hevc, vp9, ...) "
+                   "with PyAV.")
     properties = (
         Property("threads", int, 0, "decoder threads (0: as many as FFmpeg chooses)", minimum=0),
     )
@@ -46,7 +46,8 @@ class AvReader:
     :class:`PassthroughStream`), in demux order. Stops with a bus warning at undecodable data.
 
     ``streams.video.pix_fmt`` is the planar format of the pictures (the decoder's own where it
-    is planar, see :func:`stabflow.pixels.working_format`); ``streams.video.colour`` holds the first decoded
+    is planar, see :func:`stabflow.pixels.working_format`), which are read as
+    :meth:`stabflow.Frame.from_av` reads them; ``streams.video.colour`` holds the first decoded
     frame's tags. PyAV exposes no chroma location, so it stays None.
     """
 
@@ -56,7 +57,8 @@ class AvReader:
         try:
             self.container = av.open(str(path))
         except av.error.FFmpegError as error:
-            raise MediaError(f"{path}: not a media file FFmpeg can read ({reason(error)})") from None
+            raise MediaError(f"{path}: not a media file FFmpeg can read "
+                             f"({reason(error)})") from None
         if not self.container.streams.video:
             kinds = sorted({s.type for s in self.container.streams}) or ["no streams"]
             self.container.close()
@@ -94,7 +96,6 @@ class AvReader:
         self._working = working_format(item.format)
         passed = () if video_only else tuple(map(_passthrough, others))
         self.streams = InputStreams(self._describe(item), passed, dict(self.container.metadata))
-        self._black = black(self._working, self.streams.video.colour.range == "pc")
 
     def _known(self, stream) -> bool:
         """Whether FFmpeg knows the stream's codec (damaged headers can name none)."""
@@ -204,23 +205,13 @@ class AvReader:
                                   f"{self.frames_read} frames that decoded", self.frames_read))
 
     def _frame(self, native: av.VideoFrame) -> Frame:
-        if native.format.name != self._working:
+        if native.format.name != self._working:  # a stream whose format changes midway
             native = native.reformat(format=self._working)
-        bits = depth(self._working)
-        dtype = np.dtype(np.uint8 if bits <= 8 else "<u2")
-        planes, scales = [], []
-        for plane in native.planes:
-            row = plane.line_size // dtype.itemsize
-            array = np.frombuffer(plane, dtype=dtype).reshape(plane.height, row)[:, : plane.width]
-            planes.append(array)
-            scales.append((plane.width / native.width, plane.height / native.height))
         if native.pts is not None and native.time_base:
             self._last_time = float(native.pts * native.time_base)
             if self._first_time is None:
                 self._first_time = self._last_time
-        frame = Frame(self.frames_read, native.pts, native.time_base,
-                      Picture(planes, scales, native.width, native.height, list(self._black),
-                              bits))
+        frame = Frame.from_av(native, self.frames_read)
         self.frames_read += 1
         return frame
 

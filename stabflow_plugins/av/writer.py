@@ -8,6 +8,7 @@ streams remuxed as they are, the encoder flushed.
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from fractions import Fraction
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import numpy as np
 from stabflow import Frame, InputStreams, PassthroughStream, VideoStream
 from stabflow.bus import Warning as BusWarning
 from stabflow.errors import MediaError
-from stabflow.pixels import PLANAR, kind
+from stabflow.pixels import PLANAR, kind, subsampling
 
 from .colour import colour_values
 from .containers import KEEP_NEGATIVE_TS, NO_PTS_FORMATS, audio_encoder, can_hold
@@ -169,14 +170,17 @@ class AvWriter:
             self.container.mux(packet)
 
     def _native(self, frame: Frame) -> av.VideoFrame:
-        """A new av.VideoFrame of the encoder's size holding the picture (padded or cropped to
-        it), with its timing and the input's colour tags (which a conversion reads)."""
-        encoding = self.encoding
-        native = av.VideoFrame(encoding.width, encoding.height, self.streams.video.pix_fmt)
-        for plane, array in zip(native.planes, frame.picture.planes):
-            row = plane.line_size // array.dtype.itemsize
-            target = np.frombuffer(plane, dtype=array.dtype).reshape(plane.height, row)
-            target[:, : plane.width] = _fit(array, plane.height, plane.width)
+        """The picture as a new av.VideoFrame of the encoder's size (padded or cropped to it),
+        with its timing and the input's colour tags (which a conversion reads)."""
+        encoding, picture = self.encoding, frame.picture
+        # Planes after the first are chroma (or, in gbrp, full size: its subsampling is 1x1).
+        steps = subsampling(av.VideoFormat(self.streams.video.pix_fmt))
+        planes = []
+        for index, array in enumerate(picture.planes):
+            across, down = steps if index else (1, 1)
+            planes.append(_fit(array, -(-encoding.height // down), -(-encoding.width // across)))
+        native = replace(picture, planes=planes, width=encoding.width, height=encoding.height,
+                         pix_fmt=self.streams.video.pix_fmt).to_av()
         native.pts = frame.pts
         native.time_base = frame.time_base
         for attribute, value in self._tags.items():
