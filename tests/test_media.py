@@ -15,7 +15,7 @@ import stabflow
 from conftest import TEST_STAGES
 from media import (SUBTITLES, leftovers, only_named_plugins, probe, require_encoders,  # noqa: F401
                    stabilizer, write_clip)
-from stabflow.errors import ConfigError, MediaError
+from stabflow.errors import ConfigError, MediaError, UsageError
 
 ONE_FRAME = 0.05  # the longest frame step write_clip uses (it alternates 50 ms and 33 ms)
 AAC_FRAME = 1024  # samples of AAC priming / padding a transcode may add
@@ -146,6 +146,29 @@ def test_a_target_without_a_known_container_is_named_as_given(tmp_path, clip):
             "(set stages.sink.container)")):
         pipeline.run(clip, tmp_path / "out.xyz")
     assert leftovers(tmp_path) == [] and not (tmp_path / "out.xyz").exists()
+
+
+@pytest.mark.parametrize("name, message", [
+    ("noext", "FFmpeg has no container for a name without extension; set stages.sink.container"),
+    ("out.xyz", "FFmpeg has no container for extension .xyz; set stages.sink.container"),
+    ("out.webm", "webm cannot hold 'libx264' video; set stages.sink.container"),
+])
+def test_an_output_the_sink_cannot_write_is_refused_before_any_media(tmp_path, name, message):
+    from stabflow_plugins.av.sink import AvSink
+
+    with pytest.raises(UsageError, match=re.escape(f"output '{tmp_path / name}': {message}")) \
+            as refused:
+        AvSink().check_output(tmp_path / name)
+    assert refused.value.exit_code == 2 and list(tmp_path.iterdir()) == []
+
+
+def test_an_output_named_with_its_container_or_set_one_is_accepted(tmp_path):
+    from stabflow_plugins.av.sink import AvSink
+
+    AvSink().check_output(tmp_path / "out.mp4")
+    AvSink(container="matroska").check_output(tmp_path / "noext")
+    AvSink(container="matroska").check_output(tmp_path / "out.webm")  # the container decides
+    assert list(tmp_path.iterdir()) == []  # nothing opened, nothing written
 
 
 def test_a_container_that_cannot_hold_the_codec_is_refused(tmp_path, clip, stabilize):

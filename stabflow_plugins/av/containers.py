@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import functools
 import io
+from pathlib import Path
 
 import av
 
@@ -17,7 +18,24 @@ KEEP_NEGATIVE_TS = {"matroska", "webm"}
 # Containers that store no presentation timestamps: the encoder must not reorder frames.
 NO_PTS_FORMATS = {"avi"}
 
+# Containers where HEVC is tagged hvc1 (parameter sets in the sample description), as players
+# (QuickTime, Safari, iOS) want it, rather than FFmpeg's default hev1.
+HVC1 = {"mp4", "mov"}
+
 AUDIO_FALLBACKS = ("aac", "libopus", "libvorbis", "libmp3lame", "flac", "pcm_s16le")
+
+
+def muxer_for(path: Path, container: str | None) -> str | None:
+    """The muxer that writes ``path``: ``container`` when set, else the one FFmpeg picks by the
+    name (its extension); None when it picks none. No file is touched."""
+    if container:
+        return container
+    try:
+        output = av.open(str(path), "w")  # opens no file until a header is written
+    except ValueError:
+        return None
+    with output:
+        return output.format.name
 
 
 def can_hold(format_name: str, codec: av.Codec) -> bool:
