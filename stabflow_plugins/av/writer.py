@@ -21,7 +21,7 @@ from stabflow.errors import MediaError
 from stabflow.pixels import PLANAR, kind, subsampling
 
 from .colour import colour_values
-from .containers import KEEP_NEGATIVE_TS, NO_PTS_FORMATS, audio_encoder, can_hold
+from .containers import HVC1, KEEP_NEGATIVE_TS, NO_PTS_FORMATS, audio_encoder, can_hold
 from .encoder import configure, first_encoding, negotiate, size_rule
 from .ffmpeg_log import ffmpeg_errors, reason
 
@@ -127,6 +127,8 @@ class AvWriter:
                              "(choose another codec or container)")
         stream = self.container.add_stream(codec_name, rate=info.fps or Fraction(25))
         configure(stream.codec_context, self.encoding, info, props)
+        if fmt in HVC1 and stream.codec_context.codec.canonical_name == "hevc":
+            stream.codec_context.codec_tag = "hvc1"
         stream.time_base = self.encoding.time_base
         # FFmpeg's own default (frame and slice threading). PyAV's default, slice threading
         # alone, makes libx264 cut every frame into slices on sliced threads: a different,
