@@ -5,7 +5,10 @@ rotation, metadata, bit depth, cut files, identical bytes run to run, and the
 temporary-file-then-rename output."""
 
 import re
+import subprocess
+import sys
 from fractions import Fraction
+from pathlib import Path
 
 import av
 import numpy as np
@@ -19,6 +22,7 @@ from stabflow.errors import ConfigError, MediaError, UsageError
 
 ONE_FRAME = 0.05  # the longest frame step write_clip uses (it alternates 50 ms and 33 ms)
 AAC_FRAME = 1024  # samples of AAC priming / padding a transcode may add
+STABFLOW = str(Path(sys.executable).parent / "stabflow")
 
 
 @pytest.fixture
@@ -89,6 +93,36 @@ def test_x264_threads_like_ffmpeg_by_frames_not_slices(tmp_path, clip, stabilize
         first = bytes(next(p for p in container.demux(video=0) if p.size))
     settings = re.search(rb"x264 - core .*? - (.*?)\x00", first, re.S).group(1)
     assert b"sliced_threads=0" in settings  # ffmpeg's default; PyAV's would be 1
+
+
+@pytest.mark.parametrize("container", ["mp4", "mov"])
+def test_hevc_in_mp4_and_mov_is_tagged_hvc1_as_players_want(tmp_path, clip, stabilize, container):
+    require_encoders("libx265")
+    output = tmp_path / f"out.{container}"
+    stabilize(clip, output, codec="libx265", preset="ultrafast")
+    with av.open(str(output)) as written:
+        ctx = written.streams.video[0].codec_context
+        assert (ctx.name, ctx.codec_tag) == ("hevc", "hvc1")
+        assert len(list(written.decode(video=0))) == 24
+
+
+def test_x265_stays_quiet_unless_its_own_log_level_is_set(tmp_path, write_pipeline):
+    """x265 logs to stderr by itself (banner, settings, statistics): -q must print nothing, and
+    the user's x265-params log-level is kept."""
+    require_encoders("libx265")
+    source = tmp_path / "in.mp4"
+    write_clip(source, n_frames=8, audio=None)
+    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av"])
+
+    def run(*settings):
+        return subprocess.run([STABFLOW, "run", str(pipeline), "-i", str(source), "-o",
+                               str(tmp_path / "out.mp4"), "--overwrite", "-q", "--set",
+                               "sink.codec=libx265", *settings], capture_output=True, text=True)
+
+    quiet = run()
+    assert (quiet.returncode, quiet.stderr) == (0, "")
+    asked = run("--set", "sink.options={x265-params: log-level=info}")
+    assert asked.returncode == 0 and "x265 [info]" in asked.stderr
 
 
 def test_bitrate_replaces_crf(tmp_path, clip, stabilize):

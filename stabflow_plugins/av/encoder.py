@@ -5,6 +5,7 @@ adapted, as FFmpeg's format negotiation would."""
 from __future__ import annotations
 
 import itertools
+import re
 from dataclasses import dataclass, replace
 from fractions import Fraction
 
@@ -17,9 +18,12 @@ from stabflow.pixels import best_pix_fmt, kind, subsampling
 from .colour import CHROMA_LOCATIONS, FIELD_ORDERS, colour_values, encoded_colour, value_of
 from .ffmpeg_log import ffmpeg_errors
 
-# Options that keep a probe of an encoder quiet where it logs by itself, not through FFmpeg's
-# log (x265 prints its banner to stderr each time it opens).
-_QUIET_PROBES = {"libx265": ("x265-params", "log-level=none")}
+# Encoders that log to stderr by themselves, not through FFmpeg's log (x265 prints its banner,
+# settings and statistics each time it opens and closes): the option holding their parameters
+# and the parameter that sets their level.
+_OWN_LOGS = {"libx265": ("x265-params", "log-level")}
+# Their level in a run (errors only, as FFmpeg's own log is kept) and in a probe (nothing).
+_RUN_LOG_LEVEL, _PROBE_LOG_LEVEL = "error", "none"
 
 # Encoders whose time base denominator is limited: MPEG-4 part 2 codes it in 16 bits.
 _TIME_BASE_DENOMINATORS = {"mpeg4": (1 << 16) - 1}
@@ -149,7 +153,19 @@ def configure(ctx, encoding: Encoding, info: VideoStream, props: dict) -> None:
     if location is not None:
         value_of(CHROMA_LOCATIONS, location, "chroma location")
         options["chroma_sample_location"] = location
-    ctx.options = options
+    ctx.options = _own_log_level(ctx.name, options, _RUN_LOG_LEVEL, override=False)
+
+
+def _own_log_level(codec_name: str, options: dict, level: str, override: bool) -> dict:
+    """``options`` setting the log level of an encoder that logs by itself to ``level``, unless
+    the user's options set one and ``override`` is False."""
+    if codec_name not in _OWN_LOGS:
+        return options
+    key, name = _OWN_LOGS[codec_name]
+    params = options.get(key, "")
+    if not override and re.search(rf"(^|:){name}=", params):
+        return options
+    return {**options, key: ":".join(filter(None, (params, f"{name}={level}")))}
 
 
 def refusal(codec_name: str, encoding: Encoding, info: VideoStream, props: dict) -> str | None:
@@ -158,9 +174,7 @@ def refusal(codec_name: str, encoding: Encoding, info: VideoStream, props: dict)
     ctx = av.codec.CodecContext.create(codec_name, "w")
     configure(ctx, encoding, info, props)
     ctx.thread_count = 1
-    if codec_name in _QUIET_PROBES:
-        key, quiet = _QUIET_PROBES[codec_name]
-        ctx.options = {**ctx.options, key: ":".join(filter(None, (ctx.options.get(key), quiet)))}
+    ctx.options = _own_log_level(codec_name, ctx.options, _PROBE_LOG_LEVEL, override=True)
     with ffmpeg_errors() as reason:
         try:
             ctx.open()
