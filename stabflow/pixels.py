@@ -17,6 +17,10 @@ PLANAR = ("yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "
           "yuv444p16le", "gray", "gray10le", "gray12le", "gray16le", "gbrp", "gbrp10le",
           "gbrp12le", "gbrp16le")
 
+# The chroma subsampling RGB pictures become where the encoder takes no RGB: 4:2:0, as players
+# expect of H.264 and HEVC (High 4:4:4 is refused by many).
+RGB_AS_YUV = (2, 2)
+
 
 def working_format(fmt: av.VideoFormat) -> str:
     """The planar format pictures are warped in: the decoder's own when planar, else the
@@ -37,12 +41,16 @@ def working_format(fmt: av.VideoFormat) -> str:
 
 def best_pix_fmt(source: str, codec: av.Codec) -> str:
     """The pictures' format if the encoder takes it, else the nearest it does: of the same kind
-    (RGB, grey, YUV) first, then of no lower depth, then of the same chroma subsampling."""
+    (RGB, grey, YUV) first, then of no lower depth, then of the same chroma subsampling, where
+    RGB pictures for an encoder taking no RGB aim at :data:`RGB_AS_YUV` (a PNG encoded by
+    libx264 becomes yuv420p, not yuv444p)."""
     supported = [f.name for f in codec.video_formats or ()]
     if not supported or source in supported:
         return source
     fmt = av.VideoFormat(source)
     own_kind, own_subsampling, own_depth = kind(fmt), subsampling(fmt), depth(source)
+    if own_kind == "RGB" and not any(kind(av.VideoFormat(name)) == "RGB" for name in supported):
+        own_subsampling = RGB_AS_YUV
 
     def cost(name: str) -> tuple:
         other = av.VideoFormat(name)

@@ -295,16 +295,36 @@ def palette_frames(n: int = 24, width: int = 160, height: int = 120):
 
 
 @pytest.mark.parametrize("pix_fmt, planar", [("nv12", "yuv420p"), ("yuyv422", "yuv422p"),
-                                             ("rgb24", "yuv444p"), ("pal8", "yuv444p")])
+                                             ("rgb24", "yuv420p"), ("pal8", "yuv420p")])
 def test_packed_formats_keep_their_subsampling(tmp_path, stabilize, pix_fmt, planar):
     """Packed, semi-planar and palette input is warped in the planar format of the same kind
-    and subsampling; RGB, which libx264 cannot take, becomes 4:4:4 (as ffmpeg picks)."""
+    and subsampling; RGB, which libx264 cannot take, becomes 4:2:0 (what players take)."""
     source = tmp_path / "in.nut"
     write_clip(source, codec="rawvideo", pix_fmt=pix_fmt, audio=None,
                frames=palette_frames() if pix_fmt == "pal8" else None)
     assert probe(source)["pix_fmt"] == pix_fmt
     stabilize(source, tmp_path / "out.mkv")
     assert probe(tmp_path / "out.mkv")["pix_fmt"] == planar
+
+
+@pytest.mark.parametrize("name, codec, pix_fmt, frames", [("in.png", "png", "rgb24", 1),
+                                                          ("in.gif", "gif", "rgb8", 6)])
+def test_png_and_gif_become_4_2_0_unless_asked_or_the_encoder_takes_rgb(tmp_path, stabilize,
+                                                                         name, codec, pix_fmt,
+                                                                         frames):
+    """H.264 High 4:4:4, which ffmpeg makes of RGB, is refused by many players."""
+    source = tmp_path / name
+    write_clip(source, codec=codec, pix_fmt=pix_fmt, n_frames=frames, audio=None, vfr=False)
+    summary = stabilize(source, tmp_path / "out.mp4")
+    after = probe(tmp_path / "out.mp4")
+    assert (after["video_codec"], after["pix_fmt"], len(after["pts"])) == \
+        ("h264", "yuv420p", frames)
+    assert any("takes no RGB; converted to yuv420p" in w for w in summary.warnings)
+    stabilize(source, tmp_path / "asked.mp4", pix_fmt="yuv444p")
+    assert probe(tmp_path / "asked.mp4")["pix_fmt"] == "yuv444p"
+    require_encoders("libx264rgb")
+    stabilize(source, tmp_path / "rgb.mkv", codec="libx264rgb")
+    assert probe(tmp_path / "rgb.mkv")["pix_fmt"] == "gbrp"
 
 
 # -- other streams: copied, else transcoded -----------------------------------------------------

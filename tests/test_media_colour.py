@@ -122,7 +122,7 @@ def test_rgb_input_an_encoder_takes_only_as_yuv_is_converted_tagged_and_said(tmp
                frames=ramps())
     summary = stabilize(source, tmp_path / "out.mp4", crf=0)
     after = described(tmp_path / "out.mp4")
-    assert after["pix_fmt"] == "yuv444p"  # 4:4:4, as ffmpeg picks for RGB into libx264
+    assert after["pix_fmt"] == "yuv420p"  # 4:2:0, as players want (ffmpeg picks 4:4:4)
     assert (after["color_range"], after["colorspace"]) == (1, 1)  # bt709 tv: as converted
     assert_same_colours(tmp_path / "out.mp4", source)
-    assert any("gbrp" in w and "yuv444p" in w and "libx264" in w for w in summary.warnings)
+    assert any("gbrp" in w and "yuv420p" in w and "libx264" in w for w in summary.warnings)
