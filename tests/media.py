@@ -74,7 +74,7 @@ def write_clip(path: Path, n_frames: int = 24, width: int = 160, height: int = 1
                codec: str = "libx264", pix_fmt: str = "yuv420p", rate: int = 24,
                vfr: bool = True, audio: str | None = "aac", audio_rate: int = 8000,
                subtitles: bool = False, rotation: int = 0, metadata: dict | None = None,
-               frames=None, tags: dict | None = None) -> dict:
+               frames=None, tags: dict | None = None, pts_ms: list[int] | None = None) -> dict:
     """Write a clip; return what was written (pts in seconds, audio sample count).
 
     With ``vfr`` the frames step alternately 50 ms and 33 ms (variable frame rate); ``subtitles``
@@ -82,15 +82,17 @@ def write_clip(path: Path, n_frames: int = 24, width: int = 160, height: int = 1
     ``tags`` are PyAV codec-context attributes describing the video (``color_range``,
     ``colorspace``, ``color_primaries``, ``color_trc``, ``sample_aspect_ratio``,
     ``field_order``), set on the encoder and, the colour ones, on every frame. ``frames`` are
-    BGR arrays, or av.VideoFrames in ``pix_fmt`` taken as they are.
+    BGR arrays, or av.VideoFrames in ``pix_fmt`` taken as they are. ``pts_ms`` gives the frames'
+    timestamps in milliseconds instead (repeated ones too, as some variable-rate clips have).
     """
     path = Path(path)
     time_base = Fraction(1, 1000)
-    pts_ms = []
-    t = 0
-    for i in range(n_frames):
-        pts_ms.append(t)
-        t += (33 if i % 2 else 50) if vfr else round(1000 / rate)
+    if pts_ms is None:
+        pts_ms = []
+        t = 0
+        for i in range(n_frames):
+            pts_ms.append(t)
+            t += (33 if i % 2 else 50) if vfr else round(1000 / rate)
     end_ms = pts_ms[-1] + 50
     frames = frames if frames is not None else textured_frames(n_frames, width, height)
     samples = 0

@@ -393,6 +393,26 @@ def test_variable_frame_rate_pts_and_duration_survive(tmp_path, clip, stabilize)
     assert_same_timing(before, after)
 
 
+@pytest.mark.parametrize("repeated", [(10, 20), tuple(range(1, 30, 2))],
+                         ids=["two", "every-other"])
+@pytest.mark.parametrize("container", ["mkv", "mp4"])
+def test_repeated_timestamps_cost_no_picture(tmp_path, stabilize, repeated, container):
+    """A variable-rate clip whose pictures repeat the timestamp before them: every decoded
+    picture is kept (each moved one tick after the one before), said in one warning."""
+    pts = [40 * i for i in range(30)]
+    for index in repeated:
+        pts[index] = pts[index - 1]
+    source = tmp_path / "in.mkv"
+    write_clip(source, n_frames=30, pts_ms=pts)
+    assert len(probe(source)["pts"]) == 30
+    summary = stabilize(source, tmp_path / f"out.{container}")
+    after = probe(tmp_path / f"out.{container}")
+    assert summary.frames == len(after["pts"]) == 30
+    assert np.diff(after["pts"]).min() > 0
+    said = [w for w in summary.warnings if "did not advance" in w]
+    assert len(said) == 1 and said[0].startswith(f"{source}: {len(repeated)} pictures had")
+
+
 @pytest.mark.parametrize("container", ["mp4", "mov", "mkv"])
 def test_display_rotation_is_carried_once(tmp_path, stabilize, container):
     source = tmp_path / f"in.{container}"
@@ -485,7 +505,7 @@ def test_a_failed_encode_leaves_neither_output_nor_partial_file(tmp_path, clip, 
 
 def test_ts_files_joined_with_cat_are_read_as_one_timeline(tmp_path, stabilize):
     """MPEG-TS segments concatenated byte for byte restart their clock; as ffmpeg, the second
-    one is read on after the first instead of being dropped as pictures out of order."""
+    one is read on after the first instead of taken for pictures going back in time."""
     parts = [tmp_path / "a.ts", tmp_path / "b.ts"]
     for part in parts:
         write_clip(part, n_frames=24)
@@ -502,7 +522,7 @@ def test_ts_files_joined_with_cat_are_read_as_one_timeline(tmp_path, stabilize):
     assert len(out["audio_packets"]) == 2 * len(part["audio_packets"])
     jumps = [warning for warning in summary.warnings if "timestamps jump" in warning]
     assert len(jumps) == 1 and jumps[0].startswith(f"{joined}: ")
-    assert not [warning for warning in summary.warnings if "out of order" in warning]
+    assert not [warning for warning in summary.warnings if "did not advance" in warning]
 
 
 @pytest.mark.parametrize("container", ["mp4", "mkv"])

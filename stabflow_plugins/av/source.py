@@ -80,6 +80,8 @@ class AvReader:
                   and s.type in ("audio", "subtitle") and self._known(s)]
         self.frames_read = 0
         self._first_time = self._last_time = None
+        self._last_pts = None  # the last picture's pts, after _advance
+        self._retimed = None  # (pictures _advance moved, the first one's frame index)
         self._others_end = 0.0  # where the other streams' packets end, seconds
         self._shifted = 0.0  # seconds a joined file's timestamps were moved by (Joined)
         # Decode up to the first picture now: it carries the display rotation, the decoder's
@@ -121,21 +123,30 @@ class AvReader:
     def __iter__(self):
         items, self._primed = self._primed, []
         for item in itertools.chain(items, self._items):
-            if not isinstance(item, av.VideoFrame):
-                yield item
-            elif self._in_order(item):
+            if isinstance(item, av.VideoFrame):
+                self._advance(item)
                 yield self._frame(item)
+            else:
+                yield item
+        if self._retimed:
+            count, first = self._retimed
+            self._post(BusWarning("source", f"{self.path}: {count} pictures had a timestamp "
+                                  f"that did not advance (the first at frame {first}); each "
+                                  "was placed one time-base tick after the one before, so "
+                                  "every picture is kept"))
 
-    def _in_order(self, native: av.VideoFrame) -> bool:
-        """Whether the picture comes after the last one; damaged data can make a decoder
-        return one late, which no encoder takes: it is dropped, with a warning."""
-        if native.pts is None or self._last_time is None or \
-                float(native.pts * native.time_base) > self._last_time:
-            return True
-        self._post(BusWarning("source", f"{self.path}: dropped a picture decoded out of order "
-                              f"after frame {self.frames_read} (damaged data?)",
-                              self.frames_read))
-        return False
+    def _advance(self, native: av.VideoFrame) -> None:
+        """Give a picture whose pts does not come after the previous one's the smallest step
+        after it, one tick of the time base: a variable-rate clip may repeat timestamps (and a
+        decoder may return a picture late after damaged data), which no encoder takes, and
+        every decoded picture is kept. The count is said once, at the end."""
+        if native.pts is None:
+            return
+        if self._last_pts is not None and native.pts <= self._last_pts:
+            count, first = self._retimed or (0, self.frames_read)
+            self._retimed = (count + 1, first)
+            native.pts = self._last_pts + 1
+        self._last_pts = native.pts
 
     def _demux(self, others, passing: bool):
         """Decoded video frames (PyAV's) and, if ``passing``, the packets of the other streams,
