@@ -18,7 +18,7 @@ import stabflow
 from conftest import TEST_STAGES
 from media import (SUBTITLES, leftovers, only_named_plugins, probe, require_encoders,  # noqa: F401
                    stabilizer, write_clip)
-from stabflow.errors import ConfigError, MediaError, UsageError
+from stabflow.errors import ConfigError, MediaError, StabflowError, UsageError
 
 ONE_FRAME = 0.05  # the longest frame step write_clip uses (it alternates 50 ms and 33 ms)
 AAC_FRAME = 1024  # samples of AAC priming / padding a transcode may add
@@ -175,9 +175,9 @@ def test_an_encoder_taking_only_full_range_gets_it(tmp_path, clip, stabilize):
 
 def test_a_target_without_a_known_container_is_named_as_given(tmp_path, clip):
     pipeline = stabflow.Pipeline.from_yaml(None)
-    with pytest.raises(MediaError, match=re.escape(
-            f"output '{tmp_path / 'out.xyz'}': no container for extension .xyz "
-            "(set stages.sink.container)")):
+    with pytest.raises(StabflowError, match=re.escape(
+            f"output '{tmp_path / 'out.xyz'}': FFmpeg has no container for extension .xyz; "
+            "set stages.sink.container")):
         pipeline.run(clip, tmp_path / "out.xyz")
     assert leftovers(tmp_path) == [] and not (tmp_path / "out.xyz").exists()
 
@@ -206,7 +206,8 @@ def test_an_output_named_with_its_container_or_set_one_is_accepted(tmp_path):
 
 
 def test_a_container_that_cannot_hold_the_codec_is_refused(tmp_path, clip, stabilize):
-    with pytest.raises(MediaError, match=r"stages\.sink\.codec: webm cannot hold 'libx264'"):
+    with pytest.raises(StabflowError, match=r"out\.webm': webm cannot hold 'libx264' video; "
+                       r"set stages\.sink\.container"):
         stabilize(clip, tmp_path / "out.webm")
     require_encoders("libvpx-vp9")
     stabilize(clip, tmp_path / "out.webm", codec="libvpx-vp9", crf=40)

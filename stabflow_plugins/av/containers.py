@@ -38,6 +38,23 @@ def muxer_for(path: Path, container: str | None) -> str | None:
         return output.format.name
 
 
+def unwritable(target: Path, container: str | None, codec: str) -> str | None:
+    """Why ``codec`` video cannot be written to ``target`` (the output the user named) with
+    ``container`` (None: by the name): no muxer for the name, or one that cannot hold the
+    codec; None when it can be."""
+    muxer = muxer_for(target, container)
+    if muxer is None:
+        named = f"extension {target.suffix}" if target.suffix else "a name without extension"
+        return (f"output '{target}': FFmpeg has no container for {named}; set "
+                "stages.sink.container (mp4, matroska, mov, ...) or name the output with an "
+                "extension such as .mp4")
+    if not can_hold(muxer, av.Codec(codec, "w")):
+        return (f"output '{target}': {muxer} cannot hold '{codec}' video; set "
+                "stages.sink.container to one that can (matroska holds most) or choose "
+                "another stages.sink.codec")
+    return None
+
+
 def can_hold(format_name: str, codec: av.Codec) -> bool:
     """Whether the muxer can store ``codec``'s streams (decoder and encoder names differ, e.g.
     srt and subrip, so codecs are compared by id)."""

@@ -196,6 +196,9 @@ def encoder_time_base(codec: av.Codec, time_base: Fraction) -> Fraction:
 
 
 def encoder_options(ctx, props: dict) -> dict:
+    """The options the encoder is opened with: crf and preset as set, else 18 and medium where
+    it has them (crf not with a bitrate), and the user's raw options; a ConfigError names a
+    setting the encoder has no option for."""
     names = {o.name for o in ctx.supported_options.private} | \
         {o.name for o in ctx.supported_options.generic}
     options = {}
@@ -216,6 +219,7 @@ def encoder_options(ctx, props: dict) -> dict:
 
 
 def parse_bitrate(text: str) -> int:
+    """Bits per second of a bitrate such as 4M or 800k."""
     units = {"k": 1_000, "m": 1_000_000, "g": 1_000_000_000}
     try:
         scale = units.get(text[-1].lower(), 1)

@@ -10,7 +10,7 @@ import av
 from stabflow import InputStreams, Property, Sink
 from stabflow.errors import ConfigError, UsageError
 
-from .containers import can_hold, muxer_for
+from .containers import can_hold, unwritable
 from .encoder import check_settings, parse_bitrate
 from .writer import AvWriter
 
@@ -74,18 +74,9 @@ class AvSink(Sink):
         """Refuse an output FFmpeg would find no container for by its name (``-o noext``) or
         whose container cannot hold the codec, before any media is opened (the writer would
         find out only after an analysis pass)."""
-        muxer = muxer_for(Path(path), self.props["container"])
-        if muxer is None:
-            suffix = Path(path).suffix
-            named = f"extension {suffix}" if suffix else "a name without extension"
-            raise UsageError(f"output '{path}': FFmpeg has no container for {named}; set "
-                             "stages.sink.container (mp4, matroska, mov, ...) or name the "
-                             "output with an extension such as .mp4")
-        codec = self.props["codec"]
-        if not can_hold(muxer, av.codec.Codec(codec, "w")):
-            raise UsageError(f"output '{path}': {muxer} cannot hold '{codec}' video; set "
-                             "stages.sink.container to one that can (matroska holds most) or "
-                             "choose another stages.sink.codec")
+        why = unwritable(Path(path), self.props["container"], self.props["codec"])
+        if why is not None:
+            raise UsageError(why)
 
     def open(self, path: Path, streams: InputStreams) -> AvWriter:
         return AvWriter(Path(path), streams, self.props, self.post)

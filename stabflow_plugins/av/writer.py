@@ -21,7 +21,8 @@ from stabflow.errors import MediaError
 from stabflow.pixels import PLANAR, kind, subsampling
 
 from .colour import colour_values
-from .containers import HVC1, KEEP_NEGATIVE_TS, NO_PTS_FORMATS, audio_encoder, can_hold
+from .containers import (HVC1, KEEP_NEGATIVE_TS, NO_PTS_FORMATS, audio_encoder, can_hold,
+                         unwritable)
 from .encoder import configure, first_encoding, negotiate, size_rule
 from .ffmpeg_log import ffmpeg_errors, reason
 
@@ -81,13 +82,13 @@ class AvWriter:
 
     def _start(self, copy: bool, why: str = "") -> None:
         """Open the output, add every stream and write the header, so a refusal surfaces here."""
+        # What AvSink.check_output refuses before any media is opened, for a writer opened
+        # without it (the temporary name keeps the target's extension).
+        unfit = unwritable(self.target, self.props["container"], self.props["codec"])
+        if unfit is not None:
+            raise MediaError(unfit)
         try:
             self.container = av.open(str(self.path), "w", format=self.props["container"])
-        except ValueError:  # FFmpeg knows no muxer by the file's extension
-            suffix = self.target.suffix
-            raise MediaError(f"output '{self.target}': no container for "
-                             f"{f'extension {suffix}' if suffix else 'a name without extension'}"
-                             " (set stages.sink.container)") from None
         except av.error.FFmpegError as error:
             raise MediaError(f"{self.target}: cannot create output ({reason(error)})") from None
         # The same input and settings make the same bytes: without it some muxers write a
@@ -122,9 +123,6 @@ class AvWriter:
     def _add_video(self, info: VideoStream):
         props, fmt = self.props, self.container.format.name
         codec_name = props["codec"]
-        if not can_hold(fmt, av.codec.Codec(codec_name, "w")):
-            raise MediaError(f"stages.sink.codec: {fmt} cannot hold '{codec_name}' video "
-                             "(choose another codec or container)")
         stream = self.container.add_stream(codec_name, rate=info.fps or Fraction(25))
         configure(stream.codec_context, self.encoding, info, props)
         if fmt in HVC1 and stream.codec_context.codec.canonical_name == "hevc":
