@@ -1,6 +1,7 @@
 """The runner: streaming with bounded memory, the bus, two-pass smoothing, the Python API."""
 
 import os
+import re
 import sys
 
 import numpy as np
@@ -213,10 +214,12 @@ def test_pipeline_from_a_mapping_and_a_failure_on_the_bus(clip, tmp_path):
     errors = []
     messages = bus.Bus()
     messages.subscribe(errors.append, bus.Error)
-    refusal = "stages.sink.codec: webm cannot hold 'libx264' video"
-    with pytest.raises(MediaError, match=refusal):
+    refusal = (f"output '{tmp_path / 'b.webm'}': webm cannot hold 'libx264' video; set "
+               "stages.sink.container to one that can (matroska holds most) or choose another "
+               "stages.sink.codec")
+    with pytest.raises(MediaError, match=re.escape(refusal)):
         pipeline.run(clip, tmp_path / "b.webm", bus=messages)
-    assert [e.text for e in errors] == [refusal + " (choose another codec or container)"]
+    assert [e.text for e in errors] == [refusal]
     assert not list(tmp_path.glob("*b.*webm"))
 
 
