@@ -10,7 +10,7 @@ import pytest
 
 import stabflow
 from conftest import TEST_STAGES
-from media import only_named_plugins, textured_frames, write_clip  # noqa: F401
+from media import only_named_plugins, require_encoders, textured_frames, write_clip  # noqa: F401
 from stabflow import Frame, Picture, Proxy
 
 
@@ -91,3 +91,17 @@ def test_pipeline_frames_turn_into_rgb_arrays(clip, write_pipeline):
     arrays = [frame.to_ndarray(format="rgb24") for frame in pipeline.frames(clip)]
     assert len(arrays) == 24
     assert all(array.shape == (120, 160, 3) and array.dtype == np.uint8 for array in arrays)
+
+
+@pytest.mark.parametrize("source, codec, chosen", [
+    ("gbrp", "libx264", "yuv420p"),  # no RGB in the encoder: 4:2:0, as players want
+    ("gbrp10le", "libx264", "yuv420p10le"),  # and no bits lost
+    ("gbrp", "libx265", "gbrp"),  # RGB kept where the encoder takes it
+    ("yuv444p", "libx264", "yuv444p"),  # YUV kept as it is
+    ("gray", "libx264", "gray"),
+])
+def test_the_encoder_is_given_the_nearest_format_it_takes(source, codec, chosen):
+    from stabflow.pixels import best_pix_fmt
+
+    require_encoders(codec)
+    assert best_pix_fmt(source, av.Codec(codec, "w")) == chosen
