@@ -244,6 +244,9 @@ class _Copy:
 
 
 class _AudioTranscode:
+    """Decodes an audio stream's packets and encodes them with ``codec`` (resampled to its
+    first sample format, at the input's rate and channel count)."""
+
     def __init__(self, container, source_stream, codec):
         ctx = source_stream.codec_context
         self.container = container
