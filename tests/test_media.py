@@ -5,7 +5,10 @@ rotation, metadata, bit depth, cut files, identical bytes run to run, and the
 temporary-file-then-rename output."""
 
 import re
+import subprocess
+import sys
 from fractions import Fraction
+from pathlib import Path
 
 import av
 import numpy as np
@@ -15,10 +18,11 @@ import stabflow
 from conftest import TEST_STAGES
 from media import (SUBTITLES, leftovers, only_named_plugins, probe, require_encoders,  # noqa: F401
                    stabilizer, write_clip)
-from stabflow.errors import ConfigError, MediaError
+from stabflow.errors import ConfigError, MediaError, StabflowError, UsageError
 
 ONE_FRAME = 0.05  # the longest frame step write_clip uses (it alternates 50 ms and 33 ms)
 AAC_FRAME = 1024  # samples of AAC priming / padding a transcode may add
+STABFLOW = str(Path(sys.executable).parent / "stabflow")
 
 
 @pytest.fixture
@@ -91,6 +95,36 @@ def test_x264_threads_like_ffmpeg_by_frames_not_slices(tmp_path, clip, stabilize
     assert b"sliced_threads=0" in settings  # ffmpeg's default; PyAV's would be 1
 
 
+@pytest.mark.parametrize("container", ["mp4", "mov"])
+def test_hevc_in_mp4_and_mov_is_tagged_hvc1_as_players_want(tmp_path, clip, stabilize, container):
+    require_encoders("libx265")
+    output = tmp_path / f"out.{container}"
+    stabilize(clip, output, codec="libx265", preset="ultrafast")
+    with av.open(str(output)) as written:
+        ctx = written.streams.video[0].codec_context
+        assert (ctx.name, ctx.codec_tag) == ("hevc", "hvc1")
+        assert len(list(written.decode(video=0))) == 24
+
+
+def test_x265_stays_quiet_unless_its_own_log_level_is_set(tmp_path, write_pipeline):
+    """x265 logs to stderr by itself (banner, settings, statistics): -q must print nothing, and
+    the user's x265-params log-level is kept."""
+    require_encoders("libx265")
+    source = tmp_path / "in.mp4"
+    write_clip(source, n_frames=8, audio=None)
+    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av"])
+
+    def run(*settings):
+        return subprocess.run([STABFLOW, "run", str(pipeline), "-i", str(source), "-o",
+                               str(tmp_path / "out.mp4"), "--overwrite", "-q", "--set",
+                               "sink.codec=libx265", *settings], capture_output=True, text=True)
+
+    quiet = run()
+    assert (quiet.returncode, quiet.stderr) == (0, "")
+    asked = run("--set", "sink.options={x265-params: log-level=info}")
+    assert asked.returncode == 0 and "x265 [info]" in asked.stderr
+
+
 def test_bitrate_replaces_crf(tmp_path, clip, stabilize):
     stabilize(clip, tmp_path / "out.mp4", bitrate="200k")
     with av.open(str(tmp_path / "out.mp4")) as container:
@@ -125,7 +159,7 @@ def test_encoder_settings_are_checked_before_any_media_is_opened(tmp_path, clip,
     ("sink.container=webm", "stages.sink.codec: webm cannot hold 'libx264' video"),
 ])
 def test_what_the_encoder_and_container_refuse_fails_validation(write_pipeline, setting, message):
-    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av_io"])
+    pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av"])
     with pytest.raises(ConfigError, match=re.escape(message)):
         stabflow.Pipeline.from_yaml(pipeline, overrides=[setting])
 
@@ -141,15 +175,39 @@ def test_an_encoder_taking_only_full_range_gets_it(tmp_path, clip, stabilize):
 
 def test_a_target_without_a_known_container_is_named_as_given(tmp_path, clip):
     pipeline = stabflow.Pipeline.from_yaml(None)
-    with pytest.raises(MediaError, match=re.escape(
-            f"output '{tmp_path / 'out.xyz'}': no container for extension .xyz "
-            "(set stages.sink.container)")):
+    with pytest.raises(StabflowError, match=re.escape(
+            f"output '{tmp_path / 'out.xyz'}': FFmpeg has no container for extension .xyz; "
+            "set stages.sink.container")):
         pipeline.run(clip, tmp_path / "out.xyz")
     assert leftovers(tmp_path) == [] and not (tmp_path / "out.xyz").exists()
 
 
+@pytest.mark.parametrize("name, message", [
+    ("noext", "FFmpeg has no container for a name without extension; set stages.sink.container"),
+    ("out.xyz", "FFmpeg has no container for extension .xyz; set stages.sink.container"),
+    ("out.webm", "webm cannot hold 'libx264' video; set stages.sink.container"),
+])
+def test_an_output_the_sink_cannot_write_is_refused_before_any_media(tmp_path, name, message):
+    from stabflow_plugins.av.sink import AvSink
+
+    with pytest.raises(UsageError, match=re.escape(f"output '{tmp_path / name}': {message}")) \
+            as refused:
+        AvSink().check_output(tmp_path / name)
+    assert refused.value.exit_code == 2 and list(tmp_path.iterdir()) == []
+
+
+def test_an_output_named_with_its_container_or_set_one_is_accepted(tmp_path):
+    from stabflow_plugins.av.sink import AvSink
+
+    AvSink().check_output(tmp_path / "out.mp4")
+    AvSink(container="matroska").check_output(tmp_path / "noext")
+    AvSink(container="matroska").check_output(tmp_path / "out.webm")  # the container decides
+    assert list(tmp_path.iterdir()) == []  # nothing opened, nothing written
+
+
 def test_a_container_that_cannot_hold_the_codec_is_refused(tmp_path, clip, stabilize):
-    with pytest.raises(MediaError, match=r"stages\.sink\.codec: webm cannot hold 'libx264'"):
+    with pytest.raises(StabflowError, match=r"out\.webm': webm cannot hold 'libx264' video; "
+                       r"set stages\.sink\.container"):
         stabilize(clip, tmp_path / "out.webm")
     require_encoders("libvpx-vp9")
     stabilize(clip, tmp_path / "out.webm", codec="libvpx-vp9", crf=40)
@@ -199,10 +257,11 @@ def test_odd_sizes_are_padded_or_cropped_once_and_said(tmp_path, write_pipeline,
 
 
 def test_an_encoder_limit_no_adaptation_lifts_is_named(tmp_path, monkeypatch):
-    from stabflow_plugins import av_io
+    from stabflow_plugins.av import encoder
+    from stabflow_plugins.av.sink import AvSink
 
-    sink = av_io.AvSink()
-    monkeypatch.setattr(av_io, "_refusal", lambda *args: "refused anyway")  # every retry
+    sink = AvSink()
+    monkeypatch.setattr(encoder, "refusal", lambda *args: "refused anyway")  # every retry
     streams = stabflow.InputStreams(stabflow.VideoStream(641, 359, Fraction(25), Fraction(1, 25),
                                                          "yuv420p"))
     with pytest.raises(MediaError, match=re.escape(
@@ -237,16 +296,36 @@ def palette_frames(n: int = 24, width: int = 160, height: int = 120):
 
 
 @pytest.mark.parametrize("pix_fmt, planar", [("nv12", "yuv420p"), ("yuyv422", "yuv422p"),
-                                             ("rgb24", "yuv444p"), ("pal8", "yuv444p")])
+                                             ("rgb24", "yuv420p"), ("pal8", "yuv420p")])
 def test_packed_formats_keep_their_subsampling(tmp_path, stabilize, pix_fmt, planar):
     """Packed, semi-planar and palette input is warped in the planar format of the same kind
-    and subsampling; RGB, which libx264 cannot take, becomes 4:4:4 (as ffmpeg picks)."""
+    and subsampling; RGB, which libx264 cannot take, becomes 4:2:0 (what players take)."""
     source = tmp_path / "in.nut"
     write_clip(source, codec="rawvideo", pix_fmt=pix_fmt, audio=None,
                frames=palette_frames() if pix_fmt == "pal8" else None)
     assert probe(source)["pix_fmt"] == pix_fmt
     stabilize(source, tmp_path / "out.mkv")
     assert probe(tmp_path / "out.mkv")["pix_fmt"] == planar
+
+
+@pytest.mark.parametrize("name, codec, pix_fmt, frames", [("in.png", "png", "rgb24", 1),
+                                                          ("in.gif", "gif", "rgb8", 6)])
+def test_png_and_gif_become_4_2_0_unless_asked_or_the_encoder_takes_rgb(tmp_path, stabilize,
+                                                                         name, codec, pix_fmt,
+                                                                         frames):
+    """H.264 High 4:4:4, which ffmpeg makes of RGB, is refused by many players."""
+    source = tmp_path / name
+    write_clip(source, codec=codec, pix_fmt=pix_fmt, n_frames=frames, audio=None, vfr=False)
+    summary = stabilize(source, tmp_path / "out.mp4")
+    after = probe(tmp_path / "out.mp4")
+    assert (after["video_codec"], after["pix_fmt"], len(after["pts"])) == \
+        ("h264", "yuv420p", frames)
+    assert any("takes no RGB; converted to yuv420p" in w for w in summary.warnings)
+    stabilize(source, tmp_path / "asked.mp4", pix_fmt="yuv444p")
+    assert probe(tmp_path / "asked.mp4")["pix_fmt"] == "yuv444p"
+    require_encoders("libx264rgb")
+    stabilize(source, tmp_path / "rgb.mkv", codec="libx264rgb")
+    assert probe(tmp_path / "rgb.mkv")["pix_fmt"] == "gbrp"
 
 
 # -- other streams: copied, else transcoded -----------------------------------------------------
@@ -315,6 +394,26 @@ def test_variable_frame_rate_pts_and_duration_survive(tmp_path, clip, stabilize)
     assert_same_timing(before, after)
 
 
+@pytest.mark.parametrize("repeated", [(10, 20), tuple(range(1, 30, 2))],
+                         ids=["two", "every-other"])
+@pytest.mark.parametrize("container", ["mkv", "mp4"])
+def test_repeated_timestamps_cost_no_picture(tmp_path, stabilize, repeated, container):
+    """A variable-rate clip whose pictures repeat the timestamp before them: every decoded
+    picture is kept (each moved one tick after the one before), said in one warning."""
+    pts = [40 * i for i in range(30)]
+    for index in repeated:
+        pts[index] = pts[index - 1]
+    source = tmp_path / "in.mkv"
+    write_clip(source, n_frames=30, pts_ms=pts)
+    assert len(probe(source)["pts"]) == 30
+    summary = stabilize(source, tmp_path / f"out.{container}")
+    after = probe(tmp_path / f"out.{container}")
+    assert summary.frames == len(after["pts"]) == 30
+    assert np.diff(after["pts"]).min() > 0
+    said = [w for w in summary.warnings if "did not advance" in w]
+    assert len(said) == 1 and said[0].startswith(f"{source}: {len(repeated)} pictures had")
+
+
 @pytest.mark.parametrize("container", ["mp4", "mov", "mkv"])
 def test_display_rotation_is_carried_once(tmp_path, stabilize, container):
     source = tmp_path / f"in.{container}"
@@ -373,16 +472,16 @@ def test_a_one_frame_video_is_stabilized(tmp_path, stabilize):
 
 def test_output_appears_only_complete_and_no_partial_file_remains(tmp_path, clip, stabilize,
                                                                    monkeypatch):
-    from stabflow_plugins import av_io
+    from stabflow_plugins.av.writer import AvWriter
 
     seen = []
-    write = av_io.AvWriter.write
+    write = AvWriter.write
 
     def spy(self, frame):
         seen.append(sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".mp4"))
         write(self, frame)
 
-    monkeypatch.setattr(av_io.AvWriter, "write", spy)
+    monkeypatch.setattr(AvWriter, "write", spy)
     stabilize(clip, tmp_path / "out.mp4")
     assert seen and all(names and "out.mp4" not in names for names in seen)
     assert all(".partial" in name for names in seen for name in names)
@@ -391,15 +490,15 @@ def test_output_appears_only_complete_and_no_partial_file_remains(tmp_path, clip
 
 def test_a_failed_encode_leaves_neither_output_nor_partial_file(tmp_path, clip, stabilize,
                                                                 monkeypatch):
-    from stabflow_plugins import av_io
+    from stabflow_plugins.av.writer import AvWriter
 
     def fail(self, frame):
         if frame.index == 5:
             raise av.error.InvalidDataError(1094995529, "disk on fire")
         return write(self, frame)
 
-    write = av_io.AvWriter.write
-    monkeypatch.setattr(av_io.AvWriter, "write", fail)
+    write = AvWriter.write
+    monkeypatch.setattr(AvWriter, "write", fail)
     with pytest.raises(MediaError, match="sink stage 'av'.*disk on fire"):
         stabilize(clip, tmp_path / "out.mp4")
     assert not (tmp_path / "out.mp4").exists() and leftovers(tmp_path) == []
@@ -407,7 +506,7 @@ def test_a_failed_encode_leaves_neither_output_nor_partial_file(tmp_path, clip, 
 
 def test_ts_files_joined_with_cat_are_read_as_one_timeline(tmp_path, stabilize):
     """MPEG-TS segments concatenated byte for byte restart their clock; as ffmpeg, the second
-    one is read on after the first instead of being dropped as pictures out of order."""
+    one is read on after the first instead of taken for pictures going back in time."""
     parts = [tmp_path / "a.ts", tmp_path / "b.ts"]
     for part in parts:
         write_clip(part, n_frames=24)
@@ -424,7 +523,7 @@ def test_ts_files_joined_with_cat_are_read_as_one_timeline(tmp_path, stabilize):
     assert len(out["audio_packets"]) == 2 * len(part["audio_packets"])
     jumps = [warning for warning in summary.warnings if "timestamps jump" in warning]
     assert len(jumps) == 1 and jumps[0].startswith(f"{joined}: ")
-    assert not [warning for warning in summary.warnings if "out of order" in warning]
+    assert not [warning for warning in summary.warnings if "did not advance" in warning]
 
 
 @pytest.mark.parametrize("container", ["mp4", "mkv"])

@@ -1,0 +1,89 @@
+"""What a container (muxer) can hold and how it stores time: the codecs it takes, the audio
+encoder to transcode into where it cannot hold the input's audio, and its timestamp quirks."""
+
+from __future__ import annotations
+
+import functools
+import io
+from pathlib import Path
+
+import av
+
+from stabflow.errors import MediaError
+
+# Containers whose muxer would shift every stream so that the first packet (often an audio
+# priming packet before 0, as mp4 demuxes AAC) starts at 0; they store negative times as they are.
+KEEP_NEGATIVE_TS = {"matroska", "webm"}
+
+# Containers that store no presentation timestamps: the encoder must not reorder frames.
+NO_PTS_FORMATS = {"avi"}
+
+# Containers where HEVC is tagged hvc1 (parameter sets in the sample description), as players
+# (QuickTime, Safari, iOS) want it, rather than FFmpeg's default hev1.
+HVC1 = {"mp4", "mov"}
+
+AUDIO_FALLBACKS = ("aac", "libopus", "libvorbis", "libmp3lame", "flac", "pcm_s16le")
+
+
+def muxer_for(path: Path, container: str | None) -> str | None:
+    """The muxer that writes ``path``: ``container`` when set, else the one FFmpeg picks by the
+    name (its extension); None when it picks none. No file is touched."""
+    if container:
+        return container
+    try:
+        output = av.open(str(path), "w")  # opens no file until a header is written
+    except ValueError:
+        return None
+    with output:
+        return output.format.name
+
+
+def unwritable(target: Path, container: str | None, codec: str) -> str | None:
+    """Why ``codec`` video cannot be written to ``target`` (the output the user named) with
+    ``container`` (None: by the name): no muxer for the name, or one that cannot hold the
+    codec; None when it can be."""
+    muxer = muxer_for(target, container)
+    if muxer is None:
+        named = f"extension {target.suffix}" if target.suffix else "a name without extension"
+        return (f"output '{target}': FFmpeg has no container for {named}; set "
+                "stages.sink.container (mp4, matroska, mov, ...) or name the output with an "
+                "extension such as .mp4")
+    if not can_hold(muxer, av.Codec(codec, "w")):
+        return (f"output '{target}': {muxer} cannot hold '{codec}' video; set "
+                "stages.sink.container to one that can (matroska holds most) or choose "
+                "another stages.sink.codec")
+    return None
+
+
+def can_hold(format_name: str, codec: av.Codec) -> bool:
+    """Whether the muxer can store ``codec``'s streams (decoder and encoder names differ, e.g.
+    srt and subrip, so codecs are compared by id)."""
+    return codec.id in _held_codec_ids(format_name)
+
+
+@functools.lru_cache(maxsize=None)
+def _held_codec_ids(format_name: str) -> frozenset:
+    with av.open(io.BytesIO(), "w", format=format_name) as container:
+        names = container.supported_codecs
+    held = set()
+    for name in names:
+        for mode in ("r", "w"):
+            try:
+                held.add(av.Codec(name, mode).id)
+                break
+            except (av.error.FFmpegError, ValueError):
+                continue
+    return frozenset(held)
+
+
+def audio_encoder(format_name: str, wanted: str) -> str:
+    """``wanted`` if the muxer holds it, else the first usual encoder it does (webm: opus)."""
+    for name in (wanted, *AUDIO_FALLBACKS):
+        try:
+            codec = av.Codec(name, "w")
+        except (av.error.FFmpegError, ValueError):
+            continue
+        if can_hold(format_name, codec):
+            return name
+    raise MediaError(f"stages.sink.audio_codec: {format_name} holds none of "
+                     f"{', '.join((wanted, *AUDIO_FALLBACKS))}")
