@@ -7,7 +7,7 @@ them from.
 """
 
 BUILTINS = {
-    "av": "stabflow_plugins.av_io",
+    "av": "stabflow_plugins.av",
     "sift": "stabflow_plugins.sift",
     "orb": "stabflow_plugins.orb",
     "klt": "stabflow_plugins.klt",

@@ -54,6 +54,7 @@ class Pipeline:
         if target is None:
             raise UsageError("no output: give -o/--output or 'output:' in the pipeline")
         check_paths(source, target, overwrite)
+        check_output(config, target)
         return Run(config, source, target, bus or messages.Bus(),
                    side_by_side=side_by_side, stop=stop).execute()
 
@@ -112,6 +113,7 @@ class Pipeline:
         config = self.config.with_overrides(overrides) if overrides else self.config
         source, target = Path(input), Path(output)
         check_paths(source, target, overwrite)
+        check_output(config, target)
         if not isinstance(motion, Motion):
             motion = motions.read(motion, self._size(config, source))
         return Run(config, source, target, bus or messages.Bus(), motion, stop=stop).execute()
@@ -151,6 +153,13 @@ def check_paths(source: Path, target: Path, overwrite: bool) -> None:
     """Refuse, before anything is opened, every input/output combination that would lose data."""
     check_source(source)
     check_target(source, target, overwrite)
+
+
+def check_output(config: PipelineConfig, target: Path) -> None:
+    """The sink refuses, before any media is opened, an output it cannot write as named
+    (:meth:`~stabflow.stage.Sink.check_output`)."""
+    sink = config.stages["sink"].build()
+    call_stage(sink, f"checking {target}", sink.check_output, target)
 
 
 class _HandoffSink(Sink):
