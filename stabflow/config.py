@@ -370,8 +370,10 @@ def _found_only_here(module: str) -> bool:
     here = {"", ".", os.getcwd()}
     installed = [entry for entry in sys.path if entry not in here]
     top = module.split(".")[0]
-    return PathFinder.find_spec(top, installed) is None and \
-        PathFinder.find_spec(top, [os.getcwd()]) is not None
+    # Besides sys.path, the finders of sys.meta_path (an editable install's) import modules.
+    elsewhere = any(finder.find_spec(top, installed if finder is PathFinder else None)
+                    for finder in sys.meta_path if hasattr(finder, "find_spec"))
+    return not elsewhere and PathFinder.find_spec(top, [os.getcwd()]) is not None
 
 
 def _path(value, key: str, base_dir: Path | None) -> Path | None:
