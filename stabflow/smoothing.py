@@ -13,7 +13,8 @@ seconds is smoothed the same at any frame rate. θ is unwrapped against the prev
 smoothing (a roll through ±π does not jump) and wrapped again on release.
 
 Third-party smoothers subclass :class:`PathSmoother` and get every shared property, its checks
-and the crop guarantee; ``PathSmoother.sharing(...)`` builds their property list.
+and the crop guarantee: a subclass's ``properties`` lists only its own, and one with a shared
+name (its own default or documentation) replaces the shared one.
 """
 
 from __future__ import annotations
@@ -248,13 +249,18 @@ class PathSmoother(Smoother):
                  "roll horizon_lock holds; poses are held until it arrives", minimum=0),
     )
 
-    @classmethod
-    def sharing(cls, *own: Property) -> tuple[Property, ...]:
-        """The shared properties, each replaced by the one of ``own`` with its name (a default
-        or documentation of the subclass's own), followed by the rest of ``own``."""
+    def __init_subclass__(cls, **kwargs):
+        """A subclass's own ``properties`` extend its base's: each one with the name of an
+        inherited property replaces it in place (a default or documentation of its own), the
+        others follow. So a smoother declares only what it adds and gets every shared one."""
+        super().__init_subclass__(**kwargs)
+        own = cls.__dict__.get("properties")
+        if own is None:
+            return
         mine = {prop.name: prop for prop in own}
-        shared = tuple(mine.pop(prop.name, prop) for prop in PathSmoother.properties)
-        return shared + tuple(mine.values())
+        inherited = super(cls, cls).properties
+        cls.properties = tuple(mine.pop(prop.name, prop) for prop in inherited) + \
+            tuple(mine.values())
 
     @classmethod
     def check(cls, props: dict, given: frozenset) -> None:

@@ -22,7 +22,7 @@ class GaussianSmoother(PathSmoother):
 
     name = "gaussian"
     description = "Gaussian-weighted moving average of the camera path (vid.stab's smoothing)."
-    properties = PathSmoother.sharing(
+    properties = (
         Property("strength", float, 0.5, "seconds averaged on each side (vid.stab's smoothing, "
                  "in seconds): motion with a period shorter than about 1.9 × strength is "
                  "removed", minimum=0.0, exclusive_minimum=True, maximum=60.0),

@@ -133,7 +133,7 @@ class KalmanSmoother(PathSmoother):
     name = "kalman"
     description = "Kalman filter (causal) or RTS smoother on the accumulated camera path."
     components = AXES
-    properties = PathSmoother.sharing(
+    properties = (
         Property("strength", float, 1.25, "seconds: motion with a period shorter than about "
                  "1.9 × strength is removed, slower motion kept (gaussian's cut-off at the same "
                  "strength); sets q from the frame rate", minimum=0.0, exclusive_minimum=True,

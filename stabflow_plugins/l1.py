@@ -63,7 +63,7 @@ class L1Smoother(PathSmoother):
     name = "l1"
     description = ("L1-optimal camera path (Grundmann et al. 2011): static, constant-velocity "
                    "and constant-acceleration segments inside the crop window.")
-    properties = PathSmoother.sharing(
+    properties = (
         Property("strength", float, 1 / 30, "seconds: the time scale of the second and third "
                  "differences, whose weights grow with strength × fps and its square (longer "
                  "segments); 1/30 s at 30 fps is the paper's weighting", minimum=0.0,

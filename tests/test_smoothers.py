@@ -6,7 +6,8 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from stabflow import Pipeline
+from stabflow import Pipeline, Property
+from stabflow.config import load_pipeline
 from stabflow.errors import ConfigError
 from stabflow.geometry import RigidTransform, SimilarityTransform, TranslationTransform
 from stabflow.smoothing import CropWindow, PathSmoother
@@ -336,23 +337,78 @@ def test_a_reference_past_the_end_is_an_error_naming_the_key():
         smoother.finish()
 
 
-def test_a_third_party_smoother_gets_every_shared_property():
-    class Still(PathSmoother):
-        """Desires the first pose it is given: the smallest possible smoothing."""
+# A PathSmoother plugin as a user writes it: its own property only, nothing about the shared
+# ones (the base adds them); max_shift redeclared with a default of its own.
+TRAILING = """
+from collections import deque
 
-        name = "still"
-        description = "Holds the first pose."
-        properties = PathSmoother.sharing()
+import numpy as np
 
-        def prepare(self):
-            self._first = None
-            return 0
+import stabflow
+from stabflow import Property
+from stabflow.smoothing import PathSmoother
 
-        def smooth(self, pose, reliable):
-            self._first = pose if self._first is None else self._first
-            return [self._first]
 
+class Trailing(PathSmoother):
+    name = "trailing"
+    description = "The mean of the last `window` poses."
+    properties = (
+        Property("window", int, 4, "poses averaged", minimum=1),
+        Property("max_shift", float, 50.0, "largest correction in x and y, px", minimum=0.0,
+                 exclusive_minimum=True, nullable=True),
+    )
+
+    def prepare(self):
+        self._poses = deque(maxlen=self.props["window"])
+        return 0
+
+    def smooth(self, pose, reliable):
+        self._poses.append(pose)
+        return [np.mean(self._poses, axis=0)]
+
+
+@stabflow.hookimpl
+def stabflow_register_stages(registry):
+    registry.register(Trailing)
+"""
+
+
+@pytest.fixture
+def trailing(tmp_path):
+    path = tmp_path / "trailing.py"
+    path.write_text(TRAILING)
+    return path
+
+
+def test_a_third_party_path_smoother_written_plainly_runs_with_every_shared_property(
+        write_pipeline, trailing, clip, tmp_path):
+    from conftest import TEST_STAGES
+
+    path = write_pipeline(plugins=[str(TEST_STAGES), str(trailing)],
+                          stages={"smoother": {"name": "trailing", "window": 8,
+                                               "max_shift": 0.25}})
+    config = load_pipeline(path)
+    smoother = config.stages["smoother"]
+    names = [prop.name for prop in smoother.info.cls.properties]
+    assert names == [prop.name for prop in PathSmoother.properties] + ["window"]
+    assert smoother.props["max_shift"] == 0.25 and smoother.props["blend"] == 1.0
+    summary = Pipeline(config).run(clip, tmp_path / "out.mp4")
+    assert summary.frames == 24
+    corrections = np.abs(summary.desired - summary.path)
+    # The clip pans 1 px a frame: a trailing mean of 8 frames lags 3.5 px, held to max_shift.
+    assert 0.2 < corrections[:, 0].max() <= 0.25 + 1e-9
+    with pytest.raises(ConfigError, match=r"stages.smoother.window: has no effect with tripod"):
+        load_pipeline(path, ["smoother.tripod=true", "smoother.window=3"])
+
+
+def test_a_subclass_s_property_with_a_shared_name_replaces_it_in_place():
+    class Held(GaussianSmoother):
+        name = "held"
+        properties = (Property("blend", float, 0.5, "half", minimum=0.0, maximum=1.0),
+                      Property("extra", int, 1, "its own"))
+
+    names = [prop.name for prop in Held.properties]
+    assert names == [prop.name for prop in GaussianSmoother.properties] + ["extra"]
+    assert Held().props["blend"] == 0.5 and Held().props["strength"] == 0.5
     measured = shaken(sway(100), seed=7)
-    desired = run(Still(max_crop=0.05), measured)
-    assert inside(desired, measured, 0.05)
-    assert np.abs(run(Still(max_shift=2.0), measured) - measured)[:, :2].max() <= 2.0 + 1e-9
+    assert inside(run(Held(max_crop=0.05), measured), measured, 0.05)
