@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from .errors import ConfigError
+from .errors import ConfigError, NoEffect
 from .plugins import PluginSet, is_file_spec, resolve_spec
 from .properties import Property, YamlLoader, parse_cli_value, validate_properties
 from .regions import check_regions, read_mask
@@ -202,39 +202,107 @@ def _key_parts(key: str, label: str) -> list[str]:
     return ["stages", *parts] if parts[0] in KINDS else parts
 
 
-def _apply_overrides(raw: dict, overrides: list[Override], note: Callable[[str], None]) -> dict:
+@dataclass
+class Applied:
+    """The overrides of a load as applied: the keys each set (a switch of stage sets only the
+    stage's name), and per stage kind the properties a switch left pending, each with the name
+    of the stage it was set for; which to keep is decided once the stage classes are known."""
+
+    overrides: list[Override]
+    keys: list[str] = field(default_factory=list)
+    pending: dict[str, dict[str, str]] = field(default_factory=dict)
+
+    def set_by_user(self, path: str) -> bool:
+        """Whether an override set the key at YAML ``path`` (or a mapping holding it)."""
+        return any(_within(path, key) for key in self.keys)
+
+
+def _apply_overrides(raw: dict, overrides: list[Override]) -> tuple[dict, Applied]:
     """``raw`` with the overrides applied in order; each error names its override."""
     raw = copy.deepcopy(raw)
+    applied = Applied(overrides)
     for override in overrides:
         try:
-            switched = _switch_stage(raw, override.parts, override.value)
-            _set_path(raw, override.parts, override.value)
+            key = _switch_stage(raw, override.parts, override.value, applied.pending)
+            if key is None:
+                _set_path(raw, override.parts, override.value)
+                key = override.key
         except ConfigError as error:
             error.source = override.text
             raise
-        if switched:
-            note(switched)
-    return raw
+        for kind, pending in applied.pending.items():  # set for the stage it now names
+            for prop in [prop for prop in pending if _within(f"stages.{kind}.{prop}", key)]:
+                del pending[prop]
+        applied.keys.append(key)
+    return raw, applied
 
 
-def _switch_stage(raw: dict, parts: list[str], value: Any) -> str | None:
-    """``smoother=ema`` or ``smoother.name=ema`` naming another stage: the properties set so far
-    were the old stage's (unknown to the new one, or meaning something else), so drop them;
-    return the note saying so, or None when nothing is dropped."""
+def _switch_stage(raw: dict, parts: list[str], value: Any,
+                  pending: dict[str, dict[str, str]]) -> str | None:
+    """``smoother=NAME`` or ``smoother.name=NAME`` (``.name=null``: the kind's default stage)
+    naming another stage than the pipeline's: rename it, keeping the properties set so far as
+    pending (:func:`_switched` keeps those the new stage shares and drops the rest), and return
+    the key it sets (the stage's name); None for an override that does not switch a stage."""
     if not (len(parts) in (2, 3) and parts[0] == "stages" and parts[1] in KINDS
-            and parts[2:] in ([], ["name"]) and isinstance(value, str)):
+            and parts[2:] in ([], ["name"])):
         return None
+    if value is None and parts[2:] == ["name"]:
+        value = DEFAULT_STAGES[parts[1]]
     stages = raw.get("stages")
     old = stages.get(parts[1]) if isinstance(stages, dict) else None
-    if not isinstance(old, dict):
-        return None  # a bare name or nothing: no properties to drop
-    old_name = old.get("name", DEFAULT_STAGES[parts[1]])
-    dropped = [key_text(key) for key in old if key != "name"]
-    if old_name == value or not dropped:
-        return None
-    stages[parts[1]] = {"name": value}
-    return (f"stages.{parts[1]} switched from {key_text(old_name)} to {key_text(value)}; "
-            f"dropped {', '.join(dropped)}")
+    if not isinstance(value, str) or not isinstance(old, dict):
+        return None  # a mapping replacing the stage, or no properties to keep
+    kind = parts[1]
+    old_name = old.get("name", DEFAULT_STAGES[kind])
+    if old_name == value:
+        return f"stages.{kind}.name"
+    waiting = pending.setdefault(kind, {})
+    for prop in old:
+        if prop != "name":
+            waiting.setdefault(prop, old_name)
+    old["name"] = value
+    return f"stages.{kind}.name"
+
+
+def _switched(kind: str, info: StageInfo, props: dict, pending: dict[str, str], registry,
+              note: Callable[[str], None]) -> None:
+    """Of ``props``, drop those a switch of stage left ``pending`` that the new stage
+    ``info`` does not share with the stage they were set for (:func:`common_properties`),
+    with a note naming what it kept and what it dropped."""
+    kept, dropped, owners = [], [], []
+    for prop in [prop for prop in props if prop in pending]:
+        owner = pending[prop]
+        owners += [owner] if owner not in owners else []
+        try:
+            shared = common_properties(registry.get(kind, owner, ""), info)
+        except ConfigError:  # the old stage is unknown: nothing of it is known to be shared
+            shared = frozenset()
+        if prop in shared:
+            kept.append(key_text(prop))
+        else:
+            dropped.append(key_text(prop))
+            del props[prop]
+    if not owners:
+        return
+    text = f"stages.{kind} switched from {' and '.join(map(key_text, owners))} to " \
+           f"{key_text(info.name)}"
+    if dropped:
+        text += f"; dropped {', '.join(dropped)}"
+    if kept:
+        text += f"; kept {', '.join(kept)} (shared by both)"
+    note(text)
+
+
+def common_properties(old: StageInfo, new: StageInfo) -> frozenset[str]:
+    """The properties a switch from stage ``old`` to ``new`` keeps: those a base class of both
+    implements the same way for all its subclasses (its ``common``, e.g. PathSmoother's
+    max_crop), which ``new`` still declares; every property when they are the same stage."""
+    declared = {prop.name for prop in new.cls.properties}
+    if old.cls is new.cls:
+        return frozenset(declared)
+    bases = [base for base in old.cls.__mro__ if base in new.cls.__mro__]
+    return frozenset(name for base in bases for name in vars(base).get("common", ())
+                     if name in declared)
 
 
 def _set_path(raw: dict, parts: list[str], value: Any) -> None:
@@ -276,13 +344,22 @@ def build_config(raw: dict, source: str | None = None, base_dir: Path | None = N
     ``source``. ``extra_plugins`` (``-p``) are relative to the working directory.
     ``file_plugins=False`` refuses plugins given as files (None: unless
     ``STABFLOW_NO_FILE_PLUGINS=1``); ``note`` is handed each note for the user (a plugin file
-    about to run, a stage switched by an override)."""
+    about to run, a stage switched by an override, a key of the file an override made
+    meaningless, dropped).
+
+    What an override means: the key it sets wins. A key of the file that it makes meaningless
+    (a stage's check raising :class:`~stabflow.errors.NoEffect`) is dropped with a note, but
+    one the overrides set themselves is refused. ``null`` unsets a property that is not
+    nullable, so its default applies, and is the documented value of one that is (``max_crop:
+    null``, no crop window). Switching a stage keeps the properties the two stages share
+    (:func:`common_properties`) and drops the others."""
     note = note or (lambda text: None)
     file_plugins = file_plugins_allowed(file_plugins)
     parsed = parse_overrides(overrides)
     extra = tuple(resolve_plugin(spec, Path.cwd(), "-p", file_plugins) for spec in extra_plugins)
     try:
-        config = _build(_apply_overrides(raw, parsed, note), base_dir, extra, file_plugins, note)
+        overridden, applied = _apply_overrides(raw, parsed)
+        config = _build(overridden, applied, base_dir, extra, file_plugins, note)
     except ConfigError as error:
         error.source = error.source or _culprit(error.path, parsed) or source
         raise
@@ -290,7 +367,7 @@ def build_config(raw: dict, source: str | None = None, base_dir: Path | None = N
     return config
 
 
-def _build(raw, base_dir, extra_plugins, file_plugins, note) -> PipelineConfig:
+def _build(raw, applied: Applied, base_dir, extra_plugins, file_plugins, note) -> PipelineConfig:
     for key in raw:
         if key not in TOP_LEVEL_KEYS:
             raise ConfigError(key_text(key), "unknown key" + did_you_mean(key, TOP_LEVEL_KEYS))
@@ -307,6 +384,7 @@ def _build(raw, base_dir, extra_plugins, file_plugins, note) -> PipelineConfig:
     analysis = raw.get("analysis") or {}
     if not isinstance(analysis, dict):
         raise ConfigError("analysis", "must be a mapping")
+    _unset(analysis, ANALYSIS_PROPERTIES, "analysis", applied)
     analysis = validate_properties(ANALYSIS_PROPERTIES, analysis, "analysis", "analysis")
     check_regions(analysis["exclude"], "analysis.exclude")
     if analysis["exclude_mask"] is not None:
@@ -321,7 +399,7 @@ def _build(raw, base_dir, extra_plugins, file_plugins, note) -> PipelineConfig:
         if kind not in KINDS:
             hint = did_you_mean(kind, KINDS) or f" (kinds: {', '.join(KINDS)})"
             raise ConfigError(f"stages.{key_text(kind)}", "unknown stage kind" + hint)
-    stages = {kind: _stage(plugins, kind, declared.get(kind)) for kind in KINDS}
+    stages = {kind: _stage(plugins, kind, declared.get(kind), applied, note) for kind in KINDS}
     _check_path_kind(stages["motion"].info, stages["smoother"].info)
 
     paths = {key: _path(raw.get(key), key, base_dir) for key in ("input", "output")}
@@ -390,7 +468,11 @@ def _path(value, key: str, base_dir: Path | None) -> Path | None:
     return path if path.is_absolute() or base_dir is None else base_dir / path
 
 
-def _stage(plugins: PluginSet, kind: str, spec) -> StageConfig:
+def _stage(plugins: PluginSet, kind: str, spec, applied: Applied,
+           note: Callable[[str], None]) -> StageConfig:
+    """The stage of ``kind`` from its entry in the pipeline, ``spec`` (a name, a mapping, or
+    None: the kind's default), with the overrides' meaning (:func:`build_config`) applied to
+    it; the mapping itself is updated to match (a pipeline's ``raw`` is what it runs)."""
     path = f"stages.{kind}"
     if spec is None:
         spec = DEFAULT_STAGES[kind]
@@ -399,15 +481,63 @@ def _stage(plugins: PluginSet, kind: str, spec) -> StageConfig:
         spec = {"name": spec}
     if not isinstance(spec, dict):
         raise ConfigError(path, "must be a stage name or a mapping with 'name'")
-    props = dict(spec)
-    name = props.pop("name", DEFAULT_STAGES[kind])
+    name = spec.get("name", DEFAULT_STAGES[kind])
     if not isinstance(name, str) or not name.isprintable():
         raise ConfigError(name_path, f"must be a stage name, got {shown(name)}")
     info = plugins.registry.get(kind, name, name_path)
-    values = validate_properties(info.cls.properties, props, path, f"{kind} stage '{name}'")
-    stage = StageConfig(info, values, frozenset(props))
-    _construct(stage, list(props), path)
+    if kind in applied.pending:
+        _switched(kind, info, spec, applied.pending[kind], plugins.registry, note)
+    _unset(spec, info.cls.properties, path, applied)
+    dropped: dict[str, list[str]] = {}  # why -> the keys dropped for it
+    while True:
+        props = {key: value for key, value in spec.items() if key != "name"}
+        values = validate_properties(info.cls.properties, props, path, f"{kind} stage '{name}'")
+        stage = StageConfig(info, values, frozenset(props))
+        try:
+            _construct(stage, list(props), path)
+            break
+        except NoEffect as error:
+            meaningless = _meaningless(error, path, props, applied)
+            if meaningless is None:
+                raise
+            for key in meaningless:
+                del spec[key]
+            at_fault = error.path[len(path) + 1:]
+            why = error.message if meaningless == [at_fault] else f"{at_fault} {error.message}"
+            dropped.setdefault(why, []).extend(map(key_text, meaningless))
+    for why, keys in dropped.items():
+        listed = f"{', '.join(keys[:-1])} and {keys[-1]}" if len(keys) > 1 else keys[0]
+        note(f"dropped {path}.{listed} from the pipeline: {why}")
     return stage
+
+
+def _meaningless(error: NoEffect, path: str, props: dict, applied: Applied) -> list | None:
+    """The keys of the pipeline file to drop for ``error``, raised by the stage at ``path``
+    with ``props``: the key at fault when an override set one of its reasons but not the key
+    itself; for a mutual error, the reasons the file set when an override set the key at fault.
+    None when no override is involved or one set what is at fault: the error stands."""
+    key = error.path[len(path) + 1:]
+
+    def user(name: str) -> bool:
+        return applied.set_by_user(f"{path}.{name}")
+
+    if key not in props:
+        return None
+    if not user(key) and any(user(reason) for reason in error.because):
+        return [key]
+    filed = [reason for reason in error.because if reason in props]
+    if error.mutual and user(key) and filed and not any(map(user, filed)):
+        return filed
+    return None
+
+
+def _unset(spec: dict, declared: tuple[Property, ...], path: str, applied: Applied) -> None:
+    """Remove from ``spec`` each property an override set to null that is not nullable, so its
+    default applies (a nullable one keeps null: its documented value)."""
+    nullable = {prop.name: prop.nullable for prop in declared}
+    for key in [key for key, value in spec.items() if value is None]:
+        if key in nullable and not nullable[key] and applied.set_by_user(f"{path}.{key}"):
+            del spec[key]
 
 
 def _construct(stage: StageConfig, keys: list, path: str) -> None:

@@ -29,6 +29,23 @@ class ConfigError(StabflowError):
         return f"{where}{self.path}: {self.message}" if self.path else f"{where}{self.message}"
 
 
+class NoEffect(ConfigError):
+    """A stage's ``check`` refusing a key that has no effect given others of its stage
+    (``because``: their names), e.g. ``stages.smoother.ends: has no effect with tripod: true``.
+    The key a user set wins: when the key at fault comes from the pipeline file and an override
+    (``--set``, the API's overrides) set one of ``because``, the loader drops the file's key
+    with a note and validates again; a key without effect that the user set is refused.
+    ``mutual``: the keys of ``because`` have no effect with this one either (two ways of
+    setting one thing, such as a bitrate and a constant rate factor), so whichever the user
+    set wins."""
+
+    def __init__(self, path: str, message: str, because: tuple[str, ...], mutual: bool = False,
+                 source: str | None = None):
+        super().__init__(path, message, source)
+        self.because = tuple(because)
+        self.mutual = mutual
+
+
 class PluginError(StabflowError):
     """A plugin failed to load, registered badly, or one of its hooks or stages raised."""
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, NoEffect
 from .geometry import RigidTransform, Transform, needed_zoom, wrap_angle
 from .properties import Property
 from .stage import Smoother
@@ -249,6 +249,10 @@ class PathSmoother(Smoother):
                  "roll horizon_lock holds; poses are held until it arrives", minimum=0),
     )
 
+    # The base implements these the same way for every subclass: switching between two
+    # smoothers keeps their values (strength, which each smoother reads its own way, is not).
+    common = SHARED_STEPS
+
     def __init_subclass__(cls, **kwargs):
         """A subclass's own ``properties`` extend its base's: each one with the name of an
         inherited property replaces it in place (a default or documentation of its own), the
@@ -265,23 +269,26 @@ class PathSmoother(Smoother):
     @classmethod
     def check(cls, props: dict, given: frozenset) -> None:
         """Refuse what would have no effect: anything but blending when blend is 0, smoothing
-        under tripod, horizon_lock under tripod, a reference neither of them uses."""
+        under tripod, horizon_lock under tripod, a reference neither of them uses, auto_crop
+        without max_crop."""
         path = f"stages.{cls.kind}"
         idle = sorted(given - {"blend"}) if props["blend"] == 0 else []
         if idle:
-            raise ConfigError(f"{path}.{idle[0]}", "has no effect with blend: 0")
+            raise NoEffect(f"{path}.{idle[0]}", "has no effect with blend: 0", ("blend",))
         if props["tripod"]:
             idle = sorted(given - set(SHARED_STEPS))
             if idle:
-                raise ConfigError(f"{path}.{idle[0]}", "has no effect with tripod: true")
+                raise NoEffect(f"{path}.{idle[0]}", "has no effect with tripod: true",
+                               ("tripod",))
             if props["horizon_lock"]:
-                raise ConfigError(f"{path}.horizon_lock", "has no effect with tripod: true "
-                                  "(it holds roll too)")
+                raise NoEffect(f"{path}.horizon_lock", "has no effect with tripod: true (it "
+                               "holds roll too)", ("tripod",))
         elif "reference" in given and not props["horizon_lock"]:
-            raise ConfigError(f"{path}.reference", "only applies to tripod or horizon_lock")
+            raise NoEffect(f"{path}.reference", "only applies to tripod or horizon_lock",
+                           ("tripod", "horizon_lock"))
         if props["auto_crop"] is not None and props["max_crop"] is None:
-            raise ConfigError(f"{path}.auto_crop", "needs max_crop (the largest crop it may "
-                              "choose)")
+            raise NoEffect(f"{path}.auto_crop", "needs max_crop (the largest crop it may "
+                           "choose)", ("max_crop",))
 
     def __init__(self, **props):
         super().__init__(**props)

@@ -111,6 +111,10 @@ class Stage:
     description: ClassVar[str]
     properties: ClassVar[tuple[Property, ...]] = ()
     example: ClassVar[str | None] = None
+    # Properties a base class implements the same way for all its subclasses (PathSmoother's
+    # shared steps): a pipeline switching between two stages keeps the values of those a base
+    # of both declares here, and drops the rest (the old stage's own).
+    common: ClassVar[tuple[str, ...]] = ()
     # Modules the stage imports at its first use rather than at start-up (they are slow to
     # import); a batch imports them once in the server its worker processes are forked from.
     lazy_imports: ClassVar[tuple[str, ...]] = ()

@@ -24,7 +24,7 @@ from av.video.reformatter import ColorRange, Colorspace
 from stabflow import (Colour, Frame, InputStreams, PassthroughStream, Picture, Property, Sink,
                       Source, VideoStream, hookimpl)
 from stabflow.bus import Warning as BusWarning
-from stabflow.errors import ConfigError, MediaError
+from stabflow.errors import ConfigError, MediaError, NoEffect
 
 # Planar formats warped as they are; any other is converted to the nearest of them.
 _PLANAR = ("yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "yuv420p10le",
@@ -723,7 +723,8 @@ class AvSink(Sink):
                               "video (choose another codec or container)")
         if props["bitrate"]:
             if props["crf"] is not None:
-                raise ConfigError("stages.sink.bitrate", "cannot be combined with crf; set one")
+                raise NoEffect("stages.sink.bitrate", "cannot be combined with crf; set one",
+                               ("crf",), mutual=True)
             _parse_bitrate(props["bitrate"])
         _check_settings(codec, props, props["pix_fmt"] or (formats[0] if formats else "yuv420p"))
 

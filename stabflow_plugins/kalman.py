@@ -31,7 +31,7 @@ from itertools import islice
 import numpy as np
 
 from stabflow import Property, hookimpl
-from stabflow.errors import ConfigError
+from stabflow.errors import NoEffect
 from stabflow.smoothing import CUTOFF, PathSmoother
 
 MODELS = ("zero", "constant-position", "constant-velocity", "constant-acceleration")
@@ -170,23 +170,27 @@ class KalmanSmoother(PathSmoother):
         path = f"stages.{cls.kind}"
         for key, idle in (("window", None), ("ends", "straight")):
             if props[key] != idle and props["mode"] != "rts":
-                raise ConfigError(f"{path}.{key}", "only applies to mode: rts")
+                raise NoEffect(f"{path}.{key}", "only applies to mode: rts", ("mode",))
         if props["horizon_lock"]:
             for key in ("model_theta", "q_theta"):
                 if key in given:
-                    raise ConfigError(f"{path}.{key}", "has no effect with horizon_lock: true")
+                    raise NoEffect(f"{path}.{key}", "has no effect with horizon_lock: true",
+                                   ("horizon_lock",))
         zero = [axis for axis in AXES if props[f"model_{axis}"] == "zero"]
         for axis in zero:
             if f"q_{axis}" in given:
-                raise ConfigError(f"{path}.q_{axis}", f"has no effect with model_{axis}: zero")
+                raise NoEffect(f"{path}.q_{axis}", f"has no effect with model_{axis}: zero",
+                               (f"model_{axis}",))
+        models = tuple(f"model_{axis}" for axis in AXES)
         if len(zero) == len(AXES):
             for key in ("strength", "window", "unreliable_scale"):
                 if key in given and props[key] is not None:
-                    raise ConfigError(f"{path}.{key}", "has no effect when every axis is zero")
+                    raise NoEffect(f"{path}.{key}", "has no effect when every axis is zero",
+                                   models)
         elif "strength" in given and all(props[f"q_{axis}"] is not None
                                          for axis in AXES if axis not in zero):
-            raise ConfigError(f"{path}.strength", "has no effect: q_x, q_y and q_theta set "
-                              "every filtered axis")
+            raise NoEffect(f"{path}.strength", "has no effect: q_x, q_y and q_theta set every "
+                           "filtered axis", tuple(f"q_{axis}" for axis in AXES) + models)
 
     def prepare(self) -> int | None:
         """The smoothing of the path's axes (``zero`` ones are not filtered: their desired value

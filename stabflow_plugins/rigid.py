@@ -13,7 +13,7 @@ import numpy as np
 
 from stabflow import Clusterer, Matches, MotionEstimate, MotionModel, Property, RigidTransform
 from stabflow import Transform, hookimpl
-from stabflow.errors import ConfigError
+from stabflow.errors import NoEffect
 from stabflow.features import cell_weights
 
 SCREEN_PROPERTIES = (
@@ -257,8 +257,8 @@ class RigidMotion(ClusteredMotion):
         if not props["refine"]:
             for key in ("inlier_sigmas", "min_tolerance_px"):
                 if key in given:
-                    raise ConfigError(f"stages.{cls.kind}.{key}",
-                                      "has no effect with refine: false")
+                    raise NoEffect(f"stages.{cls.kind}.{key}", "has no effect with refine: false",
+                                   ("refine",))
 
     def fit(self, matches: Matches, clusterer: Clusterer):
         members, theta, offsets, groups = self.trusted(matches, clusterer)

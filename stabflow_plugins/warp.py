@@ -12,7 +12,7 @@ import numpy as np
 
 from stabflow import Compensator, Picture, Property, Transform, hookimpl
 from stabflow.bus import StageData, Warning as BusWarning
-from stabflow.errors import ConfigError, StageError
+from stabflow.errors import NoEffect, StageError
 from stabflow.geometry import area_inside, needed_zoom
 
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
@@ -72,8 +72,9 @@ class WarpCompensator(Compensator):
         needs = {"zoom": ("zoom",), "max_crop": ("auto", "adaptive"), "zoom_rate": ("adaptive",)}
         for key, framings in needs.items():
             if key in given and props["framing"] not in framings:
-                raise ConfigError(f"{path}.{key}", f"only applies to framing: "
-                                  f"{' or '.join(framings)} (framing is {props['framing']})")
+                raise NoEffect(f"{path}.{key}", f"only applies to framing: "
+                               f"{' or '.join(framings)} (framing is {props['framing']})",
+                               ("framing",))
 
     def __init__(self, **props):
         super().__init__(**props)

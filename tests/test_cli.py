@@ -201,10 +201,11 @@ def test_switching_a_stage_on_the_command_line_says_what_it_dropped(write_pipeli
     result = invoke("validate", path, "--set", switch)
     assert result.exit_code == 0 and "smoother=identity" in result.stdout
     assert result.stderr.splitlines() == [
-        "note: stages.smoother switched from kalman to identity; dropped q_x, window", NOTE]
+        NOTE, "note: stages.smoother switched from kalman to identity; dropped q_x, window"]
 
 
 def test_the_reference_says_how_set_switches_a_stage():
     text = " ".join(invoke("inspect", "--markdown").stdout.split())
     assert ("`--set smoother=NAME` or `--set smoother.name=NAME` switches a stage: the properties "
-            "set for the previous stage are dropped") in text
+            "both stages share") in text
+    assert "`--set KEY=null` unsets a key whose type has no null, so its default applies" in text

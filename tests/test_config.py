@@ -5,7 +5,7 @@ import re
 import pytest
 
 from conftest import EXAMPLES, TEST_STAGES
-from stabflow.config import DEFAULT_STAGES, load_pipeline
+from stabflow.config import DEFAULT_STAGES, load_pipeline, preset_path
 from stabflow.errors import ConfigError, PluginError
 from stabflow.properties import Property, parse_cli_value
 
@@ -366,8 +366,8 @@ def test_switching_a_stage_drops_the_old_stages_properties_with_a_note(write_pip
     notes = []
     config = load_pipeline(path, [override], note=notes.append)
     assert config.stages["smoother"].info.name == "still"
-    assert notes == ["stages.smoother switched from kalman to still; dropped q_x, window",
-                     f"loading plugin file {TEST_STAGES} (it runs as Python code)"]
+    assert notes == [f"loading plugin file {TEST_STAGES} (it runs as Python code)",
+                     "stages.smoother switched from kalman to still; dropped q_x, window"]
 
 
 def test_properties_set_after_a_switch_apply_to_the_new_stage(write_pipeline):
@@ -377,6 +377,117 @@ def test_properties_set_after_a_switch_apply_to_the_new_stage(write_pipeline):
     assert config.stages["smoother"].props == {"radius": 3}
     same = load_pipeline(path, ["smoother.name=kalman"]).stages["smoother"]
     assert same.props["q_x"] == 0.5
+
+
+def test_switching_keeps_what_the_two_stages_share(write_pipeline):
+    notes = []
+    config = load_pipeline(preset_path("default"), ["smoother=gaussian"], note=notes.append)
+    smoother = config.stages["smoother"]
+    assert smoother.info.name == "gaussian"
+    assert {key: smoother.props[key] for key in smoother.given} == {"max_crop": 0.1,
+                                                                    "auto_crop": 0.12}
+    assert notes == ["stages.smoother switched from kalman to gaussian; dropped mode, window, "
+                     "model_x, model_y, model_theta, strength, ends; kept max_crop, auto_crop "
+                     "(shared by both)"]
+    # l1 declares max_crop with a default of its own: still the shared crop window.
+    assert load_pipeline(preset_path("walking"), ["smoother=l1"]).stages["smoother"] \
+        .props["max_crop"] == 0.15
+    again = load_pipeline(preset_path("default"), ["smoother=gaussian", "smoother=kalman"])
+    assert again.stages["smoother"].props["window"] == 48  # every key kalman's own again
+
+
+# -- overrides win over the keys they make meaningless --------------------------------------
+
+def test_a_key_the_user_sets_drops_the_presets_keys_it_makes_meaningless():
+    notes = []
+    config = load_pipeline(preset_path("default"), ["smoother.tripod=true"], note=notes.append)
+    smoother = config.stages["smoother"]
+    assert smoother.props["tripod"] is True and smoother.given == {"tripod", "max_crop",
+                                                                   "auto_crop"}
+    assert notes == ["dropped stages.smoother.ends, mode, model_theta, model_x, model_y, "
+                     "strength and window from the pipeline: has no effect with tripod: true"]
+    notes.clear()
+    live = load_pipeline(preset_path("fast"), ["smoother.mode=causal"], note=notes.append)
+    assert live.stages["smoother"].props["window"] is None
+    assert notes == ["dropped stages.smoother.window from the pipeline: only applies to mode: "
+                     "rts"]
+    notes.clear()
+    locked = load_pipeline(preset_path("tripod"), {"compensator.framing": "window"},
+                           note=notes.append)
+    assert locked.stages["compensator"].given == {"framing", "border"}
+    assert notes == ["dropped stages.compensator.max_crop from the pipeline: only applies to "
+                     "framing: auto or adaptive (framing is window)",
+                     "dropped stages.compensator.zoom_rate from the pipeline: only applies to "
+                     "framing: adaptive (framing is window)"]
+    # What the overrides left is the pipeline: more overrides start from it.
+    assert locked.with_overrides({"sink.crf": 20}).stages["compensator"].props["max_crop"] == 0.15
+
+
+def test_unsetting_max_crop_drops_the_auto_crop_it_bounded():
+    notes = []
+    config = load_pipeline(preset_path("default"), ["smoother.max_crop=null"], note=notes.append)
+    assert config.stages["smoother"].props["auto_crop"] is None
+    assert notes == ["dropped stages.smoother.auto_crop from the pipeline: needs max_crop (the "
+                     "largest crop it may choose)"]
+
+
+def test_a_meaningless_key_the_user_sets_is_still_refused():
+    assert error_of(preset_path("basejump"), ["smoother.window=10"]) == (
+        "--set smoother.window=10: stages.smoother.window: only applies to mode: rts")
+    assert error_of(preset_path("tripod"), {"smoother.horizon_lock": True}) == (
+        "override smoother.horizon_lock=True: stages.smoother.horizon_lock: has no effect with "
+        "tripod: true (it holds roll too)")
+    assert error_of(preset_path("default"), ["smoother.max_crop=null", "smoother.auto_crop=0.2"]
+                    ).endswith("stages.smoother.auto_crop: needs max_crop (the largest crop it "
+                               "may choose)")
+
+
+def test_a_files_own_meaningless_key_is_refused_whatever_else_is_overridden(write_pipeline):
+    path = write_pipeline(stages={"smoother": {"name": "kalman", "tripod": True, "window": 30}})
+    assert error_of(path, ["smoother.max_crop=0.1"]) == (
+        f"{path}: stages.smoother.window: has no effect with tripod: true")
+    rigid = write_pipeline(stages={"motion": {"name": "rigid", "inlier_sigmas": 2.0}})
+    assert load_pipeline(rigid, ["motion.refine=false"]).stages["motion"].given == {"refine"}
+
+
+def test_of_two_ways_to_set_one_thing_the_users_wins(write_pipeline):
+    notes = []
+    crf = write_pipeline(stages={"sink": {"name": "av", "crf": 20}})
+    sink = load_pipeline(crf, ["sink.bitrate=4M"], note=notes.append).stages["sink"]
+    assert sink.given == {"bitrate"} and sink.props["crf"] is None
+    assert notes[-1] == ("dropped stages.sink.crf from the pipeline: bitrate cannot be combined "
+                         "with crf; set one")
+    bitrate = write_pipeline(stages={"sink": {"name": "av", "bitrate": "4M"}})
+    assert load_pipeline(bitrate, ["sink.crf=20"]).stages["sink"].given == {"crf"}
+    both = write_pipeline(stages={"sink": {"name": "av", "bitrate": "4M", "crf": 20}})
+    assert error_of(both, ["sink.preset=slow"]) == (
+        f"{both}: stages.sink.bitrate: cannot be combined with crf; set one")
+
+
+# -- null ------------------------------------------------------------------------------------
+
+def test_null_unsets_a_key_so_its_default_applies():
+    config = load_pipeline(preset_path("default"), ["smoother.ends=null", "analysis.width=null"])
+    smoother = config.stages["smoother"]
+    assert smoother.props["ends"] == "straight" and "ends" not in smoother.given
+    assert config.analysis["width"] == 240
+    api = load_pipeline(preset_path("tripod"), {"analysis.width": None, "smoother.tripod": None})
+    assert api.analysis["width"] == 240 and api.stages["smoother"].props["tripod"] is False
+    # The stage's name: the kind's default stage, keeping what the two share.
+    drone = load_pipeline(preset_path("drone"), ["smoother.name=null"]).stages["smoother"]
+    assert drone.info.name == "kalman" and drone.given == {"max_crop"}
+
+
+def test_null_is_the_documented_value_of_a_nullable_key():
+    smoother = load_pipeline(preset_path("walking"), ["smoother.window=null",
+                                                      "smoother.max_crop=null"]).stages["smoother"]
+    assert smoother.props["window"] is None and smoother.props["max_crop"] is None
+    assert {"window", "max_crop"} <= smoother.given  # set to null, not removed
+
+
+def test_null_in_a_file_is_only_for_nullable_keys(write_pipeline):
+    path = write_pipeline(stages={"smoother": {"name": "kalman", "ends": None}})
+    assert error_of(path) == f"{path}: stages.smoother.ends: must be str, got null"
 
 
 # -- file plugins ----------------------------------------------------------------------------
