@@ -17,7 +17,7 @@ from . import __version__
 from . import bus as messages
 from .batching import DEFAULT_TEMPLATE, EXECUTORS, REPORT_NAME
 from .config import (ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, file_plugins_allowed, load_pipeline,
-                     resolve_plugin)
+                     presets, resolve_plugin)
 from .errors import StabflowError, StopFlag, UsageError
 from .plugins import PluginSet
 from .stage import KIND_TITLES
@@ -251,8 +251,32 @@ _debug_option = click.option("--debug", is_flag=True, help="Show tracebacks.")
 _JSON_ERRORS = 'On failure: {"error": MESSAGE, "exit_code": N}, besides the line on stderr.'
 
 
-@main.command()
-@click.argument("pipeline", required=False, type=click.Path(dir_okay=False, path_type=Path))
+PIPELINE_RULES = ("PIPELINE is a pipeline file or a preset's name (stabflow run --help lists "
+                  "them): an existing file wins over a preset of the same name, and a name "
+                  "that is neither is an error listing the presets.")
+
+
+class _TakesPipeline(click.Command):
+    """A command taking PIPELINE: its help ends with how PIPELINE is found."""
+
+    def format_help_text(self, ctx, formatter) -> None:
+        super().format_help_text(ctx, formatter)
+        formatter.write_paragraph()
+        with formatter.indentation():
+            formatter.write_text(PIPELINE_RULES)
+
+
+class _ListsPresets(_TakesPipeline):
+    """A command taking PIPELINE whose help lists the presets, each with when to use it."""
+
+    def format_epilog(self, ctx, formatter) -> None:
+        with formatter.section("Presets"):
+            formatter.write_dl([(name, when or "") for name, when in presets().items()])
+        super().format_epilog(ctx, formatter)
+
+
+@main.command(cls=_ListsPresets)
+@click.argument("pipeline", required=False, type=click.Path(path_type=Path))
 @click.option("-i", "--input", "input_path", type=click.Path(path_type=Path),
               help="Input video (overrides the pipeline's input).")
 @click.option("-o", "--output", "output_path", type=click.Path(path_type=Path),
@@ -269,7 +293,7 @@ _JSON_ERRORS = 'On failure: {"error": MESSAGE, "exit_code": N}, besides the line
 @_debug_option
 def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, overwrite,
         side_by_side, quiet, as_json, debug):
-    """Run PIPELINE (default: the built-in default pipeline) on a video."""
+    """Run PIPELINE (default: the preset 'default') on a video."""
     reporter = _Reporter(quiet)
 
     def work(stop):
@@ -280,18 +304,35 @@ def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, ove
     reporter.summary(reporter.guard(work, debug, as_json), as_json)
 
 
-def _pipeline_and(arguments: tuple, names: str) -> tuple[str | None, list[str]]:
-    """``[PIPELINE.yaml] REST...``: the pipeline when the first argument is a YAML file."""
+def _pipeline_and(arguments: tuple, names: str,
+                  count: int | None = None) -> tuple[str | None, list[str]]:
+    """``[PIPELINE] REST...`` (``count``: how many REST are, when fixed): the first argument
+    is the pipeline when it is a YAML file by its suffix, or when nothing of its name exists
+    (an existing file or folder is an input) and it is a preset's name, one argument too
+    many, or a bare name close to a preset's (the loader then says it is neither)."""
     rest = list(arguments)
-    pipeline = rest.pop(0) if rest and Path(rest[0]).suffix.lower() in (".yaml", ".yml") \
-        else None
+    if rest and _is_pipeline(rest[0], count is not None and len(rest) == count + 1):
+        pipeline = rest.pop(0)
+    else:
+        pipeline = None
     if not rest:
         raise click.UsageError(f"missing {names}")
     return pipeline, rest
 
 
-@main.command()
-@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] IN")
+def _is_pipeline(argument: str, one_too_many: bool) -> bool:
+    path = Path(argument)
+    if path.suffix.lower() in (".yaml", ".yml"):
+        return True
+    if path.exists():
+        return False
+    known = presets()
+    bare = not path.suffix and len(path.parts) == 1 and not set(argument) & set("*?[")
+    return argument in known or one_too_many or bare and bool(did_you_mean(argument, known))
+
+
+@main.command(cls=_TakesPipeline)
+@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE] IN")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="The motion file to write.")
 @click.option("--export", "export", type=click.Choice(["json", "csv"]), default="json",
@@ -308,7 +349,7 @@ def analyze(arguments, output, export, overrides, plugins, file_plugins, overwri
     """Measure IN's camera motion into a motion file, to render later without analysing again.
 
     Only the analysis stages run (features, clusterer, motion model)."""
-    pipeline, rest = _pipeline_and(arguments, "IN")
+    pipeline, rest = _pipeline_and(arguments, "IN", 1)
     if len(rest) != 1:
         raise click.UsageError(f"expected one input, got {len(rest)}")
     reporter = _Reporter(quiet)
@@ -327,8 +368,8 @@ def analyze(arguments, output, export, overrides, plugins, file_plugins, overwri
         click.echo(f"{len(motion)} frames measured ({weak} weak or cut) -> {output}")
 
 
-@main.command()
-@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] IN MOTION")
+@main.command(cls=_TakesPipeline)
+@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE] IN MOTION")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="The stabilized video to write.")
 @_set_option
@@ -343,7 +384,7 @@ def render(arguments, output, overrides, plugins, file_plugins, overwrite, quiet
            debug):
     """Render IN from MOTION (a motion file from analyze, or vid.stab's .trf) with the pipeline's
     smoother and compensator: no analysis."""
-    pipeline, rest = _pipeline_and(arguments, "IN and MOTION")
+    pipeline, rest = _pipeline_and(arguments, "IN and MOTION", 2)
     if len(rest) != 2:
         raise click.UsageError(f"expected IN and MOTION, got {len(rest)} arguments")
     reporter = _Reporter(quiet)
@@ -356,8 +397,8 @@ def render(arguments, output, overrides, plugins, file_plugins, overwrite, quiet
     reporter.summary(reporter.guard(work, debug, as_json), as_json)
 
 
-@main.command()
-@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] MOTION")
+@main.command(cls=_TakesPipeline)
+@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE] MOTION")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="The figure to write (png, svg or pdf, by its suffix).")
 @_set_option
@@ -371,7 +412,7 @@ def plot(arguments, output, overrides, plugins, file_plugins, debug):
     from . import plot as plots
     from .runner import Pipeline
 
-    pipeline, rest = _pipeline_and(arguments, "MOTION")
+    pipeline, rest = _pipeline_and(arguments, "MOTION", 1)
     if len(rest) != 1:
         raise click.UsageError(f"expected one motion file, got {len(rest)}")
 
@@ -384,8 +425,8 @@ def plot(arguments, output, overrides, plugins, file_plugins, debug):
     click.echo(f"-> {output}")
 
 
-@main.command("batch")
-@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] INPUTS...")
+@main.command("batch", cls=_TakesPipeline)
+@click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE] INPUTS...")
 @click.option("-o", "--output-dir", type=click.Path(file_okay=False, path_type=Path),
               required=True, help="Where the outputs go (created if missing).")
 @click.option("-r", "--recursive", is_flag=True,
@@ -529,8 +570,8 @@ def metrics(source, output, as_json, debug):
         click.echo("\n".join(figures.lines()))
 
 
-@main.command()
-@click.argument("pipeline", type=click.Path(dir_okay=False, path_type=Path))
+@main.command(cls=_TakesPipeline)
+@click.argument("pipeline", type=click.Path(path_type=Path))
 @_set_option
 @_plugin_option
 @_no_file_plugins_option

@@ -133,6 +133,37 @@ def preset_path(name: str = "default") -> Path:
     return Path(str(resources.files("stabflow.pipelines") / f"{name}.yaml"))
 
 
+def presets() -> dict[str, str | None]:
+    """Every built-in preset by name, with when to use it: the text its file's first line, a
+    comment, starts with up to a colon (``# Walking or running with the camera: ...``), or
+    None for a file not starting with a comment."""
+    found = {}
+    for entry in sorted(resources.files("stabflow.pipelines").iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".yaml"):
+            first = (entry.read_text(encoding="utf-8").splitlines() or [""])[0]
+            found[entry.name[:-len(".yaml")]] = \
+                first.lstrip("#").strip().split(": ")[0] if first.startswith("#") else None
+    return found
+
+
+def pipeline_file(pipeline: str | os.PathLike) -> tuple[Path, bool]:
+    """The file of ``pipeline`` as the commands and :func:`load_pipeline` take it, and whether
+    it is a preset's: an existing file wins, else a preset's name (``walking``) names the
+    preset's file. A bare name that is neither is a ConfigError listing the presets; any other
+    path that is not a file (a folder, a name with a suffix) is left to :func:`load_yaml`."""
+    path = Path(pipeline)
+    text = os.fspath(pipeline)
+    known = presets()
+    if path.is_file():
+        return path, False
+    if text in known:
+        return preset_path(text), True
+    if path.exists() or path.suffix or len(path.parts) != 1:
+        return path, False
+    raise ConfigError("", f"no such pipeline file or preset{did_you_mean(text, known)}; "
+                      f"presets: {', '.join(known)}", text)
+
+
 def load_yaml(path: Path) -> dict:
     """Read a pipeline file; errors name the file, and the line and column where known."""
     path = Path(path)
@@ -573,13 +604,13 @@ def _first_failing(stage: StageConfig, keys: list, failure: type) -> int | None:
     return None
 
 
-def load_pipeline(path: Path | None = None, overrides=(), extra_plugins=(), *,
-                  file_plugins: bool | None = None,
+def load_pipeline(pipeline: str | os.PathLike | None = None, overrides=(), extra_plugins=(),
+                  *, file_plugins: bool | None = None,
                   note: Callable[[str], None] | None = None) -> PipelineConfig:
-    """Load, override and validate a pipeline file (the default pipeline when ``path`` is None);
-    the keywords are :func:`build_config`'s."""
-    # Relative paths in a user's file are relative to it; in the built-in one, to here.
-    base_dir = Path(path).parent.resolve() if path is not None else Path.cwd()
-    path = Path(path) if path is not None else preset_path()
+    """Load, override and validate a pipeline: a file, a preset's name (:func:`pipeline_file`)
+    or, when None, the default preset; the keywords are :func:`build_config`'s."""
+    path, preset = (preset_path(), True) if pipeline is None else pipeline_file(pipeline)
+    # Relative paths in a user's file are relative to it; in a preset, to here.
+    base_dir = Path.cwd() if preset else path.parent.resolve()
     return build_config(load_yaml(path), str(path), base_dir, extra_plugins, overrides,
                         file_plugins=file_plugins, note=note)

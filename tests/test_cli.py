@@ -6,6 +6,7 @@ import pytest
 from click.testing import CliRunner
 
 from conftest import EXAMPLES, TEST_STAGES
+from media import probe
 from stabflow import __version__
 from stabflow.cli import main
 
@@ -209,3 +210,69 @@ def test_the_reference_says_how_set_switches_a_stage():
     assert ("`--set smoother=NAME` or `--set smoother.name=NAME` switches a stage: the properties "
             "both stages share") in text
     assert "`--set KEY=null` unsets a key whose type has no null, so its default applies" in text
+
+
+# -- presets by name -------------------------------------------------------------------------
+
+PRESETS = "basejump, default, drone, fast, handheld, pan, smooth, tripod, walking"
+
+
+def test_run_help_lists_the_presets_with_when_to_use_them():
+    text = invoke("run", "--help").stdout
+    assert "Presets:" in text and "  walking   Walking or running with the camera\n" in text
+    assert "  drone     Drone, gimbal or vehicle footage\n" in text
+    assert "an existing file wins over a preset of the same name" in " ".join(text.split())
+    assert "[PIPELINE] IN MOTION" in invoke("render", "--help").stdout
+
+
+def test_presets_work_by_name_in_every_command(clip, tmp_path):
+    out, motion = tmp_path / "out.mp4", tmp_path / "motion.json"
+    ran = invoke("run", "walking", "-i", clip, "-o", out, "-q")
+    assert ran.exit_code == 0, ran.output
+    assert len(probe(out)["pts"]) == 24
+    assert invoke("validate", "walking").stdout.startswith("walking: ok (source=av, ")
+    analysed = invoke("analyze", "walking", clip, "-o", motion, "-q")
+    assert analysed.exit_code == 0, analysed.output
+    # The override: the user's tripod drops the keys of the preset it makes idle.
+    rendered = invoke("render", "walking", clip, motion, "-o", tmp_path / "r.mp4",
+                      "--set", "smoother.tripod=true")
+    assert rendered.exit_code == 0, rendered.output
+    assert rendered.stderr.splitlines() == [
+        "note: dropped stages.smoother.mode, strength and window from the pipeline: has no "
+        "effect with tripod: true"]
+    assert len(probe(tmp_path / "r.mp4")["pts"]) == 24
+    plotted = invoke("plot", "walking", motion, "-o", tmp_path / "p.png")
+    assert plotted.exit_code == 0 and (tmp_path / "p.png").stat().st_size > 0
+    batched = invoke("batch", "walking", clip, "-o", tmp_path / "batch", "-q")
+    assert batched.exit_code == 0, batched.output
+    assert len(probe(tmp_path / "batch" / clip.name)["pts"]) == 24
+
+
+def test_a_preset_name_takes_no_input_file(clip, tmp_path):
+    result = invoke("analyze", "walking", "-o", tmp_path / "m.json")
+    assert result.exit_code == 2 and "Error: missing IN" in result.stderr
+
+
+def test_an_existing_file_wins_over_a_preset_name(write_pipeline, clip, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    write_pipeline("walking")  # a pipeline file called walking: validate reads it
+    result = invoke("validate", "walking")
+    assert result.exit_code == 0 and "smoother=still" in result.stdout
+    (tmp_path / "walking").write_bytes(clip.read_bytes())  # a video called walking: an input
+    result = invoke("analyze", "walking", "-o", tmp_path / "m.json", "-q")
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "m.json").is_file()
+
+
+@pytest.mark.parametrize("arguments", [("run", "walkng", "-i", "in.mp4", "-o", "out.mp4"),
+                                       ("validate", "walkng"),
+                                       ("render", "walkng", "in.mp4", "m.json", "-o", "o.mp4"),
+                                       ("batch", "walkng", "in.mp4", "-o", "out")])
+def test_a_name_that_is_neither_lists_the_presets(arguments, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = invoke(*arguments)
+    assert result.exit_code == 2 and result.stdout == ""
+    assert result.stderr.splitlines() == [
+        f"stabflow: error: walkng: no such pipeline file or preset (did you mean 'walking'?); "
+        f"presets: {PRESETS}"]
+    assert list(tmp_path.iterdir()) == []

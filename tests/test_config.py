@@ -490,6 +490,32 @@ def test_null_in_a_file_is_only_for_nullable_keys(write_pipeline):
     assert error_of(path) == f"{path}: stages.smoother.ends: must be str, got null"
 
 
+# -- presets by name ------------------------------------------------------------------------
+
+def test_a_preset_loads_by_name_and_says_when_to_use_it(tmp_path, monkeypatch):
+    from stabflow import Pipeline
+    from stabflow.config import presets
+
+    monkeypatch.chdir(tmp_path)
+    walking = load_pipeline("walking", ["input=in.mp4"])
+    assert walking.stages["smoother"].props["strength"] == 1.5
+    assert walking.input == tmp_path / "in.mp4"  # a preset's relative paths: from here
+    assert Pipeline.from_yaml("drone").config.stages["smoother"].info.name == "gaussian"
+    assert presets()["walking"] == "Walking or running with the camera"
+    assert set(presets()) == {path.stem for path in preset_path().parent.glob("*.yaml")}
+
+
+def test_a_pipeline_that_is_neither_file_nor_preset_lists_the_presets(tmp_path, monkeypatch):
+    from stabflow.config import presets
+
+    monkeypatch.chdir(tmp_path)
+    assert error_of("smoth") == ("smoth: no such pipeline file or preset (did you mean "
+                                 f"'smooth'?); presets: {', '.join(presets())}")
+    assert error_of("walking.yaml") == "walking.yaml: no such pipeline file"
+    (tmp_path / "walking").write_text("stages: {smoother: gaussian}\n")
+    assert load_pipeline("walking").stages["smoother"].info.name == "gaussian"  # the file wins
+
+
 # -- file plugins ----------------------------------------------------------------------------
 
 def test_plugin_files_are_named_once_before_they_run(write_pipeline):
