@@ -247,6 +247,11 @@ class Applied:
         """Whether an override set the key at YAML ``path`` (or a mapping holding it)."""
         return any(_within(path, key) for key in self.keys)
 
+    def touched(self, path: str) -> bool:
+        """Whether an override set the key at YAML ``path``, a key inside it or a mapping
+        holding it."""
+        return any(_within(path, key) or _within(key, path) for key in self.keys)
+
 
 def _apply_overrides(raw: dict, overrides: list[Override]) -> tuple[dict, Applied]:
     """``raw`` with the overrides applied in order; each error names its override."""
@@ -432,6 +437,7 @@ def _build(raw, applied: Applied, base_dir, extra_plugins, file_plugins, note) -
             raise ConfigError(f"stages.{key_text(kind)}", "unknown stage kind" + hint)
     stages = {kind: _stage(plugins, kind, declared.get(kind), applied, note) for kind in KINDS}
     _check_path_kind(stages["motion"].info, stages["smoother"].info)
+    stages["smoother"] = _fit_path(stages, plugins, declared.get("smoother"), applied, note)
 
     paths = {key: _path(raw.get(key), key, base_dir) for key in ("input", "output")}
     return PipelineConfig(stages, analysis, plugins, paths["input"], paths["output"], raw=raw,
@@ -447,6 +453,26 @@ def _check_path_kind(motion: StageInfo, smoother: StageInfo) -> None:
         raise ConfigError("stages.smoother", f"smoother stage '{smoother.name}' (plugin "
                           f"'{smoother.plugin}') cannot smooth {', '.join(refused)} of the "
                           f"{kind.kind} path that motion stage '{motion.name}' measures")
+
+
+def _fit_path(stages: dict, plugins: PluginSet, spec, applied: Applied,
+              note: Callable[[str], None]) -> StageConfig:
+    """The smoother, once nothing it sets is meaningless on the motion model's kind of path
+    (``Smoother.check_path``): a key of the file made so by a motion model an override chose
+    is dropped with a note, as :func:`build_config` says; any other is refused."""
+    smoother, transform = stages["smoother"], stages["motion"].info.cls.transform
+    while True:
+        try:
+            smoother.info.cls.check_path(smoother.props, transform)
+            return smoother
+        except NoEffect as error:
+            key = error.path.rpartition(".")[2]
+            if key not in smoother.given or applied.set_by_user(error.path) or \
+                    not applied.touched("stages.motion"):
+                raise
+            del spec[key]
+            note(f"dropped {error.path} from the pipeline: {error.message}")
+            smoother = _stage(plugins, "smoother", spec, applied, note)
 
 
 def file_plugins_allowed(file_plugins: bool | None = None) -> bool:
@@ -517,7 +543,7 @@ def _stage(plugins: PluginSet, kind: str, spec, applied: Applied,
         raise ConfigError(name_path, f"must be a stage name, got {shown(name)}")
     info = plugins.registry.get(kind, name, name_path)
     if kind in applied.pending:
-        _switched(kind, info, spec, applied.pending[kind], plugins.registry, note)
+        _switched(kind, info, spec, applied.pending.pop(kind), plugins.registry, note)
     _unset(spec, info.cls.properties, path, applied)
     dropped: dict[str, list[str]] = {}  # why -> the keys dropped for it
     while True:

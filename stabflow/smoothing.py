@@ -290,6 +290,15 @@ class PathSmoother(Smoother):
             raise NoEffect(f"{path}.auto_crop", "needs max_crop (the largest crop it may "
                            "choose)", ("max_crop",))
 
+    @classmethod
+    def check_path(cls, props: dict, transform: type[Transform]) -> None:
+        """Roll settings have no effect on a path without roll θ (checked at validation, and
+        at ``start`` when used on its own)."""
+        for key in ("horizon_lock", "max_angle"):
+            if "theta" not in transform.components and props[key] not in (None, False):
+                raise NoEffect(f"stages.{cls.kind}.{key}", f"has no effect on a "
+                               f"{transform.kind} path (it has no roll θ)", ())
+
     def __init__(self, **props):
         super().__init__(**props)
         self.crop = self.props["max_crop"]
@@ -376,10 +385,7 @@ class PathSmoother(Smoother):
         self.transform = self.caps.transform if self.caps else RigidTransform
         components = self.transform.components
         self._theta = components.index("theta") if "theta" in components else None
-        for key in ("horizon_lock", "max_angle"):
-            if self._theta is None and self.props[key] not in (None, False):
-                raise ConfigError(f"stages.{self.kind}.{key}", f"has no effect on a "
-                                  f"{self.transform.kind} path (it has no roll θ)")
+        self.check_path(self.props, self.transform)
         self.bounds = self._bounds()
         self._window = self._budget = None
         if self.crop is not None and self.caps is not None:

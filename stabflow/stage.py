@@ -135,7 +135,9 @@ class Stage:
     def check(cls, props: dict, given: frozenset) -> None:
         """What a single property's type and range cannot say: combinations, settings that
         would have no effect (``given`` holds the keys the user set), the encoder's abilities.
-        Raise :class:`~stabflow.errors.ConfigError` naming the key; runs at validation time."""
+        Raise :class:`~stabflow.errors.ConfigError` naming the key; for a key without effect
+        given others, :class:`~stabflow.errors.NoEffect` naming those too, so that an override
+        of them drops the pipeline file's key instead of being refused. Runs at validation."""
 
     def post(self, message) -> None:
         """Publish a message on the bus the runner attached (dropped when used standalone)."""
@@ -481,6 +483,12 @@ class Smoother(Stage):
         if cls.components is None:
             return ()
         return tuple(c for c in transform.components if c not in cls.components)
+
+    @classmethod
+    def check_path(cls, props: dict, transform: type[Transform]) -> None:
+        """What the kind of camera path (``transform``, the motion model's) makes meaningless
+        in ``props``: raise :class:`~stabflow.errors.NoEffect` naming the key. Runs at
+        validation, once the motion model is known."""
 
     def push(self, pose: np.ndarray, reliable: bool = True) -> list[np.ndarray]:
         raise NotImplementedError

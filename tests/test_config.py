@@ -450,6 +450,22 @@ def test_a_files_own_meaningless_key_is_refused_whatever_else_is_overridden(writ
     assert load_pipeline(rigid, ["motion.refine=false"]).stages["motion"].given == {"refine"}
 
 
+def test_a_motion_model_the_user_chooses_drops_what_its_path_makes_meaningless(write_pipeline):
+    notes = []
+    config = load_pipeline("pan", ["motion=translation"], note=notes.append)
+    assert config.stages["smoother"].given == {"max_crop"}
+    assert notes == ["dropped stages.smoother.horizon_lock from the pipeline: has no effect on "
+                     "a translation path (it has no roll θ)"]
+    assert error_of("pan", ["motion=translation", "smoother.max_angle=2"]) == (
+        "--set smoother.max_angle=2: stages.smoother.max_angle: has no effect on a translation "
+        "path (it has no roll θ)")
+    # In a file alone, found at validation, before any media is opened.
+    path = write_pipeline(stages={"motion": "translation",
+                                  "smoother": {"name": "gaussian", "horizon_lock": True}})
+    assert error_of(path) == (f"{path}: stages.smoother.horizon_lock: has no effect on a "
+                              "translation path (it has no roll θ)")
+
+
 def test_of_two_ways_to_set_one_thing_the_users_wins(write_pipeline):
     notes = []
     crf = write_pipeline(stages={"sink": {"name": "av", "crf": 20}})
