@@ -239,7 +239,6 @@ class Applied:
     stage's name), and per stage kind the properties a switch left pending, each with the name
     of the stage it was set for; which to keep is decided once the stage classes are known."""
 
-    overrides: list[Override]
     keys: list[str] = field(default_factory=list)
     pending: dict[str, dict[str, str]] = field(default_factory=dict)
 
@@ -256,7 +255,7 @@ class Applied:
 def _apply_overrides(raw: dict, overrides: list[Override]) -> tuple[dict, Applied]:
     """``raw`` with the overrides applied in order; each error names its override."""
     raw = copy.deepcopy(raw)
-    applied = Applied(overrides)
+    applied = Applied()
     for override in overrides:
         try:
             key = _switch_stage(raw, override.parts, override.value, applied.pending)
