@@ -13,7 +13,8 @@ seconds is smoothed the same at any frame rate. θ is unwrapped against the prev
 smoothing (a roll through ±π does not jump) and wrapped again on release.
 
 Third-party smoothers subclass :class:`PathSmoother` and get every shared property, its checks
-and the crop guarantee; ``PathSmoother.sharing(...)`` builds their property list.
+and the crop guarantee: a subclass's ``properties`` lists only its own, and one with a shared
+name (its own default or documentation) replaces the shared one.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ConfigError
+from .errors import ConfigError, NoEffect
 from .geometry import RigidTransform, Transform, needed_zoom, wrap_angle
 from .properties import Property
 from .stage import Smoother
@@ -248,34 +249,55 @@ class PathSmoother(Smoother):
                  "roll horizon_lock holds; poses are held until it arrives", minimum=0),
     )
 
-    @classmethod
-    def sharing(cls, *own: Property) -> tuple[Property, ...]:
-        """The shared properties, each replaced by the one of ``own`` with its name (a default
-        or documentation of the subclass's own), followed by the rest of ``own``."""
+    # The base implements these the same way for every subclass: switching between two
+    # smoothers keeps their values (strength, which each smoother reads its own way, is not).
+    common = SHARED_STEPS
+
+    def __init_subclass__(cls, **kwargs):
+        """A subclass's own ``properties`` extend its base's: each one with the name of an
+        inherited property replaces it in place (a default or documentation of its own), the
+        others follow. So a smoother declares only what it adds and gets every shared one."""
+        super().__init_subclass__(**kwargs)
+        own = cls.__dict__.get("properties")
+        if own is None:
+            return
         mine = {prop.name: prop for prop in own}
-        shared = tuple(mine.pop(prop.name, prop) for prop in PathSmoother.properties)
-        return shared + tuple(mine.values())
+        inherited = super(cls, cls).properties
+        cls.properties = tuple(mine.pop(prop.name, prop) for prop in inherited) + \
+            tuple(mine.values())
 
     @classmethod
     def check(cls, props: dict, given: frozenset) -> None:
         """Refuse what would have no effect: anything but blending when blend is 0, smoothing
-        under tripod, horizon_lock under tripod, a reference neither of them uses."""
+        under tripod, horizon_lock under tripod, a reference neither of them uses, auto_crop
+        without max_crop."""
         path = f"stages.{cls.kind}"
         idle = sorted(given - {"blend"}) if props["blend"] == 0 else []
         if idle:
-            raise ConfigError(f"{path}.{idle[0]}", "has no effect with blend: 0")
+            raise NoEffect(f"{path}.{idle[0]}", "has no effect with blend: 0", ("blend",))
         if props["tripod"]:
             idle = sorted(given - set(SHARED_STEPS))
             if idle:
-                raise ConfigError(f"{path}.{idle[0]}", "has no effect with tripod: true")
+                raise NoEffect(f"{path}.{idle[0]}", "has no effect with tripod: true",
+                               ("tripod",))
             if props["horizon_lock"]:
-                raise ConfigError(f"{path}.horizon_lock", "has no effect with tripod: true "
-                                  "(it holds roll too)")
+                raise NoEffect(f"{path}.horizon_lock", "has no effect with tripod: true (it "
+                               "holds roll too)", ("tripod",))
         elif "reference" in given and not props["horizon_lock"]:
-            raise ConfigError(f"{path}.reference", "only applies to tripod or horizon_lock")
+            raise NoEffect(f"{path}.reference", "only applies to tripod or horizon_lock",
+                           ("tripod", "horizon_lock"))
         if props["auto_crop"] is not None and props["max_crop"] is None:
-            raise ConfigError(f"{path}.auto_crop", "needs max_crop (the largest crop it may "
-                              "choose)")
+            raise NoEffect(f"{path}.auto_crop", "needs max_crop (the largest crop it may "
+                           "choose)", ("max_crop",))
+
+    @classmethod
+    def check_path(cls, props: dict, transform: type[Transform]) -> None:
+        """Roll settings have no effect on a path without roll θ (checked at validation, and
+        at ``start`` when used on its own)."""
+        for key in ("horizon_lock", "max_angle"):
+            if "theta" not in transform.components and props[key] not in (None, False):
+                raise NoEffect(f"stages.{cls.kind}.{key}", f"has no effect on a "
+                               f"{transform.kind} path (it has no roll θ)", ())
 
     def __init__(self, **props):
         super().__init__(**props)
@@ -363,10 +385,7 @@ class PathSmoother(Smoother):
         self.transform = self.caps.transform if self.caps else RigidTransform
         components = self.transform.components
         self._theta = components.index("theta") if "theta" in components else None
-        for key in ("horizon_lock", "max_angle"):
-            if self._theta is None and self.props[key] not in (None, False):
-                raise ConfigError(f"stages.{self.kind}.{key}", f"has no effect on a "
-                                  f"{self.transform.kind} path (it has no roll θ)")
+        self.check_path(self.props, self.transform)
         self.bounds = self._bounds()
         self._window = self._budget = None
         if self.crop is not None and self.caps is not None:

@@ -114,6 +114,10 @@ class Stage:
     description: ClassVar[str]
     properties: ClassVar[tuple[Property, ...]] = ()
     example: ClassVar[str | None] = None
+    # Properties a base class implements the same way for all its subclasses (PathSmoother's
+    # shared steps): a pipeline switching between two stages keeps the values of those a base
+    # of both declares here, and drops the rest (the old stage's own).
+    common: ClassVar[tuple[str, ...]] = ()
     # Modules the stage imports at its first use rather than at start-up (they are slow to
     # import); a batch imports them once in the server its worker processes are forked from.
     lazy_imports: ClassVar[tuple[str, ...]] = ()
@@ -134,7 +138,9 @@ class Stage:
     def check(cls, props: dict, given: frozenset) -> None:
         """What a single property's type and range cannot say: combinations, settings that
         would have no effect (``given`` holds the keys the user set), the encoder's abilities.
-        Raise :class:`~stabflow.errors.ConfigError` naming the key; runs at validation time."""
+        Raise :class:`~stabflow.errors.ConfigError` naming the key; for a key without effect
+        given others, :class:`~stabflow.errors.NoEffect` naming those too, so that an override
+        of them drops the pipeline file's key instead of being refused. Runs at validation."""
 
     def post(self, message) -> None:
         """Publish a message on the bus the runner attached (dropped when used standalone)."""
@@ -546,6 +552,12 @@ class Smoother(Stage):
         if cls.components is None:
             return ()
         return tuple(c for c in transform.components if c not in cls.components)
+
+    @classmethod
+    def check_path(cls, props: dict, transform: type[Transform]) -> None:
+        """What the kind of camera path (``transform``, the motion model's) makes meaningless
+        in ``props``: raise :class:`~stabflow.errors.NoEffect` naming the key. Runs at
+        validation, once the motion model is known."""
 
     def push(self, pose: np.ndarray, reliable: bool = True) -> list[np.ndarray]:
         raise NotImplementedError

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 
 from .bus import StageData, Warning as BusWarning
-from .errors import ConfigError, StageError
+from .errors import NoEffect, StageError
 from .geometry import Transform, area_inside, needed_zoom
 from .properties import Property
 from .stage import Compensator, Picture
@@ -70,8 +70,9 @@ class WarpingCompensator(Compensator):
         needs = {"zoom": ("zoom",), "max_crop": ("auto", "adaptive"), "zoom_rate": ("adaptive",)}
         for key, framings in needs.items():
             if key in given and props["framing"] not in framings:
-                raise ConfigError(f"{path}.{key}", f"only applies to framing: "
-                                  f"{' or '.join(framings)} (framing is {props['framing']})")
+                raise NoEffect(f"{path}.{key}", f"only applies to framing: "
+                               f"{' or '.join(framings)} (framing is {props['framing']})",
+                               ("framing",))
 
     def __init__(self, **props):
         super().__init__(**props)

@@ -8,7 +8,7 @@ import numpy as np
 from stabflow import Clusterer, Matches, Property, RigidTransform, hookimpl
 from stabflow.clustered import (INLIER_PROPERTIES, SCREEN_PROPERTIES, ClusteredMotion,
                                 fit_rigid)
-from stabflow.errors import ConfigError
+from stabflow.errors import NoEffect
 
 
 class RigidMotion(ClusteredMotion):
@@ -45,8 +45,8 @@ class RigidMotion(ClusteredMotion):
         if not props["refine"]:
             for key in ("inlier_sigmas", "min_tolerance_px"):
                 if key in given:
-                    raise ConfigError(f"stages.{cls.kind}.{key}",
-                                      "has no effect with refine: false")
+                    raise NoEffect(f"stages.{cls.kind}.{key}", "has no effect with refine: false",
+                                   ("refine",))
 
     def fit(self, matches: Matches, clusterer: Clusterer):
         members, theta, offsets, groups = self.trusted(matches, clusterer)

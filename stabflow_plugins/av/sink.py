@@ -8,7 +8,7 @@ from pathlib import Path
 import av
 
 from stabflow import InputStreams, Property, Sink
-from stabflow.errors import ConfigError, UsageError
+from stabflow.errors import ConfigError, NoEffect, UsageError
 
 from .containers import can_hold, unwritable
 from .encoder import check_settings, parse_bitrate
@@ -66,7 +66,8 @@ class AvSink(Sink):
                               "video (choose another codec or container)")
         if props["bitrate"]:
             if props["crf"] is not None:
-                raise ConfigError("stages.sink.bitrate", "cannot be combined with crf; set one")
+                raise NoEffect("stages.sink.bitrate", "cannot be combined with crf; set one",
+                               ("crf",), mutual=True)
             parse_bitrate(props["bitrate"])
         check_settings(codec, props, props["pix_fmt"] or (formats[0] if formats else "yuv420p"))
 
