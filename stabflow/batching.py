@@ -30,7 +30,7 @@ from typing import Iterable, Sequence
 
 from . import bus as messages
 from .errors import StabflowError, StopFlag, Stopped, UsageError, check_stop
-from .files import write_atomically
+from .files import partials_of, write_atomically
 from .suggest import exception_line, one_line
 
 #: Containers a folder is searched for (case-insensitive); files named explicitly or matched by
@@ -661,9 +661,8 @@ def _stopped_result(future) -> FileResult | None:
 
 
 def _remove_partials(output: Path) -> None:
-    """The hidden temporary files a stopped run of ``output`` may have left (the runner's
-    ``.STEM.XXXX.partial.SUFFIX`` beside it)."""
-    for leftover in output.parent.glob(f".{glob.escape(output.stem)}.*.partial{output.suffix}"):
+    """The hidden temporary files a stopped run of ``output`` may have left beside it."""
+    for leftover in partials_of(output):
         leftover.unlink(missing_ok=True)
 
 

@@ -22,7 +22,6 @@ import os
 import queue
 from array import array
 import sys
-import tempfile
 import threading
 import time
 from collections import deque
@@ -41,7 +40,7 @@ from .config import PipelineConfig, build_config, load_pipeline
 from .analysis import Analysis
 from .records import PipelineInfo, RunSummary
 from .regions import Exclusion
-from .files import publish
+from .files import check_name, discard, publish, temporary_path
 from .motion import Motion
 from .errors import MediaError, StabflowError, StageError, Stopped, UsageError, check_stop
 from .geometry import Transform
@@ -233,6 +232,7 @@ def check_source(source: Path) -> None:
 
 
 def _check_target(source: Path, target: Path, overwrite: bool) -> None:
+    check_name(target)
     if target.exists() and target.resolve() == source.resolve():
         raise MediaError(f"{target}: output is the input; choose another output path")
     if target.is_dir():
@@ -339,7 +339,7 @@ class _Run:
                 publish(temporary, self.target)
         except BaseException as error:
             if temporary is not None:
-                temporary.unlink(missing_ok=True)
+                discard(temporary)
             if isinstance(error, Exception):
                 self.bus.post(messages.Error("runner", str(error)))
             raise
@@ -711,13 +711,7 @@ def _one_thread_per_library_call():
 
 def _temporary_path(target: Path) -> Path:
     """A hidden file beside the target, ending like it so the muxer is chosen the same way."""
-    try:
-        handle, name = tempfile.mkstemp(prefix=f".{target.stem}.",
-                                        suffix=f".partial{target.suffix}", dir=target.parent)
-    except OSError as error:
-        raise MediaError(f"{target.parent}: cannot write there ({error.strerror})") from None
-    os.close(handle)
-    return Path(name)
+    return temporary_path(target)
 
 
 class _Poses:

@@ -25,6 +25,7 @@ from stabflow import (Colour, Frame, InputStreams, PassthroughStream, Picture, P
                       Source, VideoStream, hookimpl)
 from stabflow.bus import Warning as BusWarning
 from stabflow.errors import ConfigError, MediaError
+from stabflow.files import target_of
 
 # Planar formats warped as they are; any other is converted to the nearest of them.
 _PLANAR = ("yuv420p", "yuvj420p", "yuv422p", "yuvj422p", "yuv444p", "yuvj444p", "yuv420p10le",
@@ -448,7 +449,7 @@ class AvWriter:
         self.props = props
         self.streams = streams
         self.path = path
-        self.target = _target_of(path)
+        self.target = target_of(path)  # the runner writes a temporary file
         info = streams.video
         if info.pix_fmt not in _PLANAR:
             raise MediaError(f"stages.sink: cannot encode pictures in '{info.pix_fmt}' "
@@ -887,13 +888,6 @@ def _ffmpeg_errors():
     finally:
         if quiet:
             av.logging.set_level(None)
-
-
-def _target_of(path: Path) -> Path:
-    """The output the user named, for messages: the runner writes ``.{stem}.XXXXXXXX.partial
-    {suffix}`` beside it and renames it when complete; any other path is its own target."""
-    match = re.fullmatch(r"\.(.+)\.[^.]+\.partial(.*)", path.name)
-    return path.with_name(match[1] + match[2]) if match else path
 
 
 def _encoder_time_base(codec: av.Codec, time_base: Fraction) -> Fraction:
