@@ -30,7 +30,7 @@ import av
 import cv2
 import numpy as np
 
-from .errors import check_stop
+from .errors import MediaError, UsageError, check_stop
 from .geometry import RigidTransform, area_inside
 
 #: Fraction of width/height left out on every side for the cropped ITF and for feature search.
@@ -54,7 +54,7 @@ class VideoMeasure:
     lost: int = 0  # frame pairs where the neutral estimator found no motion (identity used)
 
 
-def measure_video(path: Path, stop=None) -> VideoMeasure:
+def measure_video(path: Path, stop=None, part=np.s_[:, :]) -> VideoMeasure:
     """Decode ``path`` once: ITF (whole and cropped) and the neutral camera path, twice over.
 
     ``path`` accumulates the frame-to-frame similarities, in the runner's convention (so it
@@ -63,12 +63,12 @@ def measure_video(path: Path, stop=None) -> VideoMeasure:
     differ once the picture has moved away from frame 0's centre: in the accumulated path a roll
     or a zoom about the current centre also moves that offset, by roll × offset or zoom change ×
     offset (a 1 % zoom on a 400 px pan: 4 px), which nobody sees as shake. ``stop``: as for
-    :func:`luma_frames`."""
+    :func:`luma_frames`; ``part``: the rows and columns of each frame measured."""
     psnr_whole, psnr_crop, identical, lost = [], [], 0, 0
     poses = [np.eye(3)]
     centre = [np.zeros(3)]
     previous = None
-    for luma in luma_frames(path, stop):
+    for luma in luma_frames(path, stop, part):
         if previous is not None:
             whole, crop = _psnr(previous, luma), _psnr(_crop(previous), _crop(luma))
             if whole is None:
@@ -88,9 +88,10 @@ def measure_video(path: Path, stop=None) -> VideoMeasure:
                         np.array(centre), lost)
 
 
-def luma_frames(path: Path, stop=None):
-    """The Y plane of every decoded frame, uint8 (H, W): no colour conversion or range change.
-    Once ``stop`` (as for :func:`stabflow.errors.check_stop`) is set, the next frame raises
+def luma_frames(path: Path, stop=None, part=np.s_[:, :]):
+    """The Y plane of every decoded frame, uint8 (H, W), or its ``part`` (rows, columns): no
+    colour conversion or range change. Once ``stop`` (as for
+    :func:`stabflow.errors.check_stop`) is set, the next frame raises
     :class:`~stabflow.errors.Stopped`."""
     with av.open(str(path)) as container:
         stream = container.streams.video[0]
@@ -101,7 +102,7 @@ def luma_frames(path: Path, stop=None):
                 frame = frame.reformat(format="yuv420p")
             plane = frame.planes[0]
             rows = np.frombuffer(plane, np.uint8).reshape(plane.height, plane.line_size)
-            yield np.ascontiguousarray(rows[:, : plane.width])
+            yield np.ascontiguousarray(rows[:, : plane.width][part])
 
 
 def _crop(image: np.ndarray) -> np.ndarray:
@@ -230,16 +231,18 @@ class Framing:
     distortion_min: float = 1.0  # worst frame: smaller / larger singular value, 1 for none
 
 
-def framing(source: Path, output: Path, every: int = 1, stop=None) -> Framing | None:
+def framing(source: Path, output: Path, every: int = 1, stop=None,
+            parts=(np.s_[:, :], np.s_[:, :])) -> Framing | None:
     """Track each output frame back into the input frame it came from (same index): the
     similarity ``M`` with ``input = M(output)``. Output pixels whose ``M`` image lies outside
     the input are border (black, replicated, kept from earlier frames or blurred: none shows
     this frame); the input's area covered by ``M(output frame)`` is the field of view kept.
     Frames whose mapping cannot be found are counted in ``lost`` and left out. ``stop``: as for
-    :func:`luma_frames`."""
+    :func:`luma_frames`; ``parts``: the part of each frame of the source and of the output
+    compared (:func:`matching_parts`)."""
     borders, fovs, distortions, lost = [], [], [], 0
-    for index, (original, shown) in enumerate(zip(luma_frames(source, stop),
-                                                  luma_frames(output))):
+    for index, (original, shown) in enumerate(zip(luma_frames(source, stop, parts[0]),
+                                                  luma_frames(output, part=parts[1]))):
         if index % every or original.shape != shown.shape:
             continue
         mapped = _output_to_input(shown, original)
@@ -335,6 +338,7 @@ class Comparison:
     stability_in: tuple[float, float]  # (translation, rotation)
     stability_out: tuple[float, float]
     framing: Framing | None
+    side_by_side: bool = False  # the output shows the input on its left: its right half measured
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -343,7 +347,8 @@ class Comparison:
         def pair(a, b, digits=2):
             return f"{a:.{digits}f} -> {b:.{digits}f}"
 
-        out = [f"frames      {self.frames_in} -> {self.frames_out}",
+        out = [f"frames      {self.frames_in} -> {self.frames_out}"
+               + (" (side by side: the right half measured)" if self.side_by_side else ""),
                f"ITF         {pair(self.itf_in, self.itf_out)} dB "
                f"({self.itf_out - self.itf_in:+.2f} dB)",
                f"jitter      {pair(self.jitter_in_px, self.jitter_out_px)} px",
@@ -360,14 +365,56 @@ class Comparison:
 
 
 def compare(source: Path, output: Path, stop=None) -> Comparison:
-    """Measure ``source`` and its stabilized ``output`` (the same frames, in order). Once
-    ``stop`` is set, the next frame decoded raises :class:`~stabflow.errors.Stopped`."""
-    before, after = measure_video(source, stop), measure_video(output, stop)
+    """Measure ``source`` and its stabilized ``output`` (the same frames, in order; see
+    :func:`matching_parts`). Once ``stop`` is set, the next frame decoded raises
+    :class:`~stabflow.errors.Stopped`."""
+    parts, side_by_side = matching_parts(source, output)
+    before, after = measure_video(source, stop, parts[0]), measure_video(output, stop, parts[1])
     fps = _rate(source)
     return Comparison(before.frames, after.frames, before.itf, after.itf,
                       jitter(before.centre_path, fps)[0], jitter(after.centre_path, fps)[0],
                       stability(before.centre_path), stability(after.centre_path),
-                      framing(source, output, stop=stop))
+                      framing(source, output, stop=stop, parts=parts), side_by_side)
+
+
+#: A sink pads or crops a size its chroma subsampling cannot hold by up to this many pixels
+#: (a 4:1:1 width to a multiple of 4; 641x359 in 4:2:0 becomes 642x360 or 640x358).
+SIZE_SLACK = 3
+
+
+def matching_parts(source: Path, output: Path):
+    """The parts (rows, columns) of the source's and the output's frames that show the same
+    picture, and whether the output is side by side: the output's own size give or take the
+    padding or cropping of an odd size (:data:`SIZE_SLACK`; the common top-left part compared),
+    or twice its width with the input on the left (``stabflow run --side-by-side``: its right
+    half compared). Anything else, or another frame count, is not a stabilized version of the
+    source: a UsageError saying what differs, before any frame is decoded (frames are counted
+    by their packets)."""
+    (width, height, frames), (out_width, out_height, out_frames) = map(_shape, (source, output))
+    side_by_side = abs(out_width - 2 * width) <= SIZE_SLACK
+    left = width if side_by_side else 0
+    differences = []
+    if abs(out_height - height) > SIZE_SLACK or \
+            not (side_by_side or abs(out_width - width) <= SIZE_SLACK):
+        differences.append(f"{out_width}x{out_height} pictures, not {width}x{height} "
+                           f"(or {2 * width}x{height} side by side)")
+    if out_frames != frames:
+        differences.append(f"{out_frames} frames, not {frames}")
+    if differences:
+        raise UsageError(f"{output}: not a stabilized version of {source}: "
+                         f"{' and '.join(differences)}")
+    rows, columns = min(height, out_height), min(width, out_width - left)
+    return (np.s_[:rows, :columns], np.s_[:rows, left: left + columns]), side_by_side
+
+
+def _shape(path: Path) -> tuple[int, int, int]:
+    """A video's width, height and frame count (its video packets: demuxed, not decoded)."""
+    with av.open(str(path)) as container:
+        if not container.streams.video:
+            raise MediaError(f"{path}: has no video stream")
+        stream = container.streams.video[0]
+        frames = sum(1 for packet in container.demux(stream) if packet.size)
+        return stream.codec_context.width, stream.codec_context.height, frames
 
 
 def _rate(path: Path) -> float:

@@ -58,3 +58,36 @@ def test_jitter_is_the_shake_seen_at_the_centre_not_the_lever_of_a_pan(tmp_path)
     px, degrees = metrics.jitter(measured.centre_path, 30)
     lever_px, _ = metrics.jitter(measured.path, 30)
     assert px < 0.3 and 0.6 < degrees < 1.4 and lever_px > 4 * px
+
+
+def test_clips_that_are_not_one_stabilized_from_the_other_are_refused_saying_why(tmp_path, clip):
+    bigger, longer = tmp_path / "bigger.mp4", tmp_path / "longer.mp4"
+    write_clip(bigger, width=320, height=240)
+    write_clip(longer, n_frames=30)
+    for output, why in ((bigger, "320x240 pictures, not 160x120 (or 320x120 side by side)"),
+                        (longer, "30 frames, not 24")):
+        result = CliRunner().invoke(main, ["metrics", str(clip), str(output)])
+        assert result.exit_code == 2
+        assert result.output.splitlines() == [
+            f"stabflow: error: {output}: not a stabilized version of {clip}: {why}"]
+
+
+def test_a_side_by_side_or_padded_output_is_measured_on_its_stabilized_picture(
+        tmp_path, write_pipeline):
+    """``run --side-by-side`` writes the input on the left; an odd size is padded to an even
+    one for yuv420p: both are the same frames, measured where the stabilized picture is."""
+    odd = tmp_path / "odd.mp4"
+    write_clip(odd, width=161, height=121, pix_fmt="yuv444p")
+    for extra, note in ((["--side-by-side"], " (side by side: the right half measured)"),
+                        (["--set", "sink.pix_fmt=yuv420p"], "")):  # padded to 162x122
+        output = tmp_path / "out.mp4"
+        ran = CliRunner().invoke(main, ["run", str(write_pipeline()), "-i", str(odd), "-o",
+                                        str(output), "-q", "--overwrite", *extra])
+        assert ran.exit_code == 0, ran.output
+        result = CliRunner().invoke(main, ["metrics", str(odd), str(output)])
+        assert result.exit_code == 0, result.output
+        lines = result.output.splitlines()
+        assert lines[0] == "frames      24 -> 24" + note
+        # Each output frame tracked back into its input frame: most of the picture is kept.
+        cropping = next(line for line in lines if line.startswith("cropping"))
+        assert float(cropping.split()[1]) > 0.7
