@@ -358,25 +358,42 @@ def render(arguments, output, overrides, plugins, file_plugins, overwrite, quiet
 @click.argument("arguments", nargs=-1, required=True, metavar="[PIPELINE.yaml] MOTION")
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), required=True,
               help="The figure to write (png, svg or pdf, by its suffix).")
+@click.option("--video", type=click.Path(dir_okay=False, path_type=Path),
+              help="The video MOTION was measured on, for a vid.stab .trf: its frame size and "
+                   "rate, which the .trf does not record (a motion file from analyze does).")
 @_set_option
 @_plugin_option
 @_no_file_plugins_option
 @_debug_option
-def plot(arguments, output, overrides, plugins, file_plugins, debug):
+def plot(arguments, output, video, overrides, plugins, file_plugins, debug):
     """Plot MOTION's camera path over time, measured and smoothed by the pipeline's smoother
     (x, y, roll), and the crop each frame needs to show no border."""
     from . import motion as motions
     from . import plot as plots
-    from .runner import Pipeline
+    from .runner import Pipeline, video_stream
 
     pipeline, rest = _pipeline_and(arguments, "MOTION")
     if len(rest) != 1:
         raise click.UsageError(f"expected one motion file, got {len(rest)}")
+    path = Path(rest[0])
 
     def work():
+        vidstab = motions.is_vidstab(path)
+        if vidstab and video is None:
+            raise UsageError(f"{path}: a vid.stab file does not record the video's size: give "
+                             "the video it was measured on (--video IN)")
+        if video is not None and not vidstab:
+            raise UsageError(f"--video: only a vid.stab .trf needs it ({path} records its "
+                             "video's size and rate)")
         config = load_pipeline(pipeline, overrides, plugins, file_plugins=file_plugins,
                                note=_note)
-        plots.plot(motions.read(rest[0]), Pipeline(config), output)
+        if video is None:
+            motion = motions.read(path)
+        else:  # the smoother is started with the video's rate, as a render of it would be
+            stream = video_stream(config, video)
+            motion = dataclasses.replace(motions.read(path, (stream.width, stream.height)),
+                                         fps=stream.fps)
+        plots.plot(motion, Pipeline(config), output)
 
     _guarded(work, debug)
     click.echo(f"-> {output}")

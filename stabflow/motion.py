@@ -34,11 +34,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .errors import MediaError
+from .errors import MediaError, UsageError
 from .files import write_atomically
 from .geometry import KINDS, RigidTransform, Transform
 
 FORMAT, VERSION = "stabflow-motion", 1
+VIDSTAB = "VID.STAB"  # the first line of vid.stab's text format, "VID.STAB 1"
 STATUSES = ("ok", "weak", "cut")
 
 
@@ -118,6 +119,16 @@ class Motion:
         write_atomically(Path(path), write, newline="")
 
 
+def is_vidstab(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is vid.stab's ``.trf`` (by its first line): reading it needs the
+    video's size, which it does not record."""
+    try:
+        with open(path, "rb") as file:
+            return file.read(len(VIDSTAB)) == VIDSTAB.encode()
+    except OSError:
+        return False
+
+
 def read(path: str | os.PathLike, size: tuple[int, int] | None = None) -> Motion:
     """A motion file written by :meth:`Motion.write`, or vid.stab's ``.trf`` (known by its first
     line; it needs the video's ``size``, (width, height), which it does not record); every
@@ -129,9 +140,10 @@ def read(path: str | os.PathLike, size: tuple[int, int] | None = None) -> Motion
         raise MediaError(f"{path}: cannot read ({error.strerror})") from None
     except UnicodeDecodeError:
         raise MediaError(f"{path}: not a motion file (not text)") from None
-    if text.startswith("VID.STAB"):
+    if text.startswith(VIDSTAB):
         if size is None:
-            raise MediaError(f"{path}: a vid.stab file does not say the video's size")
+            raise UsageError(f"{path}: a vid.stab file does not record the video's size: "
+                             "give the size of the video it was measured on")
         return read_trf(path, *size)
     try:
         data = json.loads(text)
@@ -203,7 +215,7 @@ def read_trf(path: str | os.PathLike, width: int, height: int) -> Motion:
         lines = path.read_text().splitlines()
     except (OSError, UnicodeDecodeError) as error:
         raise MediaError(f"{path}: cannot read a vid.stab file ({error})") from None
-    if not lines or not lines[0].startswith("VID.STAB"):
+    if not lines or not lines[0].startswith(VIDSTAB):
         raise MediaError(f"{path}: not a vid.stab transforms file (no 'VID.STAB' first line)")
     motion = Motion(RigidTransform, width, height, None, None, settings="vid.stab")
     centre = np.array([(width - 1) / 2.0, (height - 1) / 2.0])

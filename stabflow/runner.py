@@ -44,7 +44,7 @@ from .files import check_name, discard, publish, temporary_path
 from .motion import Motion
 from .errors import MediaError, StabflowError, StageError, Stopped, UsageError, check_stop
 from .geometry import Transform
-from .stage import Caps, Frame, Picture, Proxy, Stage, call_stage
+from .stage import Caps, Frame, Picture, Proxy, Stage, VideoStream, call_stage
 
 _END = object()
 #: Frames detected at once in the first pass of a two-pass run (no encoder runs then), for a
@@ -209,16 +209,18 @@ class Pipeline:
         source, target = Path(input), Path(output)
         check_paths(source, target, overwrite)
         if not isinstance(motion, Motion):
-            motion = motions.read(motion, self._size(config, source))
+            video = video_stream(config, source)
+            motion = motions.read(motion, (video.width, video.height))
         return _Run(config, source, target, bus or messages.Bus(), motion,
                     stop=stop).execute()
 
-    @staticmethod
-    def _size(config: PipelineConfig, source: Path) -> tuple[int, int]:
-        """The video's (width, height), from the pipeline's source stage."""
-        stage = config.stages["source"].build()
-        with call_stage(stage, f"opening {source}", stage.open, source, True) as reader:
-            return reader.streams.video.width, reader.streams.video.height
+
+def video_stream(config: PipelineConfig, source: Path) -> VideoStream:
+    """What the pipeline's source stage says of the video (size, rate, ...), before any frame."""
+    check_source(source)
+    stage = config.stages["source"].build()
+    with call_stage(stage, f"opening {source}", stage.open, source, True) as reader:
+        return reader.streams.video
 
 
 def check_source(source: Path) -> None:
