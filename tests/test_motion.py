@@ -3,6 +3,7 @@
 import json
 import shutil
 from fractions import Fraction
+from pathlib import Path
 import subprocess
 
 import numpy as np
@@ -14,6 +15,10 @@ from stabflow import Pipeline, motion as motions
 from stabflow.cli import main
 from stabflow.errors import MediaError
 from stabflow.synthetic import make_clip, motion_error
+
+#: vidstabdetect's text format, made by hand for a 160x120 clip of 8 frames (its comments say
+#: what it holds), so the import is tested where no ffmpeg with vid.stab is installed.
+PAN_TRF = Path(__file__).parent / "data" / "pan.trf"
 
 
 @pytest.fixture(scope="module")
@@ -122,3 +127,45 @@ def test_plot_draws_the_path_the_render_smooths(shaky, tmp_path):
                                        str(tmp_path / "path.png")])
     assert result.exit_code == 0
     assert (tmp_path / "path.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def pan(tmp_path_factory):
+    """The 8-frame 160x120 clip panning by (2, -1) px a frame that pan.trf describes."""
+    clip = make_clip(160, 120, 8, shake_px=0.0, shake_deg=0.0, pan_px_per_frame=(2.0, -1.0))
+    path = tmp_path_factory.mktemp("pan") / "pan.mp4"
+    write_clip(path, n_frames=len(clip), frames=list(clip.frames()), vfr=False, audio=None,
+               rate=25)
+    return path
+
+
+def test_the_committed_vidstab_file_is_imported_and_rendered(pan, tmp_path):
+    imported = motions.read(PAN_TRF, (160, 120))
+    assert imported.statuses == ["ok"] * 6 + ["weak", "ok"]  # frame 7 has two fields
+    pan_frames = [1, 2, 3, 5, 7]
+    np.testing.assert_allclose(np.array(imported.motions)[pan_frames],
+                               [[2.0, -1.0, 0.0]] * len(pan_frames), atol=1e-6)
+    rolled = imported.motions[4]  # whole-pixel vectors: the roll's rounded at each field
+    assert abs(rolled[0] - 2) < 0.1 and abs(rolled[1] + 1) < 0.1 and abs(rolled[2] - 0.02) < 2e-3
+    assert imported.used[5] == imported.matches[5] - 1  # the moving object's field left out
+    summary = Pipeline.from_yaml(None).render(pan, PAN_TRF, tmp_path / "o.mp4")
+    assert summary.frames == 8 and len(probe(tmp_path / "o.mp4")["pts"]) == 8
+    np.testing.assert_allclose(summary.path, imported.path(), atol=1e-9)
+
+
+def test_plot_of_a_vidstab_file_takes_the_size_from_its_video(pan, tmp_path):
+    pytest.importorskip("matplotlib")
+    figure = tmp_path / "path.png"
+    missing = CliRunner().invoke(main, ["plot", str(PAN_TRF), "-o", str(figure)])
+    assert missing.exit_code == 2 and missing.output.splitlines() == [
+        f"stabflow: error: {PAN_TRF}: a vid.stab file does not record the video's size: give "
+        "the video it was measured on (--video IN)"]
+    result = CliRunner().invoke(main, ["plot", str(PAN_TRF), "--video", str(pan), "-o",
+                                       str(figure)])
+    assert result.exit_code == 0, result.output
+    assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    motion = tmp_path / "m.json"
+    motions.read(PAN_TRF, (160, 120)).write(motion)
+    needless = CliRunner().invoke(main, ["plot", str(motion), "--video", str(pan), "-o",
+                                         str(figure)])
+    assert needless.exit_code == 2 and "--video: only a vid.stab .trf needs it" in needless.output
