@@ -13,7 +13,8 @@ from ..config import PipelineConfig, build_config, load_pipeline
 from ..errors import MediaError, Stopped, UsageError
 from ..motion import Motion
 from ..records import RunSummary
-from ..stage import Frame, Sink, Stage, call_stage
+from ..files import check_name
+from ..stage import Frame, Sink, Stage, VideoStream, call_stage
 from .pump import END, put_until
 from .run import Run
 
@@ -115,15 +116,17 @@ class Pipeline:
         check_paths(source, target, overwrite)
         check_output(config, target)
         if not isinstance(motion, Motion):
-            motion = motions.read(motion, self._size(config, source))
+            video = video_stream(config, source)
+            motion = motions.read(motion, (video.width, video.height))
         return Run(config, source, target, bus or messages.Bus(), motion, stop=stop).execute()
 
-    @staticmethod
-    def _size(config: PipelineConfig, source: Path) -> tuple[int, int]:
-        """The video's (width, height), from the pipeline's source stage."""
-        stage = config.stages["source"].build()
-        with call_stage(stage, f"opening {source}", stage.open, source, True) as reader:
-            return reader.streams.video.width, reader.streams.video.height
+
+def video_stream(config: PipelineConfig, source: Path) -> VideoStream:
+    """What the pipeline's source stage says of the video (size, rate, ...), before any frame."""
+    check_source(source)
+    stage = config.stages["source"].build()
+    with call_stage(stage, f"opening {source}", stage.open, source, True) as reader:
+        return reader.streams.video
 
 
 def check_source(source: Path) -> None:
@@ -139,6 +142,7 @@ def check_source(source: Path) -> None:
 def check_target(source: Path, target: Path, overwrite: bool) -> None:
     """An output that would replace the input or an existing file (without ``overwrite``), or
     that has nowhere to go, is refused before anything is opened (a usage error: exit 2)."""
+    check_name(target)
     if target.exists() and target.resolve() == source.resolve():
         raise UsageError(f"{target}: output is the input; choose another output path")
     if target.is_dir():

@@ -26,7 +26,7 @@ from pathlib import Path
 from .. import bus as messages
 from ..config import PipelineConfig
 from ..errors import MediaError, PluginError, StageError, UsageError, check_stop
-from ..files import publish, temporary_path
+from ..files import discard, publish, temporary_path
 from ..geometry import Transform
 from ..motion import Motion
 from ..records import PipelineInfo, RunSummary
@@ -93,7 +93,7 @@ class Run:
                 publish(temporary, self.output_file)
         except BaseException as error:
             if temporary is not None:
-                temporary.unlink(missing_ok=True)
+                discard(temporary)
             if isinstance(error, Exception):
                 self.bus.post(messages.Error("runner", str(error)))
             raise

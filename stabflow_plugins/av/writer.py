@@ -7,7 +7,6 @@ streams remuxed as they are, the encoder flushed.
 
 from __future__ import annotations
 
-import re
 from dataclasses import replace
 from fractions import Fraction
 from pathlib import Path
@@ -18,6 +17,7 @@ import numpy as np
 from stabflow import Frame, InputStreams, PassthroughStream, VideoStream
 from stabflow.bus import Warning as BusWarning
 from stabflow.errors import MediaError
+from stabflow.files import target_of
 from stabflow.pixels import PLANAR, kind, subsampling
 
 from .colour import colour_values
@@ -44,7 +44,7 @@ class AvWriter:
         self.props = props
         self.streams = streams
         self.path = path
-        self.target = _target_of(path)
+        self.target = target_of(path)  # the runner writes a temporary file
         info = streams.video
         if info.pix_fmt not in PLANAR:
             raise MediaError(f"stages.sink: cannot encode pictures in '{info.pix_fmt}' "
@@ -279,9 +279,3 @@ def _fit(plane: np.ndarray, height: int, width: int) -> np.ndarray:
     pad = ((0, height - plane.shape[0]), (0, width - plane.shape[1]))
     return np.pad(plane, pad, mode="edge") if pad != ((0, 0), (0, 0)) else plane
 
-
-def _target_of(path: Path) -> Path:
-    """The output the user named, for messages: the runner writes ``.{stem}.XXXXXXXX.partial
-    {suffix}`` beside it and renames it when complete; any other path is its own target."""
-    match = re.fullmatch(r"\.(.+)\.[^.]+\.partial(.*)", path.name)
-    return path.with_name(match[1] + match[2]) if match else path
