@@ -18,7 +18,7 @@ from conftest import TEST_STAGES
 from media import leftovers, probe, write_clip
 from stabflow import batching
 from stabflow.cli import main
-from stabflow.errors import Stopped
+from stabflow.errors import Stopped, UsageError
 
 # A compensator that takes its time, so a batch can be stopped while a file is being written.
 SLOW = '''
@@ -102,7 +102,8 @@ def test_resume_skips_what_is_up_to_date_and_redoes_the_rest(tree, tmp_path, wri
 def test_an_output_folder_inside_the_input_tree_is_never_an_input(tree, write_pipeline):
     out = tree / "stable"
     for _ in range(2):
-        report = batching.batch([tree], out, write_pipeline(), recursive=True, jobs=1)
+        report = batching.batch([tree], out, write_pipeline(), recursive=True, jobs=1,
+                                overwrite=True)
         assert sorted(Path(f.input).name for f in report.files) == [
             "beach.mp4", "broken.mp4", "café.mkv"]
 
@@ -125,9 +126,9 @@ def test_clashing_names_and_bad_templates_are_refused_before_any_work(tree, tmp_
                                        "{name}"])
     assert result.exit_code == 2 and "would both be written to" in result.output
     assert not out.exists()
-    with pytest.raises(batching.UsageError, match=r"--name '\{size\}': KeyError"):
+    with pytest.raises(UsageError, match=r"--name '\{size\}': KeyError"):
         batching.plan([tree], out, "{size}")
-    with pytest.raises(batching.UsageError, match="no such file or folder"):
+    with pytest.raises(UsageError, match="no such file or folder"):
         batching.plan([tmp_path / "missing"], out)
 
 
