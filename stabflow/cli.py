@@ -398,10 +398,17 @@ def plot(arguments, output, overrides, plugins, file_plugins, debug):
               help="Files at once (default: the number of cores; with --scheduler, the "
                    "number of the cluster's worker threads).")
 @click.option("--resume", is_flag=True,
-              help="Skip files whose outputs are complete and up to date for these settings.")
-@click.option("--dry-run", is_flag=True, help="List what would be done, and do nothing.")
+              help="Skip files whose outputs are complete and up to date for these settings; "
+                   "do the others again, replacing their outputs.")
+@click.option("--overwrite", is_flag=True,
+              help="Replace existing outputs (without it or --resume, a batch with an "
+                   "existing output is refused before any file starts).")
+@click.option("--dry-run", is_flag=True,
+              help="List what would be done (with --resume, what would be skipped too), and "
+                   "do nothing.")
 @click.option("--executor", type=click.Choice(EXECUTORS), default="local", show_default=True,
-              help="local: a process pool; dask: a dask.distributed cluster.")
+              help="local: a process pool; dask: a dask.distributed cluster (pip install "
+                   "'stabflow[dask]').")
 @click.option("--scheduler", metavar="tcp://HOST:PORT",
               help="With --executor dask: the scheduler of an existing cluster (default: "
                    "start a LocalCluster of --jobs workers).")
@@ -415,12 +422,14 @@ def plot(arguments, output, overrides, plugins, file_plugins, debug):
               help="One JSON object per event on stdout (file started, fps, file finished).")
 @_debug_option
 def batch_command(arguments, output_dir, recursive, template, overrides, plugins, file_plugins,
-                  jobs, resume, dry_run, executor, scheduler, measure, quiet, as_json,
-                  json_progress, debug):
+                  jobs, resume, overwrite, dry_run, executor, scheduler, measure, quiet,
+                  as_json, json_progress, debug):
     """Stabilize many videos with one pipeline: files, globs or folders into OUTPUT_DIR.
 
     A failing file never stops the others; the exit code is 1 if any failed. Every file's
-    result goes to OUTPUT_DIR/stabflow-report.json."""
+    result goes to OUTPUT_DIR/stabflow-report.json. Outputs that exist already are refused
+    (exit 2) unless --overwrite or --resume; an output folder that cannot be written is
+    refused before any file starts (exit 1)."""
     from .batching import batch
 
     pipeline, inputs = _pipeline_and(arguments, "INPUTS: give files, globs or folders")
@@ -431,7 +440,7 @@ def batch_command(arguments, output_dir, recursive, template, overrides, plugins
         display.attach(bus)
         return batch(inputs, output_dir, pipeline, overrides, plugins, jobs=jobs,
                      recursive=recursive, template=template, resume=resume,
-                     dry_run=dry_run, executor=executor, scheduler=scheduler,
+                     overwrite=overwrite, dry_run=dry_run, executor=executor, scheduler=scheduler,
                      file_plugins=file_plugins, metrics=measure, bus=bus, stop=stop)
 
     kept = f"the files that finished are kept (see {Path(output_dir) / REPORT_NAME})"
@@ -441,7 +450,8 @@ def batch_command(arguments, output_dir, recursive, template, overrides, plugins
         click.echo(json.dumps(report.as_dict(), indent=2))
     elif dry_run and not quiet:
         for result in report.files:
-            click.echo(f"{result.input} -> {result.output}")
+            skipped = " (up to date: skipped)" if result.status == "skipped" else ""
+            click.echo(f"{result.input} -> {result.output}{skipped}")
     if not quiet and not as_json:
         click.echo(report.line(), err=json_progress)
     if report.failed:
