@@ -96,8 +96,8 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
                 _run_all(runner, spec, todo, results, state, settings, tracker, metrics, stop)
             finally:
                 runner.close()
-                for job in todo:  # what a stopped run may have left beside its output
-                    if results[job].status == "interrupted":
+                for job in todo:  # what a stopped run, or a killed worker, left beside it
+                    if results[job].status != "done":
                         _remove_partials(job.output)
     finally:  # an interrupted batch reports too: what was done, and what was not
         report = BatchReport([results[job] for job in work], time.perf_counter() - started,
@@ -150,7 +150,9 @@ def _run_all(runner, spec, todo, results, state, settings, tracker, measure, sto
                 job = pending.pop()
                 running[runner.submit(spec, job, measure)] = (job, time.perf_counter())
                 tracker.started(job.name)
-            for future in runner.wait(list(running), 0.5):
+            done = runner.wait(list(running), 0.5)
+            check_stop(stop)  # a worker killed by the signal that stops the batch: interrupted
+            for future in done:
                 job, since = running.pop(future)
                 finish(job, _result(future, job), since)
             _pass_on_fps(runner.updates, tracker)

@@ -15,7 +15,7 @@ from typing import Sequence
 import stabflow
 
 from .. import bus as messages
-from ..errors import StabflowError, StopFlag, Stopped
+from ..errors import StabflowError, Stopped
 from ..suggest import exception_line, one_line
 from .naming import BatchJob
 from .results import STOPPED, FileResult
@@ -79,35 +79,19 @@ def worker_context(preload: Sequence[str]):
     return context
 
 
-class WorkerStop:
-    """A local pool worker's stop, which every file it runs honours: the batch's (the
-    multiprocessing Event its pool shares with every worker) or this process's SIGTERM (a
-    service manager stopping the batch's whole process group). The signal sets a lock-free
-    flag: setting the Event from a handler could wait forever for the lock the interrupted
-    thread holds."""
-
-    def __init__(self, batch_stop):
-        self.batch_stop = batch_stop
-        self.signalled = StopFlag()
-
-    def is_set(self) -> bool:
-        return self.signalled.is_set() or self.batch_stop.is_set()
-
-
 _PIPELINES: dict = {}  # per worker process: each spec's Pipeline, built once
 _UPDATES = None  # in a local pool's worker: the queue of (file name, fps) the batch reads
-_STOP: WorkerStop | None = None  # in a local pool's worker: its stop (start_worker)
+_STOP = None  # in a local pool's worker: the batch's stop, a multiprocessing Event
 
 
-def start_worker(updates, batch_stop) -> None:
+def start_worker(updates, stop) -> None:
     """A local pool worker's initializer: its files report their fps to ``updates`` and stop
-    once ``batch_stop`` (a multiprocessing Event) is set; Ctrl-C is left to the batch, which
-    sets that Event (the runs end at their next frame, removing their temporary outputs)."""
+    once ``stop`` (a multiprocessing Event the pool shares with every worker) is set. Ctrl-C
+    is left to the batch, which sets that Event: the runs end at their next frame, removing
+    their temporary outputs, and the batch reports the files as interrupted."""
     global _UPDATES, _STOP
-    _UPDATES = updates
-    _STOP = WorkerStop(batch_stop)
+    _UPDATES, _STOP = updates, stop
     leave_ctrl_c_to_the_batch()
-    signal.signal(signal.SIGTERM, lambda signum, frame: _STOP.signalled.set())
 
 
 def leave_ctrl_c_to_the_batch() -> None:
@@ -122,7 +106,7 @@ def run_file(spec: PipelineSpec, job: BatchJob, measure: bool = False,
     are not loaded again for every file. A failure of the file is its result, never raised;
     in a local pool, ``(name, fps)`` goes to the batch twice a second while it runs. With
     ``measure``, the output is measured against its input (:func:`stabflow.metrics.compare`).
-    Once ``stop`` is set (by default, in a local pool, the worker's own: :class:`WorkerStop`),
+    Once ``stop`` is set (by default, in a local pool, the batch's, :func:`start_worker`),
     the run ends at its next frame and the file is interrupted; set while its output is
     measured, the file is done, without metrics."""
     updates = _UPDATES
