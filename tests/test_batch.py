@@ -42,6 +42,38 @@ def stabflow_register_stages(registry):
 '''
 
 
+# A compensator that holds its file in progress: at the fourth frame it says so (a file beside
+# this plugin) and waits until the batch stops its worker (the stop that the local pool hands
+# every worker, which the run also checks at every frame), 60 s at most.
+BLOCKING = '''
+import time
+from pathlib import Path
+
+import stabflow
+from stabflow.batching import worker
+from stabflow_plugins.warp import WarpCompensator
+
+
+class Blocking(WarpCompensator):
+    name = "blocking"
+    description = "warp; at frame 3, blocks until the batch stops its worker"
+
+    def compensate(self, picture, warp):
+        self.frame = getattr(self, "frame", -1) + 1
+        if self.frame == 3:
+            Path(__file__).with_name("blocked").touch()
+            deadline = time.monotonic() + 60
+            while not worker._STOP.is_set() and time.monotonic() < deadline:
+                time.sleep(0.01)
+        return super().compensate(picture, warp)
+
+
+@stabflow.hookimpl
+def stabflow_register_stages(registry):
+    registry.register(Blocking)
+'''
+
+
 @pytest.fixture
 def tree(tmp_path):
     """An input tree: two good clips (one in a folder with a space and a non-ASCII name, in
@@ -132,23 +164,35 @@ def test_clashing_names_and_bad_templates_are_refused_before_any_work(tree, tmp_
         batching.plan([tmp_path / "missing"], out)
 
 
-def started_slow_batch(tree, tmp_path, write_pipeline, *options, **popen):
-    """``stabflow batch`` of two files through a slow compensator, with ``options``, as a
-    process (``popen``: more Popen arguments), once a file's temporary output exists."""
-    plugin = tmp_path / "slow.py"
-    plugin.write_text(SLOW)
+def started_batch(tree, tmp_path, write_pipeline, stage, *options, **popen):
+    """``stabflow batch`` of two files through the ``stage`` compensator (SLOW's "slow" or
+    BLOCKING's "blocking"), with ``options``, as a process (``popen``: more Popen arguments),
+    once the first file is in progress (its temporary output exists; blocking: it blocks)."""
+    plugin = tmp_path / f"{stage}.py"
+    plugin.write_text(SLOW if stage == "slow" else BLOCKING)
     out = tmp_path / "out"
-    pipeline = write_pipeline(stages={"compensator": "slow"},
+    pipeline = write_pipeline(stages={"compensator": stage},
                               plugins=[str(TEST_STAGES), str(plugin)])
     process = subprocess.Popen(
         [sys.executable, "-m", "stabflow", "batch", str(pipeline), str(tree / "beach.mp4"),
          str(tree / "day 2" / "café.mkv"), "-o", str(out), "-q", *options],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+
+    def in_progress():
+        if stage == "blocking":
+            return (tmp_path / "blocked").exists()
+        return out.exists() and leftovers(out)
+
     deadline = time.monotonic() + 120
-    while not (out.exists() and leftovers(out)) and time.monotonic() < deadline:
+    while not in_progress() and time.monotonic() < deadline:
         assert process.poll() is None, process.communicate()
         time.sleep(0.05)
     return process, out
+
+
+def own_lines(stderr: str) -> list[str]:
+    """stderr without FFmpeg's log lines (``[libx264 @ 0x...] ...``)."""
+    return [line for line in stderr.splitlines() if not line.startswith("[")]
 
 
 def assert_all_interrupted_and_nothing_left(out: Path) -> None:
@@ -157,13 +201,22 @@ def assert_all_interrupted_and_nothing_left(out: Path) -> None:
     assert set(statuses(report).values()) == {"interrupted"}
 
 
-def test_sigterm_stops_the_batch_and_leaves_no_partial_output(tree, tmp_path, write_pipeline):
-    process, out = started_slow_batch(tree, tmp_path, write_pipeline, "-j", "1")
-    process.send_signal(signal.SIGTERM)
+@pytest.mark.parametrize("group", [False, True], ids=["batch", "process-group"])
+def test_sigterm_stops_the_batch_and_leaves_no_partial_output(tree, tmp_path, write_pipeline,
+                                                              group):
+    """SIGTERM to the batch, or to its whole process group (its workers too, as a service
+    manager sends it), while a file is being written: that file and the one not started are
+    interrupted and nothing but the report is left."""
+    process, out = started_batch(tree, tmp_path, write_pipeline, "blocking", "-j", "1",
+                                 start_new_session=True)
+    if group:
+        os.killpg(process.pid, signal.SIGTERM)
+    else:
+        process.send_signal(signal.SIGTERM)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 128 + signal.SIGTERM, stderr
-    assert stderr.splitlines()[-1] == (f"stabflow: terminated (SIGTERM); the files that "
-                                       f"finished are kept (see {out / batching.REPORT_NAME})")
+    assert own_lines(stderr) == [f"stabflow: terminated (SIGTERM); the files that finished are "
+                                 f"kept (see {out / batching.REPORT_NAME})"]
     assert_all_interrupted_and_nothing_left(out)
 
 
@@ -205,8 +258,8 @@ def test_ctrl_c_stops_a_dask_batch_with_one_line_and_no_partial_output(tree, tmp
     """The terminal's Ctrl-C reaches the whole process group, the LocalCluster's workers too:
     they leave it to the batch, whose running files stop at their next frame."""
     pytest.importorskip("distributed")
-    process, out = started_slow_batch(
-        tree, tmp_path, write_pipeline, "-j", "2", "--executor", "dask",
+    process, out = started_batch(
+        tree, tmp_path, write_pipeline, "slow", "-j", "2", "--executor", "dask",
         start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     os.killpg(process.pid, signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
@@ -291,35 +344,42 @@ def test_the_input_tree_is_never_written_to(tree, tmp_path, write_pipeline):
     assert snapshot() == before
 
 
+def without_write_overrides():
+    """In a child before exec: give up root's CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH (from
+    the bounding set, so that the program run has neither), which let root write where the
+    permission bits say no."""
+    import ctypes
+
+    if os.geteuid() == 0:
+        libc = ctypes.CDLL(None, use_errno=True)
+        for capability in (1, 2):
+            if libc.prctl(24, capability, 0, 0, 0):  # PR_CAPBSET_DROP
+                raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
+
+
+def require_read_only(folder: Path) -> None:
+    """Skip unless a process without those capabilities is refused a new file in ``folder``."""
+    probe = subprocess.run([sys.executable, "-c", f"open({str(folder / 'probe')!r}, 'w')"],
+                           preexec_fn=without_write_overrides, capture_output=True, text=True)
+    if probe.returncode == 0:
+        pytest.skip(f"{folder} cannot be made read-only here")
+    if "PermissionError" not in probe.stderr:
+        pytest.skip(f"cannot run without write permission: {probe.stderr[-200:]}")
+
+
 def test_a_read_only_input_tree_is_stabilized(tree, tmp_path, write_pipeline):
     """Inputs on read-only media: the tree's folders and files lose their write permission,
     and the batch runs without the capabilities that let root write there anyway (a probe
     first checks that the tree is in fact read-only to it)."""
-    import ctypes
-
     out = tmp_path / "out"
     for path in sorted(tree.rglob("*"), reverse=True) + [tree]:
         path.chmod(0o555 if path.is_dir() else 0o444)
-
-    def without_overrides():  # root's CAP_DAC_OVERRIDE and CAP_DAC_READ_SEARCH, after exec
-        if os.geteuid() == 0:
-            libc = ctypes.CDLL(None, use_errno=True)
-            for capability in (1, 2):
-                if libc.prctl(24, capability, 0, 0, 0):  # PR_CAPBSET_DROP
-                    raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
-
     try:
-        write_probe = subprocess.run(
-            [sys.executable, "-c", f"open({str(tree / 'probe')!r}, 'w')"],
-            preexec_fn=without_overrides, capture_output=True, text=True)
-        if write_probe.returncode == 0:
-            pytest.skip("the input tree cannot be made read-only here")
-        if "PermissionError" not in write_probe.stderr:
-            pytest.skip(f"cannot run without write permission: {write_probe.stderr[-200:]}")
+        require_read_only(tree)
         done = subprocess.run(
             [sys.executable, "-m", "stabflow", "batch", str(write_pipeline()), str(tree), "-r",
              "-o", str(out), "--json", "-j", "2"],
-            preexec_fn=without_overrides, capture_output=True, text=True, timeout=240)
+            preexec_fn=without_write_overrides, capture_output=True, text=True, timeout=240)
     finally:
         for path in [tree, *tree.rglob("*")]:
             path.chmod(0o755 if path.is_dir() else 0o644)
@@ -327,3 +387,90 @@ def test_a_read_only_input_tree_is_stabilized(tree, tmp_path, write_pipeline):
     assert statuses(json.loads(done.stdout)) == {"beach.mp4": "done", "café.mkv": "done",
                                                  "broken.mp4": "failed"}
     assert len(probe(out / "day 2" / "café.mkv")["pts"]) == 12
+
+
+@pytest.mark.parametrize("where", ["read-only folder", "inside a read-only folder"])
+def test_a_read_only_output_folder_is_one_clear_error_before_any_file(tree, tmp_path,
+                                                                     write_pipeline, where):
+    """The output folder (or the folder it is to be created in) has no write permission, and
+    the batch runs without root's capabilities to write there anyway (a probe first checks
+    that the folder is in fact read-only to it): one line naming the folder, exit 1, nothing
+    written, no worker started."""
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    out = locked if where == "read-only folder" else locked / "out"
+    pipeline = write_pipeline()
+    locked.chmod(0o555)
+    try:
+        require_read_only(locked)
+        done = subprocess.run(
+            [sys.executable, "-m", "stabflow", "batch", str(pipeline), str(tree / "beach.mp4"),
+             "-o", str(out)], preexec_fn=without_write_overrides, capture_output=True,
+            text=True, timeout=240)
+    finally:
+        locked.chmod(0o755)
+    assert done.returncode == 1, done.stderr
+    assert own_lines(done.stderr) == [f"stabflow: error: {out}: the outputs cannot be written "
+                                      f"there (Permission denied)"]
+    assert list(locked.iterdir()) == []
+
+
+def test_an_output_folder_below_a_file_is_one_clear_error(tree, tmp_path, write_pipeline):
+    """The same failure as a read-only folder, without root's capabilities to drop: a folder
+    of the output path is a file."""
+    (tmp_path / "taken").write_text("a file, not a folder")
+    out = tmp_path / "taken" / "out"
+    result = run_cli(write_pipeline(), tree / "beach.mp4", "-o", out)
+    assert result.exit_code == 1
+    assert result.stderr.splitlines() == [f"stabflow: error: {out}: the outputs cannot be "
+                                          f"written there (Not a directory)"]
+    assert (tmp_path / "taken").read_text() == "a file, not a folder"
+
+
+def test_dask_missing_is_one_clear_error_and_leaves_nothing(tree, tmp_path, monkeypatch):
+    """Without dask.distributed installed (imports of dask and distributed fail here), the
+    dask executor is refused with how to install it: exit 2, no output folder, no report."""
+    monkeypatch.setitem(sys.modules, "dask", None)
+    monkeypatch.setitem(sys.modules, "distributed", None)
+    out = tmp_path / "out"
+    result = run_cli(tree / "beach.mp4", "-o", out, "--executor", "dask")
+    assert result.exit_code == 2
+    assert result.stderr.splitlines() == [
+        "stabflow: error: --executor dask needs dask.distributed, which is not installed "
+        "(pip install 'stabflow[dask]')"]
+    assert not out.exists()
+
+
+def test_existing_outputs_are_refused_unless_overwrite_or_resume(tree, tmp_path,
+                                                                 write_pipeline):
+    """A second batch into the same folder replaces nothing by default: one line naming an
+    existing output and how many there are, exit 2, before any file starts; --overwrite does
+    every file again; --resume --dry-run lists which files would be skipped and which done."""
+    out, pipeline = tmp_path / "out", write_pipeline()
+    inputs = [tree / "beach.mp4", tree / "day 2" / "café.mkv", tree / "broken.mp4"]
+    assert run_cli(pipeline, *inputs, "-o", out, "-q").exit_code == 1  # broken.mp4 fails
+    written = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+
+    again = run_cli(pipeline, *inputs, "-o", out)
+    assert again.exit_code == 2
+    assert again.stderr.splitlines() == [
+        f"stabflow: error: {out / 'beach.mp4'}: already exists (2 of the 3 outputs do); use "
+        f"--overwrite to replace them or --resume to skip those up to date"]
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == written  # nothing touched
+    assert run_cli(pipeline, *inputs, "-o", out, "--dry-run").exit_code == 2
+
+    os.utime(tree / "beach.mp4")  # changed since: --resume does it again
+    planned = run_cli(pipeline, *inputs, "-o", out, "--resume", "--dry-run")
+    assert planned.exit_code == 0
+    *files, total = planned.stdout.splitlines()
+    assert files == [f"{inputs[0]} -> {out / 'beach.mp4'}",
+                     f"{inputs[1]} -> {out / 'café.mkv'} (up to date: skipped)",
+                     f"{inputs[2]} -> {out / 'broken.mp4'}"]
+    assert total.endswith(": 1 skipped, 2 planned")
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == written
+
+    replaced = batching.batch(inputs, out, pipeline, jobs=1, overwrite=True)
+    assert [f.status for f in replaced.files] == ["done", "done", "failed"]
+    for output in (out / "beach.mp4", out / "café.mkv"):
+        assert output.stat().st_mtime_ns > written[output]
+    assert len(probe(out / "café.mkv")["pts"]) == 12
