@@ -474,3 +474,18 @@ def test_existing_outputs_are_refused_unless_overwrite_or_resume(tree, tmp_path,
     for output in (out / "beach.mp4", out / "café.mkv"):
         assert output.stat().st_mtime_ns > written[output]
     assert len(probe(out / "café.mkv")["pts"]) == 12
+
+
+def test_the_workers_preload_the_pipelines_module_and_the_stages_lazy_imports():
+    """The worker processes' server imports these ahead, skipping silently a name that fails:
+    each must import, the first the module stabflow.Pipeline comes from."""
+    import importlib
+
+    import stabflow
+    from stabflow.batching.worker import PipelineSpec, preload
+
+    names = preload(PipelineSpec().load())
+    assert importlib.import_module(names[0]).Pipeline is stabflow.Pipeline
+    assert "filterpy.kalman" in names  # the default smoother's
+    for name in names:
+        importlib.import_module(name)
