@@ -413,7 +413,7 @@ def plot(arguments, output, video, overrides, plugins, file_plugins, debug):
     (x, y, roll), and the crop each frame needs to show no border."""
     from . import motion as motions
     from . import plot as plots
-    from .engine.pipeline import Pipeline, video_stream
+    from .engine.pipeline import Pipeline
 
     pipeline, rest = _pipeline_and(arguments, "MOTION", 1)
     if len(rest) != 1:
@@ -433,7 +433,7 @@ def plot(arguments, output, video, overrides, plugins, file_plugins, debug):
         if video is None:
             motion = motions.read(path)
         else:  # the smoother is started with the video's rate, as a render of it would be
-            stream = video_stream(config, video)
+            stream = Pipeline(config).probe(video)
             motion = dataclasses.replace(motions.read(path, (stream.width, stream.height)),
                                          fps=stream.fps)
         plots.plot(motion, Pipeline(config), output)

@@ -11,9 +11,6 @@ virtual environment's ``bin`` comes first on PATH. Each line of an ``sh`` block 
 of its own; a line that runs make targets is checked with ``make -n`` in the repository (what
 those targets do is this suite, the demo and the bench). Any other block language fails the
 test, so no example is skipped without a word.
-
-An example that fails only because another helper's work is not merged yet is listed in
-:data:`PENDING` with the reason, and expected to fail (strictly: once it passes, take it out).
 """
 
 from __future__ import annotations
@@ -40,17 +37,6 @@ LANGUAGES = ("sh", "python", "yaml")
 TIMEOUT = 120
 COMMIT = re.compile(r"\b(?=[0-9a-f]*[a-f])(?=[0-9a-f]*[0-9])[0-9a-f]{7,40}\b")  # a hash
 
-# A snippet of the example -> why it fails today. Empty this as the work named is merged.
-PENDING = {
-    "stabflow run tripod ": "presets by name in run (h-config)",
-    "stabflow batch fast ": "presets by name in batch (h-config)",
-    "frame.to_ndarray(": "stabflow.Frame.to_ndarray (h-av)",
-    "stabflow.Picture.from_av(": "stabflow.Picture.from_av (h-av)",
-    "-p ./exponential.py": "PathSmoother adds the shared properties itself, no sharing() "
-                           "(h-config)",
-}
-
-
 @dataclass
 class Example:
     document: Path
@@ -62,10 +48,6 @@ class Example:
     @property
     def id(self) -> str:
         return f"{self.document.relative_to(ROOT)}:{self.line}"
-
-    @property
-    def pending(self) -> str | None:
-        return next((why for snippet, why in PENDING.items() if snippet in self.text), None)
 
 
 FENCE = re.compile(r"^```(\S*)(.*)$")
@@ -119,11 +101,6 @@ def test_every_block_is_an_example_of_a_known_language():
     assert not unknown, f"blocks this test cannot run: {unknown}"
 
 
-def test_every_pending_snippet_names_an_example():
-    stale = [snippet for snippet in PENDING if not any(snippet in e.text for e in ALL)]
-    assert not stale, f"PENDING names no example any more: {stale}"
-
-
 def small_clip(path: Path, seed: int) -> None:
     """16 frames of 160x120 with shake and an audio track: enough for every pipeline."""
     clip = make_clip(160, 120, n_frames=16, seed=seed)
@@ -162,9 +139,7 @@ def run(command: list[str], cwd: Path) -> subprocess.CompletedProcess:
                           timeout=TIMEOUT)
 
 
-@pytest.mark.parametrize("example", [
-    pytest.param(e, id=e.id, marks=[pytest.mark.xfail(reason=e.pending, strict=True)]
-                 if e.pending else []) for e in ALL])
+@pytest.mark.parametrize("example", [pytest.param(e, id=e.id) for e in ALL])
 def test_example_runs_as_written(example, folders):
     here = folders(example.document)
     if example.language == "sh" and example.text.split()[0] == "make":

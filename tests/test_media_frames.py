@@ -11,7 +11,7 @@ import pytest
 import stabflow
 from conftest import TEST_STAGES
 from media import only_named_plugins, require_encoders, textured_frames, write_clip  # noqa: F401
-from stabflow import Frame, Picture, Proxy
+from stabflow import Frame, Picture
 
 
 def yuv_frame(pts: int = 7) -> av.VideoFrame:
@@ -77,9 +77,10 @@ def test_the_analysis_steps_on_frames_decoded_with_pyav(tmp_path, write_pipeline
     source = tmp_path / "in.mp4"
     write_clip(source, n_frames=6, audio=None)
     pipeline = stabflow.Pipeline.from_yaml(write_pipeline())
-    analysis = stabflow.Analysis.from_pipeline(pipeline)
+    chain = stabflow.Chain.from_pipeline(pipeline)
+    chain.start(pipeline.probe(source))
     with av.open(str(source)) as container:
-        steps = [analysis.step(Proxy.from_picture(Picture.from_av(frame), 240, i))
+        steps = [chain.step(chain.proxy(stabflow.Frame.from_av(frame, i)))
                  for i, frame in enumerate(container.decode(video=0))]
     assert len(steps) == 6
     assert steps[-1].pose.params[:2, 2] == pytest.approx([5.0, 2.5], abs=0.2)

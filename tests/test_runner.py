@@ -10,7 +10,7 @@ import pytest
 from conftest import TEST_STAGES
 from media import probe
 from stabflow import Chain, Picture, Pipeline, Proxy, bus
-from stabflow.errors import MediaError, StageError
+from stabflow.errors import StageError, UsageError
 
 WINDOW_PROBE = '''
 import os
@@ -205,11 +205,13 @@ def test_each_default_stage_can_be_swapped_alone_for_a_test_stage(tmp_path, clip
     np.testing.assert_allclose(steps, [1.0, 0.5], atol=0.2)
 
 
-def test_pipeline_from_a_mapping_and_a_failure_on_the_bus(clip, tmp_path):
-    """Scripts build pipelines from dicts; a failing run posts an Error before raising."""
+def test_pipeline_from_a_mapping_and_a_failure_on_the_bus(clip, tmp_path, window_probe):
+    """Scripts build pipelines from dicts; an output the sink cannot write is refused before
+    any media is opened; a run failing at a frame posts an Error before raising."""
     from conftest import TEST_CHAIN
 
-    pipeline = Pipeline.from_dict({"plugins": [str(TEST_STAGES)], "stages": TEST_CHAIN})
+    plugins = [str(TEST_STAGES), str(window_probe)]
+    pipeline = Pipeline.from_dict({"plugins": plugins, "stages": TEST_CHAIN})
     assert pipeline.run(clip, tmp_path / "a.mp4").frames == 24
     errors = []
     messages = bus.Bus()
@@ -217,10 +219,16 @@ def test_pipeline_from_a_mapping_and_a_failure_on_the_bus(clip, tmp_path):
     refusal = (f"output '{tmp_path / 'b.webm'}': webm cannot hold 'libx264' video; set "
                "stages.sink.container to one that can (matroska holds most) or choose another "
                "stages.sink.codec")
-    with pytest.raises(MediaError, match=re.escape(refusal)):
+    with pytest.raises(UsageError, match=re.escape(refusal)):
         pipeline.run(clip, tmp_path / "b.webm", bus=messages)
-    assert [e.text for e in errors] == [refusal]
-    assert not list(tmp_path.glob("*b.*webm"))
+    assert not errors and not list(tmp_path.glob("*b.*webm"))
+
+    failing = Pipeline.from_dict({"plugins": plugins, "stages": {
+        **TEST_CHAIN, "features": {"name": "counting", "fail_at": 3}}})
+    with pytest.raises(StageError) as raised:
+        failing.run(clip, tmp_path / "c.mp4", bus=messages)
+    assert [e.text for e in errors] == [str(raised.value)]
+    assert "failed at frame 3" in errors[0].text and not list(tmp_path.glob("*c.*mp4"))
 
 
 def test_output_gets_the_mode_of_a_new_file(write_pipeline, clip, tmp_path):

@@ -116,17 +116,18 @@ class Pipeline:
         check_paths(source, target, overwrite)
         check_output(config, target)
         if not isinstance(motion, Motion):
-            video = video_stream(config, source)
+            video = Pipeline(config).probe(source)
             motion = motions.read(motion, (video.width, video.height))
         return Run(config, source, target, bus or messages.Bus(), motion, stop=stop).execute()
 
-
-def video_stream(config: PipelineConfig, source: Path) -> VideoStream:
-    """What the pipeline's source stage says of the video (size, rate, ...), before any frame."""
-    check_source(source)
-    stage = config.stages["source"].build()
-    with call_stage(stage, f"opening {source}", stage.open, source, True) as reader:
-        return reader.streams.video
+    def probe(self, input) -> VideoStream:
+        """What the pipeline's source stage says of ``input``'s video (size, rate, pixel
+        format, ...) before any frame: what :meth:`Chain.start` tells the stages."""
+        source = Path(input)
+        check_source(source)
+        stage = self.build("source")
+        with call_stage(stage, f"opening {source}", stage.open, source, True) as reader:
+            return reader.streams.video
 
 
 def check_source(source: Path) -> None:
