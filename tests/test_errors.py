@@ -194,12 +194,24 @@ def test_output_equal_to_the_input_is_refused(work):
     assert source.read_bytes() == before
 
 
+def test_an_output_named_without_a_container_is_refused_before_the_run(work):
+    """``-o noext`` is a usage error naming the output and the key to set, before anything is
+    decoded or written."""
+    source, target = work / "clip.mp4", work / "noext"
+    write_clip(source)
+    result = stabflow_run(pipeline_file(work), source, target)
+    assert_one_line_error(result, str(target), "stages.sink.container")
+    assert result.returncode == 2 and "analys" not in result.stderr
+    assert nothing_written(work, target)
+
+
 def test_existing_output_is_refused_without_overwrite_and_replaced_with_it(work):
     source, target = work / "clip.mp4", work / "out" / "result.mp4"
     write_clip(source)
     target.write_bytes(b"precious")
     result = stabflow_run(pipeline_file(work), source, target)
     assert_one_line_error(result, str(target), "already exists", "--overwrite")
+    assert result.returncode == 2  # a usage error, as for a refused option
     assert target.read_bytes() == b"precious"
 
     replaced = stabflow_run(pipeline_file(work), source, target, "--overwrite")

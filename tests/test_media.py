@@ -528,7 +528,8 @@ def test_ts_files_joined_with_cat_are_read_as_one_timeline(tmp_path, stabilize):
 
 @pytest.mark.parametrize("container", ["mp4", "mkv"])
 def test_the_same_input_and_pipeline_give_the_same_bytes(tmp_path, clip, stabilize, container):
-    """Matroska writes a random SegmentUID unless told to be bitexact."""
-    stabilize(clip, tmp_path / f"a.{container}")
-    stabilize(clip, tmp_path / f"b.{container}")
+    """What the README promises with one encoder thread (Matroska writes a random SegmentUID
+    unless told to be bitexact)."""
+    stabilize(clip, tmp_path / f"a.{container}", threads=1)
+    stabilize(clip, tmp_path / f"b.{container}", threads=1)
     assert (tmp_path / f"a.{container}").read_bytes() == (tmp_path / f"b.{container}").read_bytes()
