@@ -6,7 +6,7 @@ import pytest
 
 from conftest import EXAMPLES, TEST_STAGES
 from stabflow.config import DEFAULT_STAGES, load_pipeline, preset_path
-from stabflow.errors import ConfigError, PluginError
+from stabflow.errors import ConfigError, PluginError, UsageError
 from stabflow.properties import Property, parse_cli_value
 
 
@@ -554,6 +554,16 @@ def test_plugin_files_can_be_refused(write_pipeline, monkeypatch):
     with pytest.raises(ConfigError, match=r"plugins\[0\]: refused"):
         load_pipeline(path)
     assert load_pipeline(None, (), ["stabflow_plugins.av"]).stages["sink"].info.name == "av"
+    for off in ("true", "Yes", "on"):  # read as every stabflow switch is
+        monkeypatch.setenv("STABFLOW_NO_FILE_PLUGINS", off)
+        with pytest.raises(ConfigError, match=r"plugins\[0\]: refused"):
+            load_pipeline(path)
+    for on in ("false", "0", "off", ""):
+        monkeypatch.setenv("STABFLOW_NO_FILE_PLUGINS", on)
+        assert load_pipeline(path).file_plugins
+    monkeypatch.setenv("STABFLOW_NO_FILE_PLUGINS", "maybe")
+    with pytest.raises(UsageError, match=r"STABFLOW_NO_FILE_PLUGINS='maybe': expected 1, true"):
+        load_pipeline(path)
 
 
 def test_a_module_name_that_is_a_file_here_is_refused_with_file_plugins_off(tmp_path,
