@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import shutil
 import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -42,6 +43,9 @@ class BenchClip:
     # motion, without shake, subject or objects (generated clips: background residual)
     object_boxes: list | None = field(default=None, repr=False)  # per frame, (x0, y0, x1, y1)
     # of each moving object or subject in view
+    truth: "SyntheticClip | Spliced | None" = field(default=None, repr=False)  # generated: the
+    # generator's clip itself (true poses, intended poses, background, objects), for the fill
+    # measure (bench/fill.py)
 
 
 def real_clips(folder: Path) -> list[BenchClip]:
@@ -92,14 +96,22 @@ class GeneratedSpec:
     subject_area: float = 0.0  # a followed subject of this share of the frame (0: none)
     subject_busy: bool = True
     background_contrast: float = 1.0
+    cross_border: bool = False  # the moving objects enter and leave across the frame's border
+    then: "GeneratedSpec | None" = None  # a clip spliced after this one: a scene cut
+
+    @property
+    def total_frames(self) -> int:
+        return self.frames + (self.then.total_frames if self.then is not None else 0)
 
 
 FOLLOWED = "followed subject"  # the role of the clips the background target applies to
 
 
 def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
-    """Static and panning clips with moving objects at 640x360, a longer copy of the static one
-    for the memory-versus-length check, and a 1080p clip for speed if no real one exists."""
+    """Static, panning and swaying clips with moving objects at 640x360, one whose objects cross
+    the frame's border, one with a scene cut (two clips spliced), a longer copy of the static
+    one for the memory-versus-length check, the followed-subject clips, and a 1080p clip for
+    speed if no real one exists."""
     short, long = (60, 240) if quick else (150, 600)
     specs = [
         GeneratedSpec("gen_static_objects", "still", frames=short, seed=1),
@@ -108,6 +120,11 @@ def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
                       role="large slow intended sway"),
         GeneratedSpec("gen_static_objects_long", "still", frames=long, seed=1,
                       role="memory vs length"),
+        GeneratedSpec("gen_cross_objects", "still", frames=short, objects=3, cross_border=True,
+                      seed=10, role="objects crossing the border"),
+        GeneratedSpec("gen_cut", "pan", frames=short // 2, pan=(2.0, 0.5), seed=11, role=CUT,
+                      then=GeneratedSpec("gen_cut_b", "still", frames=short - short // 2,
+                                         seed=12)),
     ]
     follow = dict(frames=short, objects=0, role=FOLLOWED)
     specs += [
@@ -130,6 +147,7 @@ def generated_specs(quick: bool, need_1080p: bool) -> list[GeneratedSpec]:
 
 
 UHD = "4K speed and memory"  # the role of the 3840x2160 clip: only the speed presets run on it
+CUT = "scene cut"  # two generated clips spliced: no accumulated truth across the cut
 
 
 def stabflow_pipelines(clip: BenchClip) -> list[str]:
@@ -160,29 +178,135 @@ def cache_key(spec: GeneratedSpec) -> str:
     return hashlib.sha1(repr(spec).encode() + code).hexdigest()[:8]
 
 
-def synthetic_clip(spec: GeneratedSpec) -> SyntheticClip:
-    """The generated clip ``spec`` describes, with its ground truth (not rendered)."""
-    return make_clip(spec.width, spec.height, spec.frames, spec.shake_px, spec.shake_deg,
+def synthetic_clip(spec: GeneratedSpec) -> "SyntheticClip | Spliced":
+    """The generated clip ``spec`` describes, with its ground truth (not rendered): one
+    :class:`SyntheticClip`, or with ``spec.then`` a :class:`Spliced` one (a scene cut)."""
+    clip = make_clip(spec.width, spec.height, spec.frames, spec.shake_px, spec.shake_deg,
                      spec.pan, objects=spec.objects, seed=spec.seed, sway_px=spec.sway_px,
                      subject_area=spec.subject_area, subject_busy=spec.subject_busy,
                      background_contrast=spec.background_contrast)
+    if spec.cross_border:
+        clip.objects[:spec.objects] = crossing(clip.objects[:spec.objects], spec.width,
+                                               spec.height, spec.frames)
+    if spec.then is None:
+        return clip
+    rest = synthetic_clip(dataclasses.replace(spec.then, width=spec.width, height=spec.height))
+    return Spliced([clip, *(rest.parts if isinstance(rest, Spliced) else [rest])])
+
+
+def crossing(objects: list, width: int, height: int, frames: int) -> list:
+    """The generator's moving objects made to cross the frame's border: each travels from
+    mostly outside one side to mostly outside the other during the clip (every third one
+    vertically, the others horizontally, alternating directions), so it enters and leaves
+    across the border, where a fill from neighbouring frames would show it out of place."""
+    moved = []
+    for index, obj in enumerate(objects):
+        h, w = obj.mask.shape
+        direction = 1 if index % 2 == 0 else -1
+        vertical = index % 3 == 2
+        reach = 0.9 * ((height + h) if vertical else (width + w)) / 2.0
+        start, velocity = np.array(obj.start, float), np.zeros(2)
+        axis = 1 if vertical else 0
+        start[axis] = -direction * reach
+        velocity[axis] = direction * 2 * reach / max(frames - 1, 1)
+        velocity[1 - axis] = obj.velocity[1 - axis] if not vertical else 0.0
+        moved.append(dataclasses.replace(obj, start=start, velocity=velocity))
+    return moved
+
+
+@dataclass
+class Spliced:
+    """Generated clips played one after the other (a scene cut between each), as one clip: the
+    parts' frames, poses and intended poses in sequence (each part's relative to its own first
+    frame: no accumulated truth crosses a cut)."""
+
+    parts: list[SyntheticClip]
+
+    def __post_init__(self):
+        first = self.parts[0]
+        self.width, self.height, self.fps = first.width, first.height, first.fps
+        self.starts = np.cumsum([0] + [len(part) for part in self.parts])
+        self.poses = np.concatenate([part.poses for part in self.parts])
+        self.intended = np.concatenate([part.intended for part in self.parts])
+
+    def __len__(self) -> int:
+        return int(self.starts[-1])
+
+    def part(self, index: int) -> tuple[SyntheticClip, int]:
+        """The part frame ``index`` belongs to, and its index there."""
+        which = int(np.searchsorted(self.starts, index, side="right")) - 1
+        return self.parts[which], index - int(self.starts[which])
+
+    @property
+    def cuts(self) -> list[int]:
+        """The first frame of every part after the first."""
+        return [int(start) for start in self.starts[1:-1]]
+
+    def frame(self, index: int) -> np.ndarray:
+        part, local = self.part(index)
+        return part.frame(local)
+
+    def frames(self):
+        for index in range(len(self)):
+            yield self.frame(index)
+
+    def object_mask(self, index: int) -> np.ndarray:
+        part, local = self.part(index)
+        return part.object_mask(local)
+
+    def replaced(self, **changes) -> "Spliced":
+        """Every part with ``changes`` (:func:`dataclasses.replace`); ``poses=None`` stands for
+        each part's own intended poses (the clean rendering)."""
+        return Spliced([dataclasses.replace(part, **{k: (part.intended if k == "poses" and v is
+                                                          None else v)
+                                                      for k, v in changes.items()})
+                        for part in self.parts])
+
+
+def part_at(clip, index: int) -> tuple[SyntheticClip, int]:
+    """The :class:`SyntheticClip` showing frame ``index`` of ``clip`` (itself, or a part of a
+    :class:`Spliced` one) and the frame's index in it."""
+    return clip.part(index) if isinstance(clip, Spliced) else (clip, index)
+
+
+def true_boxes(clip, index: int) -> list[tuple[float, float, float, float]]:
+    """(x0, y0, x1, y1), top-left-origin pixels of the input frame, of every moving object and
+    the followed subject at frame ``index``, where the generator pastes it: not clipped to the
+    frame (an object half outside the frame is whole here), including the ones out of view."""
+    part, local = part_at(clip, index)
+    boxes = []
+    for obj in part.objects:
+        h, w = obj.mask.shape
+        centre = obj.start + obj.velocity * local
+        left = centre[0] + (part.width - 1) / 2.0 - (w - 1) / 2.0
+        top = centre[1] + (part.height - 1) / 2.0 - (h - 1) / 2.0
+        boxes.append((float(left), float(top), float(left + w), float(top + h)))
+    return boxes
 
 
 def generate(spec: GeneratedSpec, folder: Path) -> BenchClip:
-    """Render ``spec`` to ``folder/<name>.mp4`` (reused if already there) with its ground truth."""
+    """Render ``spec`` to ``folder/<name>.mp4`` (reused if already there) with its ground truth.
+    A spliced clip (``spec.then``: a scene cut) has no true accumulated poses and no intended
+    motion the output's residual could be scored against."""
     synthetic = synthetic_clip(spec)
     path = folder / f"{spec.name}.mp4"
     if not path.exists():
         folder.mkdir(parents=True, exist_ok=True)
         _encode_frames(synthetic, path)
-    clean = dataclasses.replace(synthetic, poses=synthetic.intended, objects=[])
-    alone = [dataclasses.replace(synthetic, objects=[obj]) for obj in synthetic.objects]
-    boxes = [[_box(mask) for mask in (one.object_mask(index) for one in alone) if mask.any()]
-             for index in range(len(synthetic))]
+    spliced = isinstance(synthetic, Spliced)
+    parts = synthetic.parts if spliced else [synthetic]
+    boxes = []
+    for part in parts:
+        alone = [dataclasses.replace(part, objects=[obj]) for obj in part.objects]
+        boxes += [[_box(mask) for mask in (one.object_mask(index) for one in alone)
+                   if mask.any()] for index in range(len(part))]
+    clean = synthetic.replaced(poses=None, objects=[]) if spliced else \
+        dataclasses.replace(synthetic, poses=synthetic.intended, objects=[])
     return BenchClip(spec.name, path, synthetic.fps, spec.width, spec.height, len(synthetic),
-                     fixed_camera=spec.intended == "still", generated=True,
-                     true_poses=synthetic.poses, intended=spec.intended, role=spec.role,
-                     clean=clean, object_boxes=boxes)
+                     fixed_camera=spec.intended == "still" and not spliced, generated=True,
+                     true_poses=None if spliced else synthetic.poses,
+                     intended=None if spliced else spec.intended, role=spec.role,
+                     clean=clean, object_boxes=boxes, truth=synthetic)
 
 
 def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
@@ -192,8 +316,13 @@ def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
 
 
 def _encode_frames(synthetic, path: Path) -> None:
-    """Pipe raw BGR frames into ffmpeg: libx264 crf 12, yuv420p, constant frame rate."""
+    """Pipe raw BGR frames into ffmpeg: libx264 crf 12, yuv420p, constant frame rate (through
+    PyAV's own FFmpeg, with the same settings, where no ``ffmpeg`` is on the PATH)."""
     partial = path.with_suffix(".partial.mp4")
+    if shutil.which("ffmpeg") is None:
+        _encode_frames_pyav(synthetic, partial)
+        partial.rename(path)
+        return
     command = ["ffmpeg", "-v", "error", "-y", "-f", "rawvideo", "-pix_fmt", "bgr24", "-s",
                f"{synthetic.width}x{synthetic.height}", "-r", str(synthetic.fps), "-i", "-",
                "-c:v", "libx264", "-preset", "medium", "-crf", "12", "-pix_fmt", "yuv420p",
@@ -208,3 +337,25 @@ def _encode_frames(synthetic, path: Path) -> None:
             partial.unlink(missing_ok=True)
             raise RuntimeError(f"ffmpeg failed writing {path}")
     partial.rename(path)
+
+
+def _encode_frames_pyav(synthetic, path: Path) -> None:
+    """:func:`_encode_frames` through PyAV: libx264 preset medium crf 12, yuv420p, BGR converted
+    as ffmpeg's rawvideo input is (swscale's defaults, BT.601 limited range)."""
+    import av
+    from fractions import Fraction
+
+    try:
+        with av.open(str(path), "w") as out:
+            video = out.add_stream("libx264", rate=Fraction(synthetic.fps).limit_denominator(1001),
+                                   options={"crf": "12", "preset": "medium"})
+            video.width, video.height, video.pix_fmt = synthetic.width, synthetic.height, "yuv420p"
+            for frame in synthetic.frames():
+                picture = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="bgr24")
+                for packet in video.encode(picture.reformat(format="yuv420p")):
+                    out.mux(packet)
+            for packet in video.encode(None):
+                out.mux(packet)
+    except BaseException:
+        path.unlink(missing_ok=True)
+        raise

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import shlex
+import shutil
 import statistics
 import subprocess
 import sys
@@ -109,10 +110,13 @@ def total(processes: list[Process]) -> tuple[float, float]:
 
 
 def plain_transcode(source: Path, work: Path) -> ToolRun:
-    """The baseline: decode and re-encode with the shared settings, nothing else."""
+    """The baseline: decode and re-encode with the shared settings, nothing else (through PyAV,
+    ``bench/pyav_transcode.py``, where no ``ffmpeg`` is on the PATH)."""
     output = work / "plain.mp4"
     command = ["ffmpeg", "-v", "error", "-y", "-i", str(source), *X264, "-c:a", "copy",
                str(output)]
+    if shutil.which("ffmpeg") is None:
+        command = [sys.executable, str(HERE / "pyav_transcode.py"), str(source), str(output)]
     seconds, peak = total([run_process(command, work, work / "log.txt")])
     return ToolRun(output, seconds, None, peak, [shlex.join(command)])
 
@@ -145,19 +149,26 @@ def vidstab(source: Path, work: Path, variant: str = "vid.stab") -> ToolRun:
                    read_vidstab_motions(work / "global_motions.trf"))
 
 
-def stabflow(pipeline: str, source: Path, work: Path) -> ToolRun:
-    """A stabflow pipeline (``stabflow/pipelines/<pipeline>.yaml``) through ``bench/stabflow_job.py``."""
-    output = work / f"stabflow_{pipeline}.mp4"
-    result = work / f"stabflow_{pipeline}.json"
-    yaml = PIPELINES / f"{pipeline}.yaml"
+def stabflow(pipeline: str, source: Path, work: Path, overrides: tuple[str, ...] = (),
+             name: str | None = None) -> ToolRun:
+    """A stabflow pipeline (``stabflow/pipelines/<pipeline>.yaml``, or a YAML file's path)
+    through ``bench/stabflow_job.py``, with ``overrides`` (``--set`` settings) after the
+    bench's sink settings; ``name`` (default: the pipeline's) names its output files."""
+    yaml = Path(pipeline).resolve() if pipeline.endswith((".yaml", ".yml")) else \
+        PIPELINES / f"{pipeline}.yaml"  # absolute: the job runs in ``work``
+    name = name or yaml.stem
+    output = work / f"stabflow_{name}.mp4"
+    result = work / f"stabflow_{name}.json"
+    settings = [*STABFLOW_SINK, *overrides]
     command = [sys.executable, str(HERE / "stabflow_job.py"), str(yaml), str(source),
-               str(output), str(result), *STABFLOW_SINK]
+               str(output), str(result), *settings]
     seconds, peak = total([run_process(command, work, work / "log.txt")])
     summary = json.loads(result.read_text())
     analysis = summary["frames"] / summary["analysis_fps"] if summary["analysis_fps"] else None
-    cli = shlex.join(["stabflow", "run", str(yaml.relative_to(HERE.parent)), "-i", str(source),
+    shown = yaml.relative_to(HERE.parent) if yaml.is_relative_to(HERE.parent) else yaml
+    cli = shlex.join(["stabflow", "run", str(shown), "-i", str(source),
                       "-o", str(output), "--overwrite",
-                      *[part for s in STABFLOW_SINK for part in ("--set", s)]])
+                      *[part for s in settings for part in ("--set", s)]])
     return ToolRun(output, seconds, analysis, peak, [cli],
                    np.array(summary["path"]) if summary.get("path") else None,
                    {"summary": {k: v for k, v in summary.items() if k not in ("path", "desired")}})
