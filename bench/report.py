@@ -8,6 +8,7 @@ import math
 from dataclasses import dataclass, field
 
 from bench.clips import FIXED_CAMERA
+from bench.fill import BAND, CENTRE, GROW, WORSE_DB
 from bench.metrics import MARGIN
 
 TRANSCODE = "input / plain x264"
@@ -55,6 +56,13 @@ class Row:
     fov_mean: float | None = None  # neutral tracker: share of the input frame shown
     fov_min: float | None = None
     background_px: float | None = None  # generated clips: shake left on the scene
+    filled_mean: float | None = None  # stabflow: share of output pixels filled from
+    filled_max: float | None = None  # neighbouring frames (RunSummary.filled), mean / worst
+    band_db: float | None = None  # generated clips: mean PSNR of the border band against the
+    centre_db: float | None = None  # clean scene, and of the centre (bench/fill.py)
+    band_gap_db: float | None = None  # mean of band − centre per frame (negative: band worse)
+    band_worse: float | None = None  # share of frames whose band is > WORSE_DB below the centre
+    band_lost: int = 0  # frames the fill measure could not register to the clean scene
     followed_subject: bool = False  # a followed-subject clip: the background target applies
     identical_pairs: int = 0
     lost_pairs: int = 0
@@ -97,6 +105,17 @@ def _border(row: Row) -> str:
             f"{percent(row.border_max)}")
 
 
+def _percents(a, b) -> str:
+    return "—" if a is None else f"{_f(100 * a, 1)} / {_f(None if b is None else 100 * b, 1)}"
+
+
+def _gap(row: Row) -> str:
+    if row.band_gap_db is None:
+        return "—"
+    lost = f" ({row.band_lost} frames unregistered)" if row.band_lost else ""
+    return f"{_f(row.band_gap_db, signed=True)} / {_f(100 * row.band_worse, 0)} %{lost}"
+
+
 def table(rows: list[Row]) -> str:
     """The per-clip Markdown table."""
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
@@ -112,6 +131,26 @@ def table(rows: list[Row]) -> str:
                  _pair(row.residual_px, row.residual_deg), _f(row.background_px),
                  _f(row.analysis_fps, 1),
                  _f(row.e2e_fps, 1), _f(row.vs_transcode), _f(row.peak_mib, 0)]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+FILL_COLUMNS = ("clip", "tool", "FOV mean / min", "border own max / tracked mean / max %",
+                "filled mean / max %", "band / centre dB", "band gap dB / frames > 6 dB")
+
+
+def fill_table(rows: list[Row]) -> str:
+    """The fill of the output's border (issue 20): the generated clips' rows, the picture kept
+    and the border beside stabflow's filled share and the band PSNR against the clean scene;
+    empty when no row has a band figure."""
+    rows = [row for row in rows if row.band_db is not None]
+    if not rows:
+        return ""
+    lines = ["| " + " | ".join(FILL_COLUMNS) + " |", "|" + "---|" * len(FILL_COLUMNS)]
+    for row in rows:
+        cells = [row.clip, row.tool, _pair(row.fov_mean, row.fov_min), _border(row),
+                 _percents(row.filled_mean, row.filled_max),
+                 _pair(row.band_db, row.centre_db, 1), _gap(row)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -135,6 +174,9 @@ Legend (all figures from the same run; every output measured by the same neutral
   each output frame back into its input frame (corners of the output's centre tracked by
   pyramidal Lucas-Kanade, RANSAC similarity). FOV: share of the input frame the output shows,
   from the same mapping, mean and worst frame.
+- filled: stabflow's own count (RunSummary.filled) of the output pixels filled from
+  neighbouring frames, mean and worst frame, % ("—": no such fill, or a stabflow without the
+  figure).
 - GT path: the tool's own camera-path estimate against the true accumulated poses of a
   generated clip, RMS px over both axes / RMS degrees (stabflow: RunSummary.path; vid.stab: its
   global_motions.trf, debug=1, accumulated). GT step: RMS px error of the frame-to-frame
@@ -145,6 +187,20 @@ Legend (all figures from the same run; every output measured by the same neutral
   scene at the intended motion, and the jitter of that registration, px: the shake left on the
   scene, whatever the intended motion (a sway's own turns count in jitter, not here). Its
   target (≤ 0.5 px) is the followed-subject clips'.
+- band / centre, band gap (issue 20, full-frame stabilization; generated clips): each output
+  frame registered with a similarity to the clean rendering of the scene at the intended
+  camera pose at the same time (corners of the clean frame's central {CENTRE:.0%}, away from the
+  objects, tracked into the output by Lucas-Kanade, RANSAC fit, then Gauss-Newton on the
+  pixels: a few hundredths of a pixel), then PSNR (luma, dB) against the clean scene seen
+  through that registration, of the outer band ({BAND:.0%} of the short side all around the
+  frame) and of the centre (the central {CENTRE:.0%} of each dimension), both leaving out every
+  moving object and the followed subject at the frame's own time (whole boxes, grown by
+  {GROW:.0%} of the short side; an object a fill brings from another time counts as an error).
+  Means over the frames (`--quick`: every second frame); gap: mean of band − centre per frame
+  (negative: the border shows the scene worse than the centre does; on the "{TRANSCODE}" row,
+  the input itself: the measure's floor, within about ±0.6 dB), then the share of frames
+  whose band is more than {WORSE_DB:g} dB below their centre. `bench/run.py --sheets DIR` draws
+  the worst frames; `bench/fill_sheet.py` measures any pipeline and settings the same way.
 - out resid: the stabilized output's motion as seen (as for jitter) minus the best fit of the
   intended motion (a constant for a still camera, a straight line for a linear pan), RMS px / °:
   0 is a perfectly still output or perfectly uniform pan.
@@ -160,6 +216,12 @@ Legend (all figures from the same run; every output measured by the same neutral
   by a small launcher (bench/peak_rss.py, floor ≈ 7 MiB); vid.stab: the larger of its two
   ffmpeg processes; max over --repeat.
 """
+
+
+FILL_ABOUT = """\
+How well each output's border shows the scene, on the generated clips (whose clean scene is
+known): the band against the centre, and stabflow's share of pixels filled from neighbouring
+frames beside the picture kept (columns in the legend)."""
 
 
 def verdicts(rows: list[Row]) -> list[dict]:
@@ -429,7 +491,11 @@ def document(rows: list[Row], verdict_items: list[dict], *, command: str, second
     parts = ["# Benchmarks", ABOUT,
              f"Command: `{command}`  \nDate: {date}; wall time of the run: "
              f"{seconds / 60:.1f} min  \nMachine: {machine_text(env)}",
-             table(rows), "## Targets", verdict_text(verdict_items), LEGEND.rstrip()]
+             table(rows)]
+    fills = fill_table(rows)
+    if fills:
+        parts += ["## Fill of the border", FILL_ABOUT, fills]
+    parts += ["## Targets", verdict_text(verdict_items), LEGEND.rstrip()]
     if commands:
         parts += ["Commands, as run on the first clip (the same on every clip):",
                   "\n".join(commands)]

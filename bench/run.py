@@ -7,8 +7,12 @@ checks the issue's targets. Results also go to ``<out>/results.json``; a full ru
 no ``--only``, no ``--quick``, the real clips present) also writes the report to
 ``docs/benchmarks.md``, which the README's benchmark summary points to.
 
+On generated clips it also measures the fill of the output's border against the clean scene
+(band PSNR, :mod:`bench.fill`) and, with ``--sheets DIR``, writes PNG contact sheets of each
+output's worst-filled frames there.
+
 Run: ``.venv/bin/python bench/run.py [--clips DIR] [--quick] [--only NAME] [--repeat N]
-[--out bench-out]`` (``make bench`` installs ffmpeg with vid.stab first).
+[--out bench-out] [--sheets DIR]`` (``make bench`` installs ffmpeg with vid.stab first).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # `bench` as a package
 
 from bench import clips as clip_sources  # noqa: E402
-from bench import analysis_speed, metrics, report, tools  # noqa: E402
+from bench import analysis_speed, fill, metrics, report, tools  # noqa: E402
 from bench.clips import BenchClip  # noqa: E402
 from bench.report import Row  # noqa: E402
 
@@ -51,7 +55,19 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="timed runs per tool and clip; times are medians (default 1)")
     parser.add_argument("--out", type=Path, default=ROOT / "bench-out",
                         help="where outputs, logs and results.json go (default bench-out)")
+    parser.add_argument("--sheets", type=Path, default=None, metavar="DIR",
+                        help="write PNG contact sheets of each output's worst-filled frames "
+                             "(lowest band PSNR; generated clips) to DIR/<clip>/<tool>.png "
+                             "(e.g. bench-out/sheets, outside git)")
+    parser.add_argument("--sheet-frames", type=int, default=4, metavar="N",
+                        help="frames per contact sheet (default 4)")
+    parser.add_argument("--fill-every", type=int, default=None, metavar="N",
+                        help="band PSNR on every N-th frame (default 1; 2 with --quick)")
     args = parser.parse_args(argv)
+    if args.fill_every is None:
+        args.fill_every = 2 if args.quick else 1
+    if args.fill_every < 1:
+        parser.error("--fill-every must be at least 1")
     args.only = {name for item in args.only for name in item.split(",") if name}
     if args.repeat < 1:
         parser.error("--repeat must be at least 1")
@@ -78,7 +94,7 @@ def collect_clips(args) -> list[BenchClip]:
         if args.only and spec.name not in args.only:
             continue
         key = clip_sources.cache_key(spec)
-        log(f"generating {spec.name} ({spec.width}x{spec.height}, {spec.frames} frames)")
+        log(f"generating {spec.name} ({spec.width}x{spec.height}, {spec.total_frames} frames)")
         clip = clip_sources.generate(spec, folder / key)
         generated.append(clip)
     unknown = args.only - {clip.name for clip in real + generated}
@@ -109,18 +125,20 @@ def bench_clip(clip: BenchClip, args, have_vidstab: bool) -> list[Row]:
             rounds[tool].append(call())
     baselines = rounds.pop(report.TRANSCODE)
     plain = tools.combined(baselines)
-    rows = [transcode_row(clip, source, plain)]
+    rows = [transcode_row(clip, source, plain, args.fill_every)]
     for tool, runs in rounds.items():
         log(f"{clip.name}: measuring {tool} output")
         rows.append(tool_row(clip, tool, tools.combined(runs), source,
-                             tools.paired_ratio(runs, baselines)))
+                             tools.paired_ratio(runs, baselines), sheets=args.sheets,
+                             sheet_frames=args.sheet_frames, fill_every=args.fill_every))
         if tool == "stabflow fast" and (clip.width, clip.height) == (640, 360):
             log(f"{clip.name}: fast analysis alone")  # issue 9's target is in these units
             rows[-1].analysis_alone_fps = analysis_speed.analysis_fps("fast", clip.path)[0]
     return rows
 
 
-def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.ToolRun) -> Row:
+def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.ToolRun,
+                  every: int = 1) -> Row:
     """The input's own figures, the plain transcode's cost, and (generated clips) the neutral
     estimator's error on the input: the floor under every measured output figure."""
     row = Row(clip.name, report.TRANSCODE, source.frames, f"{clip.width}x{clip.height}",
@@ -136,11 +154,50 @@ def transcode_row(clip: BenchClip, source: metrics.VideoMeasure, plain: tools.To
     if clip.clean is not None:
         row.background_px = metrics.background_residual(clip.path, clip.clean,
                                                         clip.object_boxes, clip.fps)
+    add_fill(row, clip, clip.path, every=every)
     return row
 
 
+def add_fill(row: Row, clip: BenchClip, video: Path, sheets: Path | None = None,
+             sheet_frames: int = 4, every: int = 1) -> fill.FillMeasure | None:
+    """Band and centre PSNR against the clean scene (generated clips, :mod:`bench.fill`, on
+    every ``every``-th frame) into ``row``, and with ``sheets`` a contact sheet of the worst
+    frames in ``sheets/<clip>/<tool>.png``."""
+    if clip.truth is None:
+        return None
+    measure = fill.measure_fill(video, clip.truth, every)
+    row.band_db, row.centre_db = measure.band_db, measure.centre_db
+    row.band_gap_db, row.band_worse = measure.gap_db, measure.worse_share
+    row.band_lost = measure.lost
+    if sheets is not None:
+        name = row.tool.replace(" ", "_").replace("=", "")
+        written = fill.contact_sheet(
+            clip.path, video, clip.truth, measure, sheets / clip.name / f"{name}.png",
+            f"{clip.name}, {row.tool}: the {sheet_frames} frames with the lowest band PSNR "
+            f"(mean gap {report._f(measure.gap_db, signed=True)} dB)", sheet_frames)
+        if written:
+            log(f"{clip.name}: wrote {written}")
+    return measure
+
+
+def summary_value(summary, name: str):
+    """A field of a run summary, a RunSummary or its JSON (None where it has no such field:
+    ``filled`` is newer than some summaries)."""
+    return summary.get(name) if isinstance(summary, dict) else getattr(summary, name, None)
+
+
+def mean_max(value) -> tuple[float | None, float | None]:
+    """(mean, max) of a summary's {mean, max} figure (a dict, or a record with those fields)."""
+    if value is None:
+        return None, None
+    if isinstance(value, dict):
+        return value.get("mean"), value.get("max")
+    return getattr(value, "mean", None), getattr(value, "max", None)
+
+
 def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.VideoMeasure,
-             vs_transcode: float) -> Row:
+             vs_transcode: float, sheets: Path | None = None, sheet_frames: int = 4,
+             fill_every: int = 1) -> Row:
     output = metrics.measure_video(run.output)
     jitter_px, jitter_deg = metrics.jitter(output.centre_path, clip.fps)
     row = Row(clip.name, tool, output.frames, f"{clip.width}x{clip.height}",
@@ -159,6 +216,8 @@ def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.Vid
         row.analysis_fps = summary["analysis_fps"]
     if summary.get("border"):
         row.border_own_max = summary["border"]["max"]
+    if tool.startswith("stabflow"):
+        row.filled_mean, row.filled_max = mean_max(summary_value(summary, "filled"))
     framing = metrics.framing(clip.path, run.output)
     if framing is not None:
         row.border_mean, row.border_max = framing.border_mean, framing.border_max
@@ -174,6 +233,7 @@ def tool_row(clip: BenchClip, tool: str, run: tools.ToolRun, source: metrics.Vid
     if clip.clean is not None:
         row.background_px = metrics.background_residual(run.output, clip.clean,
                                                         clip.object_boxes, clip.fps)
+    add_fill(row, clip, run.output, sheets, sheet_frames, fill_every)
     return row
 
 
