@@ -24,7 +24,8 @@ For every output frame of a generated clip (:class:`bench.clips.BenchClip` with 
 Per clip: the mean band-minus-centre gap (dB; negative: the band is worse) and the share of
 frames whose band is more than :data:`WORSE_DB` dB worse than their centre. The same mapping
 gives each output pixel's position in the input frame, so the pixels that do not show the
-current input frame (the fill mask, :func:`uncovered_mask`) come for free.
+current input frame (the fill mask, :func:`uncovered_mask`) come for free, and so does the
+PSNR of those pixels alone (what the fill made, however thin against the band).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ CENTRE = 0.60  # the centre: this share of each dimension, about the frame's cen
 WORSE_DB = 6.0  # a frame's band is "much worse" more than this below its centre
 GROW = 0.02  # object boxes grown by this share of the short side (edges, codec, warp)
 MAX_DB = 100.0  # PSNR of identical pixels (instead of infinity)
+MIN_UNCOVERED = 0.001  # a frame's uncovered pixels get a PSNR of their own from this share on
 
 
 # -- the measure on one aligned pair ---------------------------------------------------------------
@@ -285,6 +287,7 @@ class FrameFill:
     centre_db: float | None = None
     uncovered: float | None = None  # share of output pixels not showing the current input frame
     to_clean: np.ndarray | None = field(default=None, repr=False)  # 3x3 output px -> clean px
+    uncovered_db: float | None = None  # PSNR of those pixels alone (None: too few of them)
 
     @property
     def gap_db(self) -> float | None:
@@ -334,6 +337,14 @@ class FillMeasure:
         values = [frame.uncovered for frame in self.measured]
         return float(np.mean(values)) if values else None
 
+    @property
+    def uncovered_db(self) -> float | None:
+        """Mean PSNR of the pixels not showing the current input frame (what a fill made),
+        over the frames with at least MIN_UNCOVERED of them."""
+        values = [frame.uncovered_db for frame in self.measured
+                  if frame.uncovered_db is not None]
+        return float(np.mean(values)) if values else None
+
     def worst(self, count: int) -> list[FrameFill]:
         """The ``count`` measured frames with the lowest band PSNR, worst first."""
         return sorted(self.measured, key=lambda frame: frame.band_db)[:count]
@@ -355,8 +366,10 @@ def frame_fill(shown: np.ndarray, truth, index: int) -> FrameFill:
     valid &= ~boxes_mask(boxes, np.linalg.inv(to_clean) @ to_clean_from_input, (h, w), grow)
     band_db, centre_db = band_psnr(shown, reference, valid)
     to_input = np.linalg.inv(to_clean_from_input) @ to_clean
-    return FrameFill(index, band_db, centre_db, float(uncovered_mask(to_input, (h, w)).mean()),
-                     to_clean)
+    uncovered = uncovered_mask(to_input, (h, w))
+    made = uncovered & valid
+    uncovered_db = psnr(shown, reference, made) if made.mean() >= MIN_UNCOVERED else None
+    return FrameFill(index, band_db, centre_db, float(uncovered.mean()), to_clean, uncovered_db)
 
 
 def _mapped_box(box, matrix) -> tuple[float, float, float, float]:

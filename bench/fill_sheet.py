@@ -46,6 +46,7 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
                         help="clips, outputs and sheets (default bench-out/fill)")
     args = parser.parse_args(argv)
     args.clip = [name for item in args.clip for name in item.split(",") if name]
+    args.out = args.out.resolve()  # the jobs run in folders of their own
     return args
 
 
@@ -68,6 +69,8 @@ def line(name: str, what: str, measure: fill.FillMeasure, summary: dict | None =
             f"{measure.centre_db or float('nan'):5.1f} dB  gap {db(measure.gap_db)} dB  "
             f"> {fill.WORSE_DB:g} dB worse: {100 * (measure.worse_share or 0):3.0f} %  "
             f"not this frame {100 * (measure.uncovered or 0):4.1f} %")
+    if measure.uncovered_db is not None:
+        text += f"  those pixels {measure.uncovered_db:.1f} dB"
     if measure.lost:
         text += f"  ({measure.lost} frames not registered)"
     if summary is not None:

@@ -8,7 +8,7 @@ import math
 from dataclasses import dataclass, field
 
 from bench.clips import FIXED_CAMERA
-from bench.fill import BAND, CENTRE, GROW, WORSE_DB
+from bench.fill import BAND, CENTRE, GROW, MIN_UNCOVERED, WORSE_DB
 from bench.metrics import MARGIN
 
 TRANSCODE = "input / plain x264"
@@ -63,6 +63,7 @@ class Row:
     band_gap_db: float | None = None  # mean of band − centre per frame (negative: band worse)
     band_worse: float | None = None  # share of frames whose band is > WORSE_DB below the centre
     band_lost: int = 0  # frames the fill measure could not register to the clean scene
+    uncovered_db: float | None = None  # PSNR of the pixels not showing the current input frame
     followed_subject: bool = False  # a followed-subject clip: the background target applies
     identical_pairs: int = 0
     lost_pairs: int = 0
@@ -136,7 +137,8 @@ def table(rows: list[Row]) -> str:
 
 
 FILL_COLUMNS = ("clip", "tool", "FOV mean / min", "border own max / tracked mean / max %",
-                "filled mean / max %", "band / centre dB", "band gap dB / frames > 6 dB")
+                "filled mean / max %", "band / centre dB", "band gap dB / frames > 6 dB",
+                "not-this-frame pixels dB")
 
 
 def fill_table(rows: list[Row]) -> str:
@@ -150,7 +152,7 @@ def fill_table(rows: list[Row]) -> str:
     for row in rows:
         cells = [row.clip, row.tool, _pair(row.fov_mean, row.fov_min), _border(row),
                  _percents(row.filled_mean, row.filled_max),
-                 _pair(row.band_db, row.centre_db, 1), _gap(row)]
+                 _pair(row.band_db, row.centre_db, 1), _gap(row), _f(row.uncovered_db, 1)]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -199,7 +201,10 @@ Legend (all figures from the same run; every output measured by the same neutral
   Means over the frames (`--quick`: every second frame); gap: mean of band − centre per frame
   (negative: the border shows the scene worse than the centre does; on the "{TRANSCODE}" row,
   the input itself: the measure's floor, within about ±0.6 dB), then the share of frames
-  whose band is more than {WORSE_DB:g} dB below their centre. `bench/run.py --sheets DIR` draws
+  whose band is more than {WORSE_DB:g} dB below their centre. not-this-frame pixels: PSNR of
+  the output pixels whose place in the input frame (from the same registration and the
+  clip's true poses) lies outside it, i.e. what a fill made, mean over the frames with at
+  least {MIN_UNCOVERED:.1%} of them. `bench/run.py --sheets DIR` draws
   the worst frames; `bench/fill_sheet.py` measures any pipeline and settings the same way.
 - out resid: the stabilized output's motion as seen (as for jitter) minus the best fit of the
   intended motion (a constant for a still camera, a straight line for a linear pan), RMS px / °:

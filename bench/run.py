@@ -69,6 +69,8 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     if args.fill_every < 1:
         parser.error("--fill-every must be at least 1")
     args.only = {name for item in args.only for name in item.split(",") if name}
+    args.out = args.out.resolve()  # the tools run with their work folder as cwd
+    args.sheets = args.sheets.resolve() if args.sheets else None
     if args.repeat < 1:
         parser.error("--repeat must be at least 1")
     return args
@@ -168,7 +170,7 @@ def add_fill(row: Row, clip: BenchClip, video: Path, sheets: Path | None = None,
     measure = fill.measure_fill(video, clip.truth, every)
     row.band_db, row.centre_db = measure.band_db, measure.centre_db
     row.band_gap_db, row.band_worse = measure.gap_db, measure.worse_share
-    row.band_lost = measure.lost
+    row.band_lost, row.uncovered_db = measure.lost, measure.uncovered_db
     if sheets is not None:
         name = row.tool.replace(" ", "_").replace("=", "")
         written = fill.contact_sheet(

@@ -136,6 +136,9 @@ def test_a_black_border_and_a_stale_fill_make_the_band_worse(shaky):
         if uncovered.mean() > 0.02:
             assert result.gap_db < -fill.WORSE_DB
             assert result.uncovered == pytest.approx(uncovered.mean(), abs=0.01)
+            assert result.uncovered_db < 20  # black where the scene should be
+        elif uncovered.mean() == 0:
+            assert result.uncovered_db is None
     measure = fill.FillMeasure(frames)
     worse = [f.gap_db < -fill.WORSE_DB for f in frames]
     assert measure.worse_share == pytest.approx(np.mean(worse)) and measure.worse_share > 0
@@ -212,15 +215,15 @@ def test_the_report_has_a_fill_table_beside_the_main_one():
             report.Row(tool="stabflow default", fov_mean=0.86, fov_min=0.83, border_mean=0.0,
                        border_max=0.0, border_own_max=0.0, filled_mean=0.012, filled_max=0.031,
                        band_db=44.1, centre_db=45.1, band_gap_db=-0.97, band_worse=0.05,
-                       **common),
+                       uncovered_db=38.2, **common),
             report.Row(tool="vid.stab", clip="real_clip", frames=10, size="640x360")]
     text = report.fill_table(rows)
     lines = text.splitlines()
     assert lines[0] == "| " + " | ".join(report.FILL_COLUMNS) + " |"
     assert len(lines) == 4  # the real clip has no band figure
-    assert "| 0.86 / 0.83 | 0.0 / 0.0 / 0.0 | 1.2 / 3.1 | 44.1 / 45.1 | -0.97 / 5 % |" in \
-        lines[3]
-    assert "| — | 47.8 / 48.1 | -0.31 / 0 % |" in lines[2]
+    assert "| 0.86 / 0.83 | 0.0 / 0.0 / 0.0 | 1.2 / 3.1 | 44.1 / 45.1 | -0.97 / 5 % | 38.2 |" \
+        in lines[3]
+    assert "| — | 47.8 / 48.1 | -0.31 / 0 % | — |" in lines[2]
     document = report.document(rows, [], command="x", seconds=1, env={}, date="2026-12-24")
     assert report.table(rows) in document and text in document
     assert report.fill_table(rows[2:]) == ""
