@@ -470,8 +470,9 @@ decoded frame), `bench/memory.py` (peak memory at 1080p and 4K, and with length)
 `bench/soak.py` (memory over 100,000 frames), `bench/batch.py` (files per minute with one and
 two jobs and on a dask LocalCluster), `bench/followed_subject.py` (on how many of 90 generated
 followed-subject clips the camera path is measured against the scene), `bench/tune_kalman.py`
-(the kalman smoother's strength on synthetic paths) and `bench/fov_bound.py` (the most of the
-picture a border-free stabilizer can keep while removing all of a generated clip's shake)."""
+(the kalman smoother's strength on synthetic paths), `bench/fov_bound.py` (the most of the
+picture a border-free stabilizer can keep while removing all of a generated clip's shake) and
+`bench/fill_sheet.py` (the fill measure and contact sheets for any pipeline and settings)."""
 
 
 def machine_text(env: dict) -> str:
