@@ -15,6 +15,7 @@ from .geometry import (  # noqa: E402
 )
 from .properties import Property  # noqa: E402
 from .stage import (  # noqa: E402
+    Around,
     Caps,
     Colour,
     InputStreams,
@@ -24,10 +25,12 @@ from .stage import (  # noqa: E402
     Clustering,
     Compensator,
     FeatureBackend,
+    Fill,
     Frame,
     Matches,
     MotionEstimate,
     MotionModel,
+    Neighbour,
     Picture,
     Proxy,
     Sink,
@@ -39,7 +42,8 @@ from .stage import (  # noqa: E402
 __all__ = [
     "__version__", "hookimpl", "Property", "Transform", "TranslationTransform", "RigidTransform",
     "SimilarityTransform", "AffineTransform", "Stage", "Source", "Sink", "FeatureBackend",
-    "Clusterer", "MotionModel", "Smoother", "Compensator", "Picture", "Frame", "Proxy", "Matches",
+    "Clusterer", "MotionModel", "Smoother", "Compensator", "Fill", "Around", "Neighbour",
+    "Picture", "Frame", "Proxy", "Matches",
     "Clustering", "MotionEstimate", "Caps", "VideoStream", "Colour", "InputStreams",
     "PassthroughStream", "Analysis", "AnalysisStep", "Exclusion", "PathSmoother", "CropWindow",
     "Pipeline", "Chain", "batch",

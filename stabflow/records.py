@@ -36,6 +36,7 @@ class RunSummary:
     warnings: list[str] = field(default_factory=list)
     crop: dict | None = None  # the compensator's crop: min, mean, max share of each dimension
     border: dict | None = None  # share of output pixels not showing the frame: mean, max
+    filled: dict | None = None  # share of output pixels taken from other frames: mean, max
     components: tuple[str, ...] = ("x", "y", "theta")  # what a row of path and desired holds
     latency: int | None = None  # frames each frame waited for later ones (None: two passes)
     path: np.ndarray | None = field(default=None, repr=False)  # (N, C) accumulated camera path
@@ -63,4 +64,7 @@ class RunSummary:
             f", crop {low:.1f}-{high:.1f} % (mean {mean:.1f} %)"
         if self.border and self.border["max"] > 0:
             text += f", border up to {100 * self.border['max']:.1f} %"
+        if self.filled and self.filled["max"] > 0:
+            text += (f", filled from other frames up to {100 * self.filled['max']:.1f} % (mean "
+                     f"{100 * self.filled['mean']:.1f} %)")
         return text

@@ -21,6 +21,7 @@ and the runner then smooths and renders::
 
     desired  = smoother.push(path[t].vector)            # delayed by smoother.lookahead frames
     frame    = compensator.compensate(picture, warp)    # warp = path[t] @ inverse(desired[t])
+    frame    = fill.fill(frame, around)                 # where frame.uncovered: from neighbours
 
 The camera path is of the motion model's transform kind (``motion.transform``: translation,
 rigid, similarity, affine or homography, see :mod:`stabflow.geometry`) from end to end: a motion
@@ -68,7 +69,17 @@ Kinds and their contracts:
                 and ``planned()`` after the last, then renders (framing that depends on the
                 whole clip; keep what a frame needs, not the warps, so memory stays flat). It may post ``StageData`` with ``crop`` (share
                 of each dimension cut by its zoom) and ``border`` (share of the output showing
-                no input), which the run's summary aggregates.
+                no input), which the run's summary aggregates. Where its output shows no input
+                it says so (``uncovered``, with the map it resampled by, ``shown``), for the
+                pipeline's fill.
+``fill``        ``fill(picture, around) -> Picture``: gives the ``picture.uncovered`` pixels of a
+                compensated picture their values (black, a blurred edge, the frames around it),
+                the rest unchanged. ``around`` (:class:`Around`) holds the frame's input, the
+                map its output was resampled by and the input frames within ``window`` frames
+                on each side (set in ``start``; the runner holds them, within
+                ``analysis.memory``), nearest first, never across a scene cut or an unreliable
+                frame, each with its camera pose. It may post ``StageData`` with ``filled``
+                (share of the output taken from other frames), which the summary aggregates.
 ``sink``        ``open(path, streams) -> writer`` with ``write(frame)``, ``passthrough(item)`` and
                 ``close(complete)``: encodes :class:`Frame` s and remuxes the passthrough items
                 into ``path`` (a temporary name the runner renames). ``streams`` is the
@@ -90,7 +101,7 @@ from .errors import StabflowError, StageError
 from .geometry import RigidTransform, Transform, wrap_angle
 from .properties import Property, validate_properties
 
-KINDS = ("source", "features", "clusterer", "motion", "smoother", "compensator", "sink")
+KINDS = ("source", "features", "clusterer", "motion", "smoother", "compensator", "fill", "sink")
 KIND_TITLES = {
     "source": "Sources (decode)",
     "features": "Feature backends",
@@ -98,6 +109,7 @@ KIND_TITLES = {
     "motion": "Motion models",
     "smoother": "Smoothers",
     "compensator": "Compensators",
+    "fill": "Fills (what the frame does not cover)",
     "sink": "Sinks (encode)",
 }
 
@@ -184,6 +196,11 @@ class Picture:
     FFmpeg's name of the planes' format (one of :data:`stabflow.pixels.PLANAR`), None where it
     is unknown (a picture built by hand); a compensator keeps it by returning
     ``dataclasses.replace(picture, planes=...)``.
+
+    A compensated picture may say where it shows no input: ``uncovered``, ``(height, width)``
+    bool at the frame's size, and ``shown``, the map from its output to its input frame it was
+    resampled by (the warp with the compensator's zoom); the pipeline's fill then gives those
+    pixels their values (:class:`Fill`). None: every pixel shows the input.
     """
 
     planes: list[np.ndarray]
@@ -193,6 +210,8 @@ class Picture:
     black: list[float]
     depth: int = 8
     pix_fmt: str | None = None
+    uncovered: np.ndarray | None = field(default=None, repr=False)
+    shown: Transform | None = field(default=None, repr=False)
 
     @classmethod
     def from_av(cls, frame) -> "Picture":
@@ -585,6 +604,48 @@ class Compensator(Stage):
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
         raise NotImplementedError
+
+
+class Fill(Stage):
+    kind = "fill"
+    #: Input frames on each side of the current one that :meth:`fill` is shown
+    #: (:attr:`Around.neighbours`); set in ``start`` (from the stream's rate, say). 0: none.
+    window: int = 0
+
+    def fill(self, picture: Picture, around: "Around") -> Picture:
+        """``picture`` with its ``uncovered`` pixels given values, the rest unchanged (the same
+        size, planes and dtypes). Called for every frame, in order: ``uncovered`` is None for a
+        frame that shows no border (return it as it is)."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """An input frame near the one being filled: its index, its samples (possibly held at a
+    reduced size: its planes' ``scales`` say so) and its camera pose (``path[index]``)."""
+
+    index: int
+    picture: Picture
+    pose: Transform
+
+
+@dataclass(frozen=True)
+class Around:
+    """What a :class:`Fill` knows of the frame it fills: its index, its input picture, the map
+    from its output to that input (``shown``: the compensator's, zoom included), its camera
+    pose and the :class:`Neighbour` s within the fill's window, nearest first."""
+
+    index: int
+    picture: Picture
+    shown: Transform
+    pose: Transform
+    neighbours: tuple[Neighbour, ...] = ()
+
+    def to_neighbour(self, neighbour: Neighbour) -> Transform:
+        """The map from this frame's output to ``neighbour``'s input: the scene point the output
+        shows at p (``pose⁻¹ ∘ shown``, in the path's reference) as the neighbour's camera saw
+        it (``neighbour.pose``). Exact for a distant or planar scene."""
+        return neighbour.pose @ self.pose.inverse @ self.shown
 
 
 @dataclass

@@ -1,7 +1,8 @@
 """Compensators that warp every plane (equation 9 at full resolution: ``cv2.warpAffine``, or
-``cv2.warpPerspective`` for a projective camera path), with framing that hides the borders and
-fills for what stays uncovered. ``warp`` is this class as it is; ``show`` draws on it; a
-third-party compensator subclasses :class:`WarpingCompensator` to get the framing and the fills.
+``cv2.warpPerspective`` for a projective camera path), with framing that hides the borders; what
+stays uncovered is said on the picture for the pipeline's fill (:class:`stabflow.Fill`). ``warp``
+is this class as it is; ``show`` draws on it; a third-party compensator subclasses
+:class:`WarpingCompensator` to get the framing.
 """
 
 from __future__ import annotations
@@ -14,18 +15,13 @@ import numpy as np
 
 from .bus import StageData, Warning as BusWarning
 from .errors import NoEffect, StageError
+from .filling import uncovered_mask
 from .geometry import Transform, area_inside, needed_zoom
 from .properties import Property
 from .stage import Compensator, Picture
 
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
                   "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
-# ``keep`` and ``blur`` warp like ``replicate`` (so interpolation at the edge sees no black), then
-# fill the pixels whose source lies outside the input: ``keep`` from the previous output (the
-# first frame has none), ``blur`` from a blurred copy of the stretched edge.
-BORDERS = {"black": cv2.BORDER_CONSTANT, "replicate": cv2.BORDER_REPLICATE,
-           "reflect": cv2.BORDER_REFLECT, "keep": cv2.BORDER_REPLICATE,
-           "blur": cv2.BORDER_REPLICATE}
 FRAMINGS = ("none", "zoom", "window", "auto", "adaptive")
 PLAN_BATCH = 1024  # warps surveyed at once when planning (vectorised, bounded memory)
 
@@ -41,16 +37,14 @@ class WarpingCompensator(Compensator):
     no border, changed by at most ``zoom_rate`` per second so it is not seen breathing), both
     within a budget: a crop-aware smoother's crop window (its corrections never leave it, so no
     frame shows a border), else ``max_crop``. Both need every warp first (two passes). Where the
-    budget is not enough, ``border`` fills what the input does not reach: black (each plane's
-    black level), replicate, reflect, keep (the previous output, vid.stab's ``crop=keep``) or
-    blur (a blurred, stretched edge). Each frame's crop and border share go on the bus.
+    budget is not enough, the picture's ``uncovered`` pixels (the edge stretched, so that
+    interpolation at it sees no black) are left to the pipeline's fill. Each frame's crop and
+    border share go on the bus.
     """
 
     properties = (
         Property("interpolation", str, "linear", "resampling filter",
                  choices=tuple(INTERPOLATIONS)),
-        Property("border", str, "black", "what fills uncovered areas (keep: the previous output "
-                 "frame; blur: a blurred, stretched edge)", choices=tuple(BORDERS)),
         Property("framing", str, "none", "none: no zoom; zoom: the fixed `zoom`; window: the "
                  "fixed zoom that hides the crop-aware smoother's crop window (one pass); auto: "
                  "the smallest static zoom with no border; adaptive: per-frame zoom, "
@@ -76,7 +70,6 @@ class WarpingCompensator(Compensator):
 
     def __init__(self, **props):
         super().__init__(**props)
-        self._previous: Picture | None = None  # the last output, for border: keep
         self._zooms: np.ndarray | None = None  # once planned: per frame, or one for all
         self._batch: list[np.ndarray] = []  # warps not yet surveyed
         self._needed = array("f")  # adaptive: each frame's needed zoom (4 bytes a frame)
@@ -119,8 +112,8 @@ class WarpingCompensator(Compensator):
         if self._over:
             self.post(BusWarning("compensator", f"{self._over} of {self._planned} frames need more "
                                  f"than max_crop {self._budget:g} (up to "
-                                 f"{1 - 1 / self._most:.3f}); their borders are filled with "
-                                 f"'{self.props['border']}'"))
+                                 f"{1 - 1 / self._most:.3f}); their borders are left to the "
+                                 "fill"))
 
     def _survey(self) -> None:
         """The needed zoom of the batch gathered so far."""
@@ -140,31 +133,21 @@ class WarpingCompensator(Compensator):
             self._zooms[min(self._index, len(self._zooms) - 1)]
         if zoom != 1.0:
             warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
-        border = self.props["border"]
         flags = INTERPOLATIONS[self.props["interpolation"]] | cv2.WARP_INVERSE_MAP
         affine = warp.is_affine
         bare = border_share(warp, picture.width, picture.height)
         planes = []
-        for index, (plane, (sx, sy), level) in enumerate(
-                zip(picture.planes, picture.scales, picture.black)):
+        for plane, (sx, sy) in zip(picture.planes, picture.scales):
             matrix = warp.to_pixels(picture.width, picture.height, sx, sy)
-            fill = (level,) * (plane.shape[2] if plane.ndim == 3 else 1)
             resample = cv2.warpAffine if affine else cv2.warpPerspective
-            out = resample(plane, matrix[:2] if affine else matrix,
-                           (plane.shape[1], plane.shape[0]), flags=flags,
-                           borderMode=BORDERS[border], borderValue=fill)
-            if bare and border == "keep" and self._previous is not None:
-                fill_uncovered(out, self._previous.planes[index], matrix)
-            elif bare and border == "blur":
-                fill_uncovered(out, blurred(out), matrix)
-            planes.append(out)
-        output = dataclasses.replace(picture, planes=planes)
-        if border == "keep":
-            self._previous = output
+            planes.append(resample(plane, matrix[:2] if affine else matrix,
+                                   (plane.shape[1], plane.shape[0]), flags=flags,
+                                   borderMode=cv2.BORDER_REPLICATE))
+        uncovered = uncovered_mask(warp, picture.width, picture.height) if bare else None
         self.post(StageData("compensator", self._index, {
             "zoom": float(zoom), "crop": float(1.0 - 1.0 / zoom), "border": bare}))
         self._index += 1
-        return output
+        return dataclasses.replace(picture, planes=planes, uncovered=uncovered, shown=warp)
 
 
 def border_share(warp: Transform, width: int, height: int) -> float:
@@ -191,44 +174,3 @@ def rate_limited(zooms: np.ndarray, rate: float) -> np.ndarray:
     np.exp(log, out=zooms)
     np.nextafter(zooms, np.float32(np.inf), out=zooms)
     return zooms
-
-
-def blurred(plane: np.ndarray) -> np.ndarray:
-    """A strongly blurred copy (on an eighth-size copy: cheap at any resolution)."""
-    height, width = plane.shape[:2]
-    small = cv2.resize(plane, (max(1, width // 8), max(1, height // 8)),
-                       interpolation=cv2.INTER_AREA)
-    small = cv2.GaussianBlur(small, (0, 0), 3)
-    return cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
-
-
-def fill_uncovered(out: np.ndarray, fill: np.ndarray, matrix: np.ndarray) -> None:
-    """Give the pixels of ``out`` whose source point (``matrix``, 3x3 output -> input pixels) lies
-    outside the input the values of ``fill``. Faster than ``BORDER_TRANSPARENT`` (which
-    halves warpAffine's speed) because only the strips along the edges that the input's outline
-    leaves bare are masked, with the outline filled as a polygon."""
-    height, width = out.shape[:2]
-    corners = np.array([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], float)
-    forward = np.linalg.inv(matrix)
-    outline = cv2.perspectiveTransform(corners[None], forward)[0]  # the input's corners, in out
-    (tlx, tly), (trx, try_), (brx, bry), (blx, bly) = outline
-    top, bottom = np.clip([np.ceil(max(tly, try_)), np.floor(min(bly, bry))], 0, height)
-    left, right = np.clip([np.ceil(max(tlx, blx)), np.floor(min(trx, brx))], 0, width)
-    # Below 45° of rotation the outline's edges keep their sides, so everything inside those
-    # bounds is covered; otherwise mask the whole frame.
-    if abs(np.arctan2(forward[1, 0], forward[0, 0])) < np.pi / 4 and top < bottom and \
-            left < right:
-        top, bottom, left, right = int(top), int(bottom), int(left), int(right)
-        strips = [(0, top, 0, width), (bottom, height, 0, width),
-                  (top, bottom, 0, left), (top, bottom, right, width)]
-    else:
-        strips = [(0, height, 0, width)]
-    for y0, y1, x0, x1 in strips:
-        if y1 <= y0 or x1 <= x0:
-            continue
-        covered = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        vertices = np.round((outline - [x0, y0]) * 16).astype(np.int32)  # 4 fractional bits
-        cv2.fillConvexPoly(covered, vertices, 1, lineType=cv2.LINE_8, shift=4)
-        bare = covered == 0
-        np.copyto(out[y0:y1, x0:x1], fill[y0:y1, x0:x1],
-                  where=bare[..., None] if out.ndim == 3 else bare)

@@ -20,4 +20,5 @@ BUILTINS = {
     "l1": "stabflow_plugins.l1",
     "warp": "stabflow_plugins.warp",
     "show": "stabflow_plugins.show",
+    "fills": "stabflow_plugins.fills",
 }

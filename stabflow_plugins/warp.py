@@ -12,9 +12,8 @@ class WarpCompensator(WarpingCompensator):
 
     name = "warp"
     description = ("Warp of every plane (eq. 9) with framing (none, fixed, auto or adaptive "
-                   "zoom) and a fill for what remains uncovered.")
-    example = ("stages:\n  compensator: {name: warp, framing: auto, max_crop: 0.1, "
-               "border: blur}")
+                   "zoom); what remains uncovered goes to the pipeline's fill.")
+    example = "stages:\n  compensator: {name: warp, framing: auto, max_crop: 0.1}"
 
 
 @hookimpl

@@ -3,6 +3,7 @@ import pytest
 
 from stabflow import Chain, Picture, RigidTransform
 from stabflow.engine.chain import Stabilizer
+from stabflow_plugins.fills import BlackFill, ReflectFill, ReplicateFill
 from stabflow.synthetic import make_clip
 from stabflow_plugins.fuzzy import FuzzyClusterer
 from stabflow_plugins.kalman import KalmanSmoother
@@ -13,6 +14,16 @@ from stabflow_plugins.warp import WarpCompensator
 
 def bgr_picture(frame):
     return Picture([frame], [(1.0, 1.0)], frame.shape[1], frame.shape[0], [0.0])
+
+
+def compensated(picture, warp, fill=None, **warp_props):
+    """``picture`` through the warp compensator and ``fill`` (black) as a run's chain does."""
+    from fractions import Fraction
+
+    from stabflow import Frame
+
+    chain = Chain({"compensator": WarpCompensator(**warp_props), "fill": fill or BlackFill()})
+    return chain.compensate(Frame(0, 0, Fraction(1, 25), picture), warp)
 
 
 def yuv420_picture(width=64, height=48, dtype=np.uint8, luma=100, chroma=90):
@@ -37,7 +48,7 @@ def test_warp_undoes_a_known_motion():
 def test_planes_keep_dtype_shape_and_black_level(dtype, interpolation):
     picture = yuv420_picture(dtype=dtype)
     shift = RigidTransform(translation=(20.0, 0.0))  # output x shows input x + 20: the right edge is bare
-    out = WarpCompensator(interpolation=interpolation).compensate(picture, shift)
+    out = compensated(picture, shift, interpolation=interpolation)
     for plane, original, black in zip(out.planes, picture.planes, picture.black):
         assert plane.dtype == dtype and plane.shape == original.shape
         assert plane[:, -1].max() == black == plane[:, -1].min()
@@ -57,9 +68,9 @@ def test_chroma_planes_move_half_as_far():
 def test_borders_and_zoom():
     frame = make_clip(160, 120, n_frames=1).frame(0)
     shift = RigidTransform(translation=(30.0, 0.0))
-    black = WarpCompensator().compensate(bgr_picture(frame), shift).planes[0]
-    replicated = WarpCompensator(border="replicate").compensate(bgr_picture(frame), shift).planes[0]
-    reflected = WarpCompensator(border="reflect").compensate(bgr_picture(frame), shift).planes[0]
+    black = compensated(bgr_picture(frame), shift).planes[0]
+    replicated = compensated(bgr_picture(frame), shift, ReplicateFill()).planes[0]
+    reflected = compensated(bgr_picture(frame), shift, ReflectFill()).planes[0]
     assert not black[:, -10:].any()
     np.testing.assert_array_equal(replicated[:, -1], frame[:, -1])
     np.testing.assert_array_equal(reflected[:, -1], frame[:, -30])
@@ -87,53 +98,6 @@ def test_zero_smoother_makes_a_shaken_still_scene_still():
         assert out.index == index
         assert np.abs(out.picture.planes[0][centre] - reference[centre]).mean() < 4.0, index
     assert stabilizer.finish() == []
-
-
-def test_keep_border_fills_uncovered_areas_from_the_previous_output():
-    first, second = yuv420_picture(luma=100, chroma=90), yuv420_picture(luma=150, chroma=60)
-    compensator = WarpCompensator(border="keep")
-    still = compensator.compensate(first, RigidTransform())
-    assert still.planes[0].min() == 100  # nothing uncovered, nothing kept
-    moved = compensator.compensate(second, RigidTransform(translation=(20.0, 0.0)))
-    luma, chroma = moved.planes[0], moved.planes[1]
-    assert (luma[:, :40] == 150).all() and (luma[:, -20:] == 100).all()  # right edge: kept
-    assert (chroma[:, :20] == 60).all() and (chroma[:, -10:] == 90).all()
-    assert first.planes[0].min() == 100 and second.planes[0].min() == 150  # inputs untouched
-
-
-@pytest.mark.parametrize("vector", [(3.3, -2.7, np.radians(2.0)), (-12.0, 8.0, np.radians(-5.0)),
-                                    (4.0, 4.0, np.radians(60.0)), (200.0, 0.0, 0.0)])
-def test_keep_border_shows_the_previous_output_exactly_where_the_input_is_missing(vector):
-    import cv2
-
-    rng = np.random.default_rng(1)
-    textured = [rng.integers(0, 256, plane.shape, np.uint8)
-                for plane in yuv420_picture(160, 120).planes]
-    first = Picture([rng.integers(0, 256, p.shape, np.uint8) for p in textured],
-                    [(1.0, 1.0), (0.5, 0.5), (0.5, 0.5)], 160, 120, [16, 128, 128])
-    second = Picture(textured, first.scales, 160, 120, first.black)
-    compensator = WarpCompensator(border="keep")
-    previous = compensator.compensate(first, RigidTransform())
-    warp = RigidTransform.from_vector(vector)
-    out = compensator.compensate(second, warp)
-    flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-    for plane, kept, result, (sx, sy) in zip(second.planes, previous.planes, out.planes,
-                                             second.scales):
-        matrix = warp.to_pixels(160, 120, sx, sy)[:2]
-        h, w = plane.shape
-        # OpenCV's transparent border is the reference (it only differs in rounding, by 1 level).
-        reference = cv2.warpAffine(plane, matrix, (w, h), dst=kept.copy(), flags=flags,
-                                   borderMode=cv2.BORDER_TRANSPARENT)
-        ys, xs = np.mgrid[0:h, 0:w]
-        src_x = matrix[0, 0] * xs + matrix[0, 1] * ys + matrix[0, 2]
-        src_y = matrix[1, 0] * xs + matrix[1, 1] * ys + matrix[1, 2]
-        near_outline = np.minimum.reduce([abs(src_x), abs(src_x - (w - 1)), abs(src_y),
-                                          abs(src_y - (h - 1))]) < 1.5
-        inside = (src_x >= 0) & (src_x <= w - 1) & (src_y >= 0) & (src_y <= h - 1)
-        assert (~inside).any()
-        away = ~near_outline
-        assert np.abs(result.astype(int) - reference)[away].max() <= 1
-        assert (result[away & ~inside] == kept[away & ~inside]).all()
 
 
 def started(compensator, width=160, height=120, fps=25, crop=None):
@@ -215,19 +179,6 @@ def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns(
     assert zooms[0] == pytest.approx(1.0) and zooms.max() == pytest.approx(budget)
     (warning,) = [m for m in posted if hasattr(m, "text")]
     assert "1 of 42 frames need more than max_crop 0.2" in warning.text
-
-
-def test_blur_fills_the_uncovered_edge_with_picture_not_black():
-    frame = make_clip(160, 120, n_frames=1).frame(0)
-    shift = RigidTransform(translation=(30.0, 0.0))
-    blurred = WarpCompensator(border="blur").compensate(bgr_picture(frame), shift).planes[0]
-    replicated = WarpCompensator(border="replicate").compensate(bgr_picture(frame), shift).planes[0]
-    np.testing.assert_array_equal(blurred[:, :120], replicated[:, :120])  # covered: untouched
-    edge = blurred[:, -25:].astype(float)
-    assert edge.min(axis=(0, 1)).max() > 0  # filled with picture, not black
-    # smoother than the stretched streaks it replaces
-    assert np.abs(np.diff(edge, axis=0)).mean() < np.abs(
-        np.diff(replicated[:, -25:].astype(float), axis=0)).mean()
 
 
 def test_planning_in_batches_gives_what_the_whole_clip_gives():

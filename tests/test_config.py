@@ -414,7 +414,7 @@ def test_a_key_the_user_sets_drops_the_presets_keys_it_makes_meaningless():
     notes.clear()
     locked = load_pipeline(preset_path("tripod"), {"compensator.framing": "window"},
                            note=notes.append)
-    assert locked.stages["compensator"].given == {"framing", "border"}
+    assert locked.stages["compensator"].given == {"framing"}
     assert notes == ["dropped stages.compensator.max_crop from the pipeline: only applies to "
                      "framing: auto or adaptive (framing is window)",
                      "dropped stages.compensator.zoom_rate from the pipeline: only applies to "

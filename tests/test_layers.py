@@ -14,7 +14,7 @@ LAYERS = {
     "base": {"errors", "suggest", "files", "bus", "geometry", "properties", "regions",
              "records", "environment", "pixels"},
     "stage SDK": {"stage", "features", "smoothing", "motion", "synthetic", "clustered",
-                  "warping"},
+                  "warping", "filling"},
     "plugin machinery": {"registry", "hookspecs", "plugins"},
     "config": {"config", "pipelines"},
     "engine": {"engine"},

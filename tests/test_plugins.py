@@ -19,6 +19,8 @@ BUILTINS = {("source", "av"): "av", ("sink", "av"): "av", ("features", "sift"): 
             ("smoother", "kalman"): "kalman", ("smoother", "gaussian"): "gaussian",
             ("smoother", "l1"): "l1", ("compensator", "warp"): "warp",
             ("compensator", "show"): "show",
+            **{("fill", name): "fills"
+               for name in ("black", "replicate", "reflect", "keep", "blur", "mosaic")},
             **{("motion", name): "motion_models"
                for name in ("translation", "similarity", "affine", "homography")}}
 

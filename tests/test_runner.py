@@ -197,7 +197,8 @@ def test_each_default_stage_can_be_swapped_alone_for_a_test_stage(tmp_path, clip
     pipeline = Pipeline.from_yaml(path)
     names = {k: s.info.name for k, s in pipeline.config.stages.items()}
     assert names == {"source": "av", "features": "sift", "clusterer": "fuzzy", "motion": "rigid",
-                     "smoother": "kalman", "compensator": "warp", "sink": "av", kind: stage}
+                     "smoother": "kalman", "compensator": "warp", "fill": "black", "sink": "av",
+                     kind: stage}
     summary = pipeline.run(clip, tmp_path / "out.mp4")
     assert summary.frames == 24 and len(probe(tmp_path / "out.mp4")["pts"]) == 24
     # Whatever was swapped, the path measured still follows the clip's +1/+0.5 px pan.

@@ -17,7 +17,7 @@ ARRAY_STAGES = Path(__file__).parent / "array_stages.py"
 # The tripod chain: the camera is meant to be still, so the output holds frame 0's view.
 HOLD_STILL = {"smoother": {"name": "kalman", "model_x": "zero", "model_y": "zero",
                            "model_theta": "zero"},
-              "compensator": {"name": "warp", "border": "keep"}}
+              "compensator": "warp", "fill": "keep"}
 
 
 @pytest.fixture(scope="module")

@@ -12,6 +12,7 @@ DEFAULT_STAGES = {
     "motion": "rigid",
     "smoother": "kalman",
     "compensator": "warp",
+    "fill": "black",
     "sink": "av",
 }
 

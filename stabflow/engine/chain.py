@@ -11,9 +11,11 @@ so the chain they run is one chain::
     chain.start(video)                          # a VideoStream: the stages learn the stream
     step = chain.analysis.step(proxy)           # the camera pose of a frame
     for wanted in camera.push(step.pose.vector, step.reliable):   # camera = chain.camera()
-        picture = chain.compensate(frame, camera.warp(index))
+        picture = chain.compensate(frame, camera.warp(index))         # and filled
 
-:class:`Stabilizer` is that loop for one pass, frame in, frames out (the runner's single pass).
+:class:`Renderer` holds the frames a fill's window needs around each one and compensates them
+in order; :class:`Stabilizer` is the whole loop for one pass, frame in, frames out (the
+runner's single pass).
 """
 
 from __future__ import annotations
@@ -29,7 +31,8 @@ from ..config import ANALYSIS_PROPERTIES
 from ..errors import StabflowError, StageError
 from ..geometry import RigidTransform, Transform
 from ..regions import Exclusion
-from ..stage import Caps, Frame, Picture, Proxy, Stage, VideoStream, call_stage
+from ..stage import (Around, Caps, Frame, Neighbour, Picture, Proxy, Stage, VideoStream,
+                     call_stage)
 from .analysis import DETECT_NOW, Analysis, AnalysisStep
 
 ANALYSIS_KINDS = ("features", "clusterer", "motion")
@@ -120,13 +123,21 @@ class Chain:
         desired one; the output at p shows the input at ``warp(p)``."""
         return self.kind.from_vector(pose) @ self.kind.from_vector(desired).inverse
 
-    def compensate(self, frame: Frame, warp: Transform) -> Picture:
-        """The frame's picture through the compensator, checked to be one the sink can
-        encode: the input's size, planes, shapes and sample types (with ``side_by_side``,
-        then put beside the input)."""
+    def compensate(self, frame: Frame, warp: Transform, pose: Transform | None = None,
+                   neighbours: tuple[Neighbour, ...] = ()) -> Picture:
+        """The frame's picture through the compensator and, where it leaves pixels uncovered,
+        the fill (shown the frame's camera ``pose`` and its ``neighbours``), each output checked
+        to be one the sink can encode: the input's size, planes, shapes and sample types (with
+        ``side_by_side``, then put beside the input)."""
         compensator = self.stages["compensator"]
         picture = self.call("compensator", "compensate", frame.index, frame.picture, warp)
         _check_picture(compensator, frame, picture)
+        fill = self.stages.get("fill")
+        if fill is not None:
+            around = Around(frame.index, frame.picture, picture.shown or warp,
+                            pose if pose is not None else self.kind(), tuple(neighbours))
+            picture = self.call("fill", "fill", frame.index, picture, around)
+            _check_picture(fill, frame, picture)
         if self.side_by_side:
             planes = [np.hstack([a, b]) for a, b in zip(frame.picture.planes, picture.planes)]
             picture = dataclasses.replace(picture, planes=planes, width=2 * picture.width)
@@ -151,12 +162,14 @@ class CameraPath:
         self.smoother = chain.stages["smoother"]
         size = len(chain.kind.components)
         self.measured, self.desired = Poses(size), Poses(size)
+        self.reliable = array("b")  # per frame: whether its motion from the previous is
         compensator = chain.stages.get("compensator")
         self._planning = plan and compensator is not None and compensator.lookahead is None
 
     def push(self, pose: np.ndarray, reliable: bool) -> list[np.ndarray]:
         """One frame's pose; the desired poses the smoother released."""
         self.measured.append(pose)
+        self.reliable.append(bool(reliable))
         index = len(self.measured) - 1
         return self._take(self.chain.call("smoother", "push", index, pose, reliable), "push")
 
@@ -176,6 +189,16 @@ class CameraPath:
     def warp(self, index: int) -> Transform:
         """Frame ``index``'s compensating warp (its desired pose must be known)."""
         return self.chain.warp(self.measured[index], self.desired[index])
+
+    def pose(self, index: int) -> Transform:
+        """Frame ``index``'s measured camera pose, ``path[index]``."""
+        return self.chain.kind.from_vector(self.measured[index])
+
+    def joined(self, a: int, b: int) -> bool:
+        """Whether frames ``a`` and ``b`` lie on one stretch of the path: every motion between
+        them was reliable (no scene cut, no weak frame)."""
+        low, high = min(a, b), max(a, b)
+        return all(self.reliable[low + 1: high + 1])
 
     @property
     def waiting(self) -> int:
@@ -202,14 +225,60 @@ class CameraPath:
         return released
 
 
+class Renderer:
+    """The render loop: frames in, in order, whose warps are known; each compensated (and
+    filled) once the ``window`` frames after it are in (the fill's, unless given: fewer where
+    memory allows fewer), so the fill is shown the frames on both sides; :meth:`finish`
+    renders the rest. Holds at most ``2 window + 1`` frames."""
+
+    def __init__(self, chain: Chain, camera: CameraPath, window: int | None = None):
+        fill = chain.stages.get("fill")
+        self.chain, self.camera = chain, camera
+        self.window = (fill.window if fill is not None else 0) if window is None else window
+        self._held: deque[Frame] = deque()
+        self._next = 0  # the next frame to render
+
+    def push(self, frame: Frame) -> list[Frame]:
+        """``frame`` (the one after the last pushed); the frames rendered, in order."""
+        self._held.append(frame)
+        return self._rendered(self._held[-1].index - self.window)
+
+    def finish(self) -> list[Frame]:
+        return self._rendered(self._held[-1].index if self._held else -1)
+
+    def _rendered(self, last: int) -> list[Frame]:
+        done = []
+        while self._next <= last:
+            done.append(self._render(self._next))
+            self._next += 1
+            while self._held and self._held[0].index < self._next - self.window:
+                self._held.popleft()
+        return done
+
+    def _render(self, index: int) -> Frame:
+        first = self._held[0].index
+        frame = self._held[index - first]
+        neighbours = []
+        for distance in range(1, self.window + 1):
+            for other in (index - distance, index + distance):
+                if first <= other <= self._held[-1].index and self.camera.joined(index, other):
+                    neighbours.append(Neighbour(other, self._held[other - first].picture,
+                                                self.camera.pose(other)))
+        picture = self.chain.compensate(frame, self.camera.warp(index),
+                                        self.camera.pose(index), tuple(neighbours))
+        return Frame(frame.index, frame.pts, frame.time_base, picture)
+
+
 class Stabilizer:
     """The single-pass loop: frames in, in order, each analysed, its pose smoothed and, as the
-    smoother releases desired poses, the frames they belong to compensated and handed back
-    (``lookahead`` frames late); :meth:`finish` gives the rest. The chain must be started."""
+    smoother releases desired poses, the frames they belong to rendered (:class:`Renderer`)
+    and handed back (``lookahead`` frames late, and the fill's window); :meth:`finish` gives
+    the rest. The chain must be started."""
 
-    def __init__(self, chain: Chain):
+    def __init__(self, chain: Chain, window: int | None = None):
         self.chain = chain
         self.camera = chain.camera(plan=False)
+        self.renderer = Renderer(chain, self.camera, window)
         self.lookahead = chain.stages["smoother"].lookahead
         self._pending: deque[Frame] = deque()
 
@@ -226,15 +295,12 @@ class Stabilizer:
         return released
 
     def finish(self) -> list[Frame]:
-        return self._release(self.camera.finish())
+        return self._release(self.camera.finish()) + self.renderer.finish()
 
     def _release(self, released: list) -> list[Frame]:
-        first = len(self.camera.desired) - len(released)
         done = []
-        for index in range(first, first + len(released)):
-            frame = self._pending.popleft()
-            picture = self.chain.compensate(frame, self.camera.warp(index))
-            done.append(Frame(frame.index, frame.pts, frame.time_base, picture))
+        for _ in released:
+            done += self.renderer.push(self._pending.popleft())
         return done
 
 

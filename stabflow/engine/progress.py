@@ -31,25 +31,27 @@ class Progress:
 
 
 class Framing:
-    """Running figures of the compensator's per-frame ``crop`` and ``border`` (StageData),
-    for the summary: constant memory whatever the length."""
+    """Running figures of the compensator's per-frame ``crop`` and ``border`` and the fill's
+    ``filled`` (StageData), for the summary: constant memory whatever the length. The fill
+    speaks only of frames it filled; its mean is over every frame."""
+
+    KEYS = {"crop": "compensator", "border": "compensator", "filled": "fill"}
 
     def __init__(self):
-        self.stats = {key: [0, 0.0, np.inf, -np.inf] for key in ("crop", "border")}
+        self.stats = {key: [0, 0.0, np.inf, -np.inf] for key in self.KEYS}
 
     def collect(self, message: messages.StageData) -> None:
-        if message.source != "compensator":
-            return
         for key, stats in self.stats.items():
-            if key in message.data:
+            if message.source == self.KEYS[key] and key in message.data:
                 value = float(message.data[key])
                 stats[0] += 1
                 stats[1] += value
                 stats[2], stats[3] = min(stats[2], value), max(stats[3], value)
 
-    def summary(self) -> tuple[dict | None, dict | None]:
-        (crops, crop_sum, crop_min, crop_max), (borders, border_sum, _, border_max) = \
-            self.stats.values()
+    def summary(self) -> tuple[dict | None, dict | None, dict | None]:
+        (crops, crop_sum, crop_min, crop_max), (borders, border_sum, _, border_max), \
+            (fills, filled_sum, _, filled_max) = self.stats.values()
         crop = {"min": crop_min, "mean": crop_sum / crops, "max": crop_max} if crops else None
         border = {"mean": border_sum / borders, "max": border_max} if borders else None
-        return crop, border
+        filled = {"mean": filled_sum / max(borders, fills), "max": filled_max} if fills else None
+        return crop, border, filled

@@ -31,8 +31,8 @@ from ..geometry import Transform
 from ..motion import Motion
 from ..records import PipelineInfo, RunSummary
 from ..stage import Frame, Stage, call_stage
-from .budget import FrameBudget
-from .chain import CameraPath, Chain, Stabilizer
+from .budget import FrameBudget, picture_bytes
+from .chain import CameraPath, Chain, Renderer, Stabilizer
 from .encoder import Encoder
 from .progress import Framing, Progress
 from .pump import Detected, Peeked, Pump, Queue
@@ -65,6 +65,7 @@ class Run:
         self.budget = FrameBudget.from_analysis(config.analysis)
         self._started = False
         self._two_pass = False  # decided once the stages have started and a frame is decoded
+        self._window: int | None = None  # frames held on each side for the fill: likewise
         self._detect_seconds = 0.0  # spent in _detect, on the detect thread(s)
         self._detect_lock = threading.Lock()
 
@@ -120,7 +121,7 @@ class Run:
             raise StageError(f"{error}{written}") from error
 
     def _info(self, two_pass: bool) -> PipelineInfo:
-        latency = None if two_pass else self.stages["smoother"].lookahead
+        latency = None if two_pass else self.stages["smoother"].lookahead + self._window
         return PipelineInfo(self.input_file, self.output_file,
                             {kind: stage.name for kind, stage in self.stages.items()},
                             two_pass, latency)
@@ -136,6 +137,7 @@ class Run:
         with self._open_source() as reader:
             items = Peeked(reader)
             self._two_pass = self._needs_two_passes(items.frame_bytes)
+            self._fit_window(items.frame_bytes)
             info = self._info(self._two_pass)
             self._hook("stabflow_start_pipeline", info=info)
             if self._two_pass:
@@ -150,7 +152,25 @@ class Run:
         lookahead = self.stages["smoother"].lookahead
         if lookahead is None or self.stages["compensator"].lookahead is None:
             return True
-        return not self.budget.holds_lookahead(lookahead, frame_bytes)
+        return not self.budget.holds_lookahead(lookahead + 2 * self._wanted_window(), frame_bytes)
+
+    def _wanted_window(self) -> int:
+        fill = self.stages.get("fill")
+        return fill.window if fill is not None else 0
+
+    def _fit_window(self, frame_bytes: int) -> None:
+        """The frames held on each side of the one rendered for the fill's window: all it asks
+        for, unless (in a second pass, alone in the lookahead's share of the budget) they
+        would hold more than the budget allows, with a warning."""
+        wanted = self._wanted_window()
+        if not self._two_pass or self.budget.holds_lookahead(2 * wanted, frame_bytes):
+            self._window = wanted
+            return
+        self._window = max(0, (self.budget.lookahead // max(frame_bytes, 1) - 1) // 2)
+        text = (f"stages.fill: holds {self._window} frames on each side, not the {wanted} "
+                f"its window asks for: analysis.memory ({self.config.analysis['memory']:g} "
+                f"MiB) holds no more of these frames; raise it for the whole window")
+        self.bus.post(messages.Warning("runner", text))
 
     def _analysed(self, reader, observe: bool = True):
         """Each of the reader's items with its analysis step (None for another stream's item):
@@ -165,7 +185,7 @@ class Run:
             yield item, step
 
     def _single_pass(self, reader: Peeked, temporary: Path | None):
-        stabilizer = Stabilizer(self.chain)
+        stabilizer = Stabilizer(self.chain, self._window)
         self._step_seconds = 0.0
         with self._encoder(reader, temporary) as encoder:
             progress = Progress(self.bus, reader.streams.video.frames, "render", self.stop)
@@ -244,14 +264,27 @@ class Run:
         """The second pass: every frame decoded again, warped by its planned warp, encoded."""
         frames = len(camera.measured)
         written = 0
+        renderer = None
         # The analysis pass already reported what the source found; decode quietly this time.
         with self._open_source(quiet=True) as reader:
             with self._encoder(reader, temporary) as encoder:
                 progress = Progress(self.bus, frames, "render", self.stop)
+
+                def encode(rendered: list[Frame]) -> None:
+                    nonlocal written
+                    for frame in rendered:
+                        encoder.put(frame)
+                        written += 1
+                        progress.step()
+
                 for item in Pump(reader, self._queue(), "decode"):
                     if not isinstance(item, Frame):
                         encoder.put(item)
                         continue
+                    if renderer is None:
+                        if self._window is None:  # rendering from a motion: known only now
+                            self._fit_window(picture_bytes(item.picture))
+                        renderer = Renderer(self.chain, camera, self._window)
                     if item.index >= frames:
                         raise MediaError(f"{self.input_file}: decoded more frames the second "
                                          f"time ({item.index + 1}) than the first ({frames})"
@@ -260,11 +293,10 @@ class Run:
                                          f"({frames})")
                     if self.motion is not None:
                         self._check_pts(item)
-                    picture = self.chain.compensate(item, camera.warp(item.index))
-                    encoder.put(Frame(item.index, item.pts, item.time_base, picture))
-                    item = picture = None  # not kept while the next frame decodes
-                    written += 1
-                    progress.step()
+                    encode(renderer.push(item))
+                    item = None  # not kept while the next frame decodes (unless held)
+                if renderer is not None:
+                    encode(renderer.finish())
         if written != frames:
             raise MediaError(f"{self.input_file}: decoded {written} frames the second time, "
                              f"{frames} the first" if self.motion is None else

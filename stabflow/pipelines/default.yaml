@@ -28,5 +28,6 @@ stages:
     ends: forecast
     max_crop: 0.1
     auto_crop: 0.12   # σ in s of vid.stab's default smoothing (10 frames each side at 30 fps)
-  compensator: {name: warp, framing: adaptive, border: blur}
+  compensator: {name: warp, framing: adaptive}
+  fill: blur
   sink: {name: av, codec: libx264}

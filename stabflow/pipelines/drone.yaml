@@ -3,4 +3,5 @@
 # inside an 8 % crop window.
 stages:
   smoother: {name: gaussian, strength: 1.0, max_crop: 0.08}
-  compensator: {name: warp, framing: adaptive, border: blur}
+  compensator: {name: warp, framing: adaptive}
+  fill: blur

@@ -12,4 +12,5 @@ stages:
   clusterer: ransac
   motion: rigid
   smoother: {name: kalman, mode: rts, window: 48, strength: 0.8, max_crop: 0.1}
-  compensator: {name: warp, framing: window, border: blur}
+  compensator: {name: warp, framing: window}
+  fill: blur

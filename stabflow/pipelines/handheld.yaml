@@ -3,4 +3,5 @@
 # window, so the output has no border.
 stages:
   smoother: {name: kalman, mode: rts, window: 48, strength: 1.0, max_crop: 0.06}
-  compensator: {name: warp, framing: adaptive, border: blur}
+  compensator: {name: warp, framing: adaptive}
+  fill: blur

@@ -3,4 +3,5 @@
 # and a hold as a still frame. The horizon is held level (roll locked at frame 0's).
 stages:
   smoother: {name: l1, max_crop: 0.1, horizon_lock: true}
-  compensator: {name: warp, framing: adaptive, border: blur}
+  compensator: {name: warp, framing: adaptive}
+  fill: blur

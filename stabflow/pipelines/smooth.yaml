@@ -4,4 +4,5 @@
 # 25 %, so calm passages keep more of the picture. Compare vid.stab's smoothing=30.
 stages:
   smoother: {name: kalman, mode: rts, window: 48, strength: 1.25, max_crop: 0.25, auto_crop: 0.35}
-  compensator: {name: warp, framing: adaptive, border: blur}
+  compensator: {name: warp, framing: adaptive}
+  fill: blur

@@ -8,4 +8,5 @@ analysis:
   width: 480
 stages:
   smoother: {name: kalman, tripod: true}
-  compensator: {name: warp, framing: adaptive, max_crop: 0.2, zoom_rate: 0.01, border: blur}
+  compensator: {name: warp, framing: adaptive, max_crop: 0.2, zoom_rate: 0.01}
+  fill: blur

@@ -1,0 +1,351 @@
+"""Fills: what the output shows where the compensated frame does not reach (``stages.fill``).
+
+``black``, ``replicate``, ``reflect``, ``keep`` and ``blur`` work on the frame alone (``keep``:
+the previous output, vid.stab's ``crop=keep``); ``mosaic`` takes the uncovered pixels from the
+input frames around it in time, each warped into this output by its own camera pose
+(Matsushita et al. 2006's mosaicing, as OpenCV's videostab does before motion inpainting), so
+a full-frame output (``framing: none``) shows the scene there instead of a guess.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+
+from stabflow import Around, Fill, Picture, Property, Transform, hookimpl
+from stabflow.bus import StageData
+from stabflow.filling import blurred, plane_mask, resampled, uncovered_mask
+
+
+class BlackFill(Fill):
+    name = "black"
+    description = "Each plane's black level where the frame does not reach."
+
+    def fill(self, picture: Picture, around: Around) -> Picture:
+        if picture.uncovered is None:
+            return picture
+        planes = []
+        for plane, level in zip(picture.planes, picture.black):
+            plane = plane.copy()
+            plane[plane_mask(picture.uncovered, plane)] = level
+            planes.append(plane)
+        return dataclasses.replace(picture, planes=planes, uncovered=None)
+
+
+class ReplicateFill(Fill):
+    name = "replicate"
+    description = "The frame's edge pixels stretched outwards (as the warp leaves them)."
+
+    def fill(self, picture: Picture, around: Around) -> Picture:
+        return dataclasses.replace(picture, uncovered=None)
+
+
+class ReflectFill(Fill):
+    name = "reflect"
+    description = "The frame mirrored at its edges."
+
+    def fill(self, picture: Picture, around: Around) -> Picture:
+        if picture.uncovered is None:
+            return picture
+        planes = []
+        for index, plane in enumerate(picture.planes):
+            mask = plane_mask(picture.uncovered, plane)
+            box = (0, 0, plane.shape[1], plane.shape[0])
+            mirrored = resampled(around.picture, index, around.shown, picture.scales[index],
+                                 box, border=cv2.BORDER_REFLECT)
+            planes.append(np.where(_along(mask, plane), mirrored, plane))
+        return dataclasses.replace(picture, planes=planes, uncovered=None)
+
+
+class KeepFill(Fill):
+    name = "keep"
+    description = ("The previous output frame where this one does not reach (vid.stab's "
+                   "crop=keep); the first frame's edge stretched.")
+
+    def __init__(self, **props):
+        super().__init__(**props)
+        self._previous: Picture | None = None
+
+    def fill(self, picture: Picture, around: Around) -> Picture:
+        if picture.uncovered is not None and self._previous is not None and around.index > 0:
+            planes = [np.where(_along(plane_mask(picture.uncovered, plane), plane), old, plane)
+                      for plane, old in zip(picture.planes, self._previous.planes)]
+            picture = dataclasses.replace(picture, planes=planes)
+        self._previous = dataclasses.replace(picture, uncovered=None)
+        return self._previous
+
+
+class BlurFill(Fill):
+    name = "blur"
+    description = "A blurred copy of the frame's stretched edge."
+
+    def fill(self, picture: Picture, around: Around) -> Picture:
+        if picture.uncovered is None:
+            return picture
+        planes = [np.where(_along(plane_mask(picture.uncovered, plane), plane), blurred(plane),
+                           plane) for plane in picture.planes]
+        return dataclasses.replace(picture, planes=planes, uncovered=None)
+
+
+class MosaicFill(Fill):
+    """Each uncovered pixel from the nearest input frames in time, past and future, that show
+    it: every neighbour warped into this output by ``to_neighbour`` (its pose against this
+    frame's), its exposure matched by a gain measured where it overlaps this frame along the
+    seam, and used only in the tiles where it agrees with this frame there (a moving object, a
+    parallax step or a misfit shows as disagreement). Up to ``samples`` neighbours vote per
+    pixel and the median is kept, so a moving object seen by one of them is not pasted in.
+    Seams are feathered over ``feather`` of the short side; what no neighbour shows gets the
+    blur fill. The window ends at a scene cut or an unreliable frame (the runner's
+    :class:`~stabflow.Around` holds only frames on the same path)."""
+
+    name = "mosaic"
+    description = ("The uncovered pixels from the neighbouring input frames (past and future, "
+                   "within `window` seconds), warped by their camera poses, exposure-matched, "
+                   "used only where they agree with the frame along the seam, median of "
+                   "`samples`, seams feathered; what none shows is blurred.")
+    properties = (
+        Property("window", float, 1.0, "seconds on each side of a frame its neighbours are "
+                 "taken from (held in memory, within analysis.memory)", minimum=0.0,
+                 exclusive_minimum=True, maximum=10.0),
+        Property("samples", int, 7, "neighbours whose values are compared per pixel (the "
+                 "median is kept; 1: the nearest)", minimum=1, maximum=9),
+        Property("tolerance", float, 10.0, "largest mean difference (8-bit luma levels) "
+                 "between a neighbour and the frame along the seam, per tile, for the "
+                 "neighbour to be used there", minimum=0.0, exclusive_minimum=True),
+        Property("feather", float, 0.02, "width of the blend across a seam, as a share of the "
+                 "short side", minimum=0.0, maximum=0.2),
+    )
+    example = ("stages:\n  compensator: {name: warp, framing: none}\n"
+               "  fill: {name: mosaic, window: 1.0}")
+
+    def start(self, caps) -> None:
+        super().start(caps)
+        self.window = max(1, round(self.props["window"] / caps.video.seconds_per_frame))
+
+    def fill(self, picture: Picture, around: Around) -> Picture:
+        mask = picture.uncovered
+        if mask is None:
+            return picture
+        height, width = mask.shape
+        short = min(width, height)
+        feather = int(round(self.props["feather"] * short))
+        seam = max(2, short // 50)  # the overlap band compared with the frame
+        tile = max(8, short // 16)
+        tolerance = self.props["tolerance"] * float(1 << (picture.depth - 8))  # 8-bit levels
+        region = cv2.dilate(mask.astype(np.uint8), _disc(max(feather, seam))) > 0
+        band = region & ~mask
+        samples = _Samples(picture, region, self.props["samples"])
+        boxes = _boxes(region, max(16, short // 8))
+        luma = picture.planes[0]
+        black = float(picture.black[0])
+        for neighbour in around.neighbours:
+            if samples.full():
+                break
+            to_neighbour = around.to_neighbour(neighbour)
+            bare = uncovered_mask(to_neighbour, width, height)
+            for box in boxes:
+                x0, y0, x1, y1 = box
+                covered = np.ones((y1 - y0, x1 - x0), bool) if bare is None else \
+                    ~bare[y0:y1, x0:x1]
+                wanted = samples.open[y0:y1, x0:x1] & covered
+                if not wanted.any():
+                    continue
+                seen = resampled(neighbour.picture, 0, to_neighbour, picture.scales[0],
+                                 box).astype(np.float32)
+                here = luma[y0:y1, x0:x1].astype(np.float32)
+                overlap = band[y0:y1, x0:x1] & covered
+                gain = _gain(here[overlap] - black, seen[overlap] - black)
+                seen = (seen - black) * gain + black
+                used = wanted & _agreement(np.abs(here - seen), overlap, tile, tolerance)
+                if used.any():
+                    samples.add(neighbour.picture, to_neighbour, box, used, seen, gain)
+        return self._composed(picture, around, mask, samples, feather)
+
+    def _composed(self, picture, around, mask, samples, feather) -> Picture:
+        """The frame with its samples' median where it has some, the blur fill where not,
+        blended across the seam (the frame weighs more the farther from it)."""
+        planes = []
+        for index, plane in enumerate(picture.planes):
+            inside = samples.regions[index]
+            value, voted = samples.median(index)
+            uncovered = plane_mask(mask, plane)[inside]
+            out = plane.copy()
+            current = plane[inside].astype(np.float32)
+            unfilled = uncovered & ~voted
+            if unfilled.any():
+                current[unfilled] = blurred(plane)[inside][unfilled]
+            if feather:
+                distance = cv2.distanceTransform((~plane_mask(mask, plane)).astype(np.uint8),
+                                                 cv2.DIST_L2, 3)[inside]
+                weight = np.where(uncovered, 0.0,
+                                  0.5 + 0.5 * np.clip(distance / feather, 0.0, 1.0))
+            else:
+                weight = np.where(uncovered, 0.0, 1.0)
+            if current.ndim == 2:
+                weight = weight[:, None]
+            mixed = np.where(voted.reshape(-1, *[1] * (current.ndim - 1)),
+                             weight * current + (1 - weight) * np.nan_to_num(value), current)
+            out[inside] = np.clip(np.rint(mixed), 0, (1 << picture.depth) - 1).astype(plane.dtype)
+            planes.append(out)
+        area = float(mask.size)
+        filled = np.count_nonzero(samples.voted_uncovered(mask))
+        self.post(StageData("fill", around.index, {"filled": filled / area}))
+        return dataclasses.replace(picture, planes=planes, uncovered=None)
+
+
+class _Samples:
+    """Up to ``samples`` values for each pixel of the region to fill, in every plane, nearest
+    neighbour first; stored for the region's pixels only (a ring along the frame's edges)."""
+
+    def __init__(self, picture: Picture, region: np.ndarray, samples: int):
+        self.picture, self.samples = picture, samples
+        self.open = region.copy()  # luma pixels of the region with room for another sample
+        self.regions, self.where, self.counts, self.values = [], [], [], []
+        for plane in picture.planes:
+            inside = plane_mask(region, plane)
+            where = np.full(inside.shape, -1, np.int64)  # pixel -> its place in the region
+            where[inside] = np.arange(np.count_nonzero(inside))
+            self.regions.append(inside)
+            self.where.append(where)
+            self.counts.append(np.zeros(np.count_nonzero(inside), np.uint8))
+            self.values.append(np.full((samples, np.count_nonzero(inside), *plane.shape[2:]),
+                                       np.nan, np.float32))
+        # RGB (every plane's black the same): each plane carries brightness, so each gets the
+        # gain; YUV: luma only.
+        self.rgb = len(set(picture.black)) == 1
+
+    def full(self) -> bool:
+        return not self.open.any()
+
+    def add(self, source: Picture, to_source: Transform, box, used, luma, gain) -> None:
+        """``source``'s values where ``used`` (within ``box`` of the frame); ``luma`` is its
+        luma there already, gain applied."""
+        x0, y0, x1, y1 = box
+        self._put(0, box, luma, used)
+        for index in range(1, len(self.picture.planes)):
+            plane = self.picture.planes[index]
+            sx, sy = self.picture.scales[index]
+            pbox = (int(x0 * sx), int(y0 * sy), min(int(np.ceil(x1 * sx)), plane.shape[1]),
+                    min(int(np.ceil(y1 * sy)), plane.shape[0]))
+            size = (pbox[2] - pbox[0], pbox[3] - pbox[1])
+            values = resampled(source, index, to_source, (sx, sy), pbox).astype(np.float32)
+            if self.rgb:
+                level = float(self.picture.black[index])
+                values = (values - level) * gain + level
+            where = cv2.resize(used.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
+            self._put(index, pbox, values, where)
+        full = self.counts[0][self.where[0][y0:y1, x0:x1][used]] >= self.samples
+        self.open[y0:y1, x0:x1][used] = ~full
+
+    def _put(self, index, box, values, where) -> None:
+        x0, y0, x1, y1 = box
+        places = self.where[index][y0:y1, x0:x1][where]
+        picked = places >= 0
+        places, values = places[picked], values[where][picked]
+        counts = self.counts[index]
+        room = counts[places] < self.samples
+        places, values = places[room], values[room]
+        self.values[index][counts[places], places] = values
+        counts[places] += 1
+
+    def median(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Per region pixel: the median of its samples where it has three or more, else the
+        nearest neighbour's (NaN where none), and whether any voted."""
+        values, count = self.values[index], self.counts[index]
+        voted = count > 0
+        if self.samples < 3 or not np.any(count >= 3):
+            return values[0], voted
+        ordered = np.sort(values, axis=0)  # NaN sorts last: the samples come first
+        shape = (1, -1) + (1,) * (values.ndim - 2)
+        low = np.take_along_axis(ordered, ((count.astype(np.int64) - 1) // 2).reshape(shape)
+                                 .clip(0) * np.ones_like(ordered[:1], np.int64), axis=0)[0]
+        high = np.take_along_axis(ordered, (count.astype(np.int64) // 2).reshape(shape)
+                                  .clip(0, self.samples - 1) * np.ones_like(ordered[:1],
+                                                                            np.int64),
+                                  axis=0)[0]
+        several = (count >= 3).reshape(shape[1:])
+        return np.where(several, (low + high) / 2, values[0]), voted
+
+    def voted_uncovered(self, mask: np.ndarray) -> np.ndarray:
+        """The uncovered luma pixels that got a value from another frame."""
+        inside = self.regions[0]
+        got = np.zeros(mask.shape, bool)
+        got[inside] = self.counts[0] > 0
+        return got & mask
+
+
+def _boxes(region: np.ndarray, block: int) -> list[tuple[int, int, int, int]]:
+    """Rectangles (x0, y0, x1, y1) covering ``region``, on a grid of ``block`` pixels: runs of
+    the grid's cells along each row, merged down the rows while they stay the same (a ring
+    along the frame's edges becomes its four sides)."""
+    height, width = region.shape
+    rows, cols = -(-height // block), -(-width // block)
+    padded = np.pad(region, ((0, rows * block - height), (0, cols * block - width)))
+    cells = padded.reshape(rows, block, cols, block).any(axis=(1, 3))
+    boxes, growing = [], {}
+    for row in range(rows + 1):
+        runs = set()
+        if row < rows:
+            edges = np.flatnonzero(np.diff(np.concatenate(([0], cells[row].view(np.int8),
+                                                           [0]))))
+            runs = {(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])}
+        for run in [run for run in growing if run not in runs]:
+            first = growing.pop(run)
+            boxes.append((run[0] * block, first * block, min(run[1] * block, width),
+                          min(row * block, height)))
+        for run in runs:
+            growing.setdefault(run, row)
+    return boxes
+
+
+def _gain(here: np.ndarray, seen: np.ndarray) -> float:
+    """The exposure ratio of the frame to the neighbour on their overlap (1 without one)."""
+    if here.size < 16:
+        return 1.0
+    denominator = float(seen.mean())
+    if denominator <= 1.0:
+        return 1.0
+    return float(np.clip(here.mean() / denominator, 0.7, 1.4))
+
+
+def _agreement(difference: np.ndarray, overlap: np.ndarray, tile: int,
+               tolerance: float) -> np.ndarray:
+    """Where a neighbour may be used: per ``tile`` of the box, whether its mean difference from
+    the frame on their overlap is within ``tolerance``; a tile without overlap takes the worst
+    verdict of the tiles around it (two tiles away at most), else agrees."""
+    height, width = difference.shape
+    rows, cols = -(-height // tile), -(-width // tile)
+    pad = ((0, rows * tile - height), (0, cols * tile - width))
+    summed = np.pad(np.where(overlap, difference, 0.0), pad).reshape(rows, tile, cols, tile)
+    counted = np.pad(overlap, pad).reshape(rows, tile, cols, tile)
+    total, count = summed.sum(axis=(1, 3)), counted.sum(axis=(1, 3))
+    known = count >= max(4, tile // 2)
+    bad = known & (total > tolerance * np.maximum(count, 1))
+    unknown = ~known
+    spread = bad.astype(np.uint8)
+    for _ in range(2):
+        spread = np.where(unknown, cv2.dilate(spread, np.ones((3, 3), np.uint8)), spread)
+    agrees = spread == 0
+    return np.repeat(np.repeat(agrees, tile, axis=0), tile, axis=1)[:height, :width]
+
+
+def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
+
+
+def _disc(radius: int) -> np.ndarray:
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def _along(mask: np.ndarray, plane: np.ndarray) -> np.ndarray:
+    """``mask`` broadcast over a plane's channels."""
+    return mask[..., None] if plane.ndim == 3 else mask
+
+
+@hookimpl
+def stabflow_register_stages(registry):
+    for fill in (BlackFill, ReplicateFill, ReflectFill, KeepFill, BlurFill, MosaicFill):
+        registry.register(fill)
