@@ -14,14 +14,30 @@ from .geometry import Transform
 from .stage import Picture
 
 
+def _outline(to_input: Transform, width: int, height: int) -> np.ndarray:
+    """The input frame's corners (pixel centres) in the output's pixels."""
+    matrix = to_input.to_pixels(width, height)
+    corners = np.array([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], float)
+    return cv2.perspectiveTransform(corners[None], np.linalg.inv(matrix))[0]
+
+
+def covered_in(to_input: Transform, width: int, height: int,
+               box: tuple[int, int, int, int]) -> np.ndarray:
+    """Within ``box`` (x0, y0, x1, y1) of the output: where ``to_input`` lands inside the input
+    frame, as a bool array of the box's size."""
+    x0, y0, x1, y1 = box
+    covered = np.zeros((y1 - y0, x1 - x0), np.uint8)
+    vertices = np.round((_outline(to_input, width, height) - [x0, y0]) * 16).astype(np.int32)
+    cv2.fillConvexPoly(covered, vertices, 1, lineType=cv2.LINE_8, shift=4)  # 4 fractional bits
+    return covered > 0
+
+
 def uncovered_mask(to_input: Transform, width: int, height: int) -> np.ndarray | None:
     """The output pixels whose source (``to_input``) lies outside the input frame, as a
     ``(height, width)`` bool mask; None where every pixel is covered. Only the strips along the
     edges that the input's outline leaves bare are rasterised (the outline as a polygon)."""
-    matrix = to_input.to_pixels(width, height)
-    corners = np.array([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], float)
-    forward = np.linalg.inv(matrix)
-    outline = cv2.perspectiveTransform(corners[None], forward)[0]  # the input's corners, in out
+    forward = np.linalg.inv(to_input.to_pixels(width, height))
+    outline = _outline(to_input, width, height)
     (tlx, tly), (trx, try_), (brx, bry), (blx, bly) = outline
     top, bottom = np.clip([np.ceil(max(tly, try_)), np.floor(min(bly, bry))], 0, height)
     left, right = np.clip([np.ceil(max(tlx, blx)), np.floor(min(trx, brx))], 0, width)
@@ -36,12 +52,8 @@ def uncovered_mask(to_input: Transform, width: int, height: int) -> np.ndarray |
     else:
         strips = [(0, height, 0, width)]
     for y0, y1, x0, x1 in strips:
-        if y1 <= y0 or x1 <= x0:
-            continue
-        covered = np.zeros((y1 - y0, x1 - x0), np.uint8)
-        vertices = np.round((outline - [x0, y0]) * 16).astype(np.int32)  # 4 fractional bits
-        cv2.fillConvexPoly(covered, vertices, 1, lineType=cv2.LINE_8, shift=4)
-        mask[y0:y1, x0:x1] = covered == 0
+        if y1 > y0 and x1 > x0:
+            mask[y0:y1, x0:x1] = ~covered_in(to_input, width, height, (x0, y0, x1, y1))
     return mask if mask.any() else None
 
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from stabflow import Around, Fill, Picture, Property, Transform, hookimpl
 from stabflow.bus import StageData
-from stabflow.filling import blurred, plane_mask, resampled, uncovered_mask
+from stabflow.filling import blurred, covered_in, plane_mask, resampled
 
 
 class BlackFill(Fill):
@@ -133,147 +133,155 @@ class MosaicFill(Fill):
         feather = int(round(self.props["feather"] * short))
         seam = max(2, short // 50)  # the overlap band compared with the frame
         tile = max(8, short // 16)
+        block = max(16, short // 24)  # boxes: the region's cover, a few pixels thicker
         tolerance = self.props["tolerance"] * float(1 << (picture.depth - 8))  # 8-bit levels
-        region = cv2.dilate(mask.astype(np.uint8), _disc(max(feather, seam))) > 0
-        band = region & ~mask
-        samples = _Samples(picture, region, self.props["samples"])
-        boxes = _boxes(region, max(16, short // 8))
+        region, distance = _near(mask, max(feather, seam), block)
         luma = picture.planes[0]
         black = float(picture.black[0])
+        stacks = [_Stack(picture, box, region, mask, self.props["samples"])
+                  for box in _boxes(region, block)]
         for neighbour in around.neighbours:
-            if samples.full():
+            open_stacks = [stack for stack in stacks if stack.open.any()]
+            if not open_stacks:
                 break
             to_neighbour = around.to_neighbour(neighbour)
-            bare = uncovered_mask(to_neighbour, width, height)
-            for box in boxes:
-                x0, y0, x1, y1 = box
-                covered = np.ones((y1 - y0, x1 - x0), bool) if bare is None else \
-                    ~bare[y0:y1, x0:x1]
-                wanted = samples.open[y0:y1, x0:x1] & covered
+            for stack in open_stacks:
+                x0, y0, x1, y1 = box = stack.box
+                covered = covered_in(to_neighbour, width, height, box)
+                wanted = stack.open & covered
                 if not wanted.any():
                     continue
                 seen = resampled(neighbour.picture, 0, to_neighbour, picture.scales[0],
                                  box).astype(np.float32)
                 here = luma[y0:y1, x0:x1].astype(np.float32)
-                overlap = band[y0:y1, x0:x1] & covered
+                overlap = stack.band & covered
                 gain = _gain(here[overlap] - black, seen[overlap] - black)
                 seen = (seen - black) * gain + black
                 used = wanted & _agreement(np.abs(here - seen), overlap, tile, tolerance)
                 if used.any():
-                    samples.add(neighbour.picture, to_neighbour, box, used, seen, gain)
-        return self._composed(picture, around, mask, samples, feather)
-
-    def _composed(self, picture, around, mask, samples, feather) -> Picture:
-        """The frame with its samples' median where it has some, the blur fill where not,
-        blended across the seam (the frame weighs more the farther from it)."""
-        planes = []
-        for index, plane in enumerate(picture.planes):
-            inside = samples.regions[index]
-            value, voted = samples.median(index)
-            uncovered = plane_mask(mask, plane)[inside]
-            out = plane.copy()
-            current = plane[inside].astype(np.float32)
-            unfilled = uncovered & ~voted
-            if unfilled.any():
-                current[unfilled] = blurred(plane)[inside][unfilled]
-            if feather:
-                distance = cv2.distanceTransform((~plane_mask(mask, plane)).astype(np.uint8),
-                                                 cv2.DIST_L2, 3)[inside]
-                weight = np.where(uncovered, 0.0,
-                                  0.5 + 0.5 * np.clip(distance / feather, 0.0, 1.0))
-            else:
-                weight = np.where(uncovered, 0.0, 1.0)
-            if current.ndim == 2:
-                weight = weight[:, None]
-            mixed = np.where(voted.reshape(-1, *[1] * (current.ndim - 1)),
-                             weight * current + (1 - weight) * np.nan_to_num(value), current)
-            out[inside] = np.clip(np.rint(mixed), 0, (1 << picture.depth) - 1).astype(plane.dtype)
-            planes.append(out)
-        area = float(mask.size)
-        filled = np.count_nonzero(samples.voted_uncovered(mask))
-        self.post(StageData("fill", around.index, {"filled": filled / area}))
+                    stack.add(neighbour.picture, to_neighbour, used, seen, gain)
+        planes = [plane.copy() for plane in picture.planes]
+        for stack in stacks:
+            stack.compose(planes, mask, distance, feather)
+        filled = sum(np.count_nonzero(stack.voted_uncovered(mask)) for stack in stacks)
+        self.post(StageData("fill", around.index, {"filled": filled / float(mask.size)}))
         return dataclasses.replace(picture, planes=planes, uncovered=None)
 
 
-class _Samples:
-    """Up to ``samples`` values for each pixel of the region to fill, in every plane, nearest
-    neighbour first; stored for the region's pixels only (a ring along the frame's edges)."""
+class _Stack:
+    """For one box of the region to fill: up to ``samples`` values per pixel of every plane,
+    nearest neighbour first, and how many each pixel has."""
 
-    def __init__(self, picture: Picture, region: np.ndarray, samples: int):
-        self.picture, self.samples = picture, samples
-        self.open = region.copy()  # luma pixels of the region with room for another sample
-        self.regions, self.where, self.counts, self.values = [], [], [], []
-        for plane in picture.planes:
-            inside = plane_mask(region, plane)
-            where = np.full(inside.shape, -1, np.int64)  # pixel -> its place in the region
-            where[inside] = np.arange(np.count_nonzero(inside))
-            self.regions.append(inside)
-            self.where.append(where)
-            self.counts.append(np.zeros(np.count_nonzero(inside), np.uint8))
-            self.values.append(np.full((samples, np.count_nonzero(inside), *plane.shape[2:]),
-                                       np.nan, np.float32))
+    def __init__(self, picture: Picture, box, region: np.ndarray, mask: np.ndarray,
+                 samples: int):
+        self.picture, self.box, self.samples = picture, box, samples
+        x0, y0, x1, y1 = box
+        inside = region[y0:y1, x0:x1]
+        self.open = inside.copy()  # luma pixels of the region with room for another sample
+        self.band = inside & ~mask[y0:y1, x0:x1]  # the covered ones: the seam's band
+        self.boxes, self.counts, self.values = [], [], []
+        for index, plane in enumerate(picture.planes):
+            sx, sy = picture.scales[index]
+            pbox = box if index == 0 else (
+                int(x0 * sx), int(y0 * sy), min(int(np.ceil(x1 * sx)), plane.shape[1]),
+                min(int(np.ceil(y1 * sy)), plane.shape[0]))
+            shape = (pbox[3] - pbox[1], pbox[2] - pbox[0])
+            self.boxes.append(pbox)
+            self.counts.append(np.zeros(shape, np.uint8))
+            self.values.append(np.full((samples, *shape, *plane.shape[2:]), np.nan, np.float32))
         # RGB (every plane's black the same): each plane carries brightness, so each gets the
         # gain; YUV: luma only.
         self.rgb = len(set(picture.black)) == 1
 
-    def full(self) -> bool:
-        return not self.open.any()
-
-    def add(self, source: Picture, to_source: Transform, box, used, luma, gain) -> None:
-        """``source``'s values where ``used`` (within ``box`` of the frame); ``luma`` is its
-        luma there already, gain applied."""
-        x0, y0, x1, y1 = box
-        self._put(0, box, luma, used)
+    def add(self, source: Picture, to_source: Transform, used, luma, gain) -> None:
+        """``source``'s values where ``used`` (luma pixels of the box); ``luma`` is its luma
+        there already, gain applied."""
+        self._put(0, luma, used)
         for index in range(1, len(self.picture.planes)):
-            plane = self.picture.planes[index]
-            sx, sy = self.picture.scales[index]
-            pbox = (int(x0 * sx), int(y0 * sy), min(int(np.ceil(x1 * sx)), plane.shape[1]),
-                    min(int(np.ceil(y1 * sy)), plane.shape[0]))
-            size = (pbox[2] - pbox[0], pbox[3] - pbox[1])
-            values = resampled(source, index, to_source, (sx, sy), pbox).astype(np.float32)
+            pbox = self.boxes[index]
+            values = resampled(source, index, to_source, self.picture.scales[index],
+                               pbox).astype(np.float32)
             if self.rgb:
                 level = float(self.picture.black[index])
                 values = (values - level) * gain + level
-            where = cv2.resize(used.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST) > 0
-            self._put(index, pbox, values, where)
-        full = self.counts[0][self.where[0][y0:y1, x0:x1][used]] >= self.samples
-        self.open[y0:y1, x0:x1][used] = ~full
+            where = cv2.resize(used.astype(np.uint8), (pbox[2] - pbox[0], pbox[3] - pbox[1]),
+                               interpolation=cv2.INTER_NEAREST) > 0
+            self._put(index, values, where)
+        self.open &= self.counts[0] < self.samples
 
-    def _put(self, index, box, values, where) -> None:
-        x0, y0, x1, y1 = box
-        places = self.where[index][y0:y1, x0:x1][where]
-        picked = places >= 0
-        places, values = places[picked], values[where][picked]
+    def _put(self, index, values, where) -> None:
         counts = self.counts[index]
-        room = counts[places] < self.samples
-        places, values = places[room], values[room]
-        self.values[index][counts[places], places] = values
-        counts[places] += 1
+        ys, xs = np.nonzero(where & (counts < self.samples))
+        self.values[index][counts[ys, xs], ys, xs] = values[ys, xs]
+        counts[ys, xs] += 1
 
-    def median(self, index: int) -> tuple[np.ndarray, np.ndarray]:
-        """Per region pixel: the median of its samples where it has three or more, else the
-        nearest neighbour's (NaN where none), and whether any voted."""
+    def median(self, index: int) -> np.ndarray:
+        """Per pixel of the box: the median of its samples where it has three or more, else
+        the nearest neighbour's; NaN where none voted."""
         values, count = self.values[index], self.counts[index]
-        voted = count > 0
-        if self.samples < 3 or not np.any(count >= 3):
-            return values[0], voted
-        ordered = np.sort(values, axis=0)  # NaN sorts last: the samples come first
-        shape = (1, -1) + (1,) * (values.ndim - 2)
-        low = np.take_along_axis(ordered, ((count.astype(np.int64) - 1) // 2).reshape(shape)
-                                 .clip(0) * np.ones_like(ordered[:1], np.int64), axis=0)[0]
-        high = np.take_along_axis(ordered, (count.astype(np.int64) // 2).reshape(shape)
-                                  .clip(0, self.samples - 1) * np.ones_like(ordered[:1],
-                                                                            np.int64),
-                                  axis=0)[0]
-        several = (count >= 3).reshape(shape[1:])
-        return np.where(several, (low + high) / 2, values[0]), voted
+        several = count >= 3
+        if self.samples < 3 or not several.any():
+            return values[0]
+        ordered = np.sort(values[:, several], axis=0)  # NaN sorts last: the samples come first
+        picked = count[several].astype(np.intp).reshape(1, -1, *[1] * (values.ndim - 3))
+        low = np.take_along_axis(ordered, (picked - 1) // 2, axis=0)[0]
+        high = np.take_along_axis(ordered, picked // 2, axis=0)[0]
+        median = values[0].copy()
+        median[several] = (low + high) / 2
+        return median
+
+    def compose(self, planes, mask, distance, feather) -> None:
+        """Into ``planes`` (the output, in place): the median where the box has samples, the
+        blur fill where it has none, blended across the seam (the frame weighs more the
+        farther from it: ``distance`` in luma pixels from the uncovered pixels)."""
+        for index, plane in enumerate(planes):
+            x0, y0, x1, y1 = self.boxes[index]
+            if index == 0:
+                uncovered, away = mask[y0:y1, x0:x1], distance[y0:y1, x0:x1]
+            else:
+                lx0, ly0, lx1, ly1 = self.box
+                size = (x1 - x0, y1 - y0)
+                uncovered = cv2.resize(mask[ly0:ly1, lx0:lx1].astype(np.uint8), size,
+                                       interpolation=cv2.INTER_AREA) > 0
+                away = cv2.resize(distance[ly0:ly1, lx0:lx1], size,
+                                  interpolation=cv2.INTER_NEAREST)
+            current = plane[y0:y1, x0:x1].astype(np.float32)
+            voted = self.counts[index] > 0
+            unfilled = uncovered & ~voted
+            if unfilled.any():
+                margin = 8  # the blur sees the frame around the box
+                bx0, by0 = max(0, x0 - margin), max(0, y0 - margin)
+                around = blurred(plane[by0:y1 + margin, bx0:x1 + margin])
+                soft = around[y0 - by0:y1 - by0, x0 - bx0:x1 - bx0].astype(np.float32)
+                current[unfilled] = soft[unfilled]
+            reach = np.clip(away / feather, 0.0, 1.0) if feather else np.ones_like(away)
+            weight = np.where(uncovered, 0.0, 0.5 + 0.5 * reach).astype(np.float32)
+            if current.ndim == 3:
+                weight, voted = weight[..., None], voted[..., None]
+            mixed = np.where(voted, weight * current + (1 - weight) *
+                             np.nan_to_num(self.median(index)), current)
+            plane[y0:y1, x0:x1] = np.clip(np.rint(mixed), 0, (1 << self.picture.depth) - 1)
 
     def voted_uncovered(self, mask: np.ndarray) -> np.ndarray:
-        """The uncovered luma pixels that got a value from another frame."""
-        inside = self.regions[0]
-        got = np.zeros(mask.shape, bool)
-        got[inside] = self.counts[0] > 0
-        return got & mask
+        """The uncovered luma pixels of the box that got a value from another frame."""
+        x0, y0, x1, y1 = self.box
+        return (self.counts[0] > 0) & mask[y0:y1, x0:x1]
+
+
+def _near(mask: np.ndarray, reach: int, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels within ``reach`` of the uncovered ones (those included), and each one's
+    distance to them (luma pixels; inf beyond): measured only in boxes around the uncovered
+    pixels, so the cost follows the border, not the frame."""
+    height, width = mask.shape
+    region = np.zeros(mask.shape, bool)
+    distance = np.full(mask.shape, np.inf, np.float32)
+    for x0, y0, x1, y1 in _boxes(mask, block):
+        x0, y0 = max(0, x0 - reach), max(0, y0 - reach)
+        x1, y1 = min(width, x1 + reach), min(height, y1 + reach)
+        near = cv2.distanceTransform((~mask[y0:y1, x0:x1]).astype(np.uint8), cv2.DIST_L2, 3)
+        np.minimum(distance[y0:y1, x0:x1], near, out=distance[y0:y1, x0:x1])
+        region[y0:y1, x0:x1] |= near <= reach
+    return region, distance
 
 
 def _boxes(region: np.ndarray, block: int) -> list[tuple[int, int, int, int]]:
