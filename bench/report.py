@@ -456,8 +456,8 @@ def verdict_text(items: list[dict]) -> str:
 
 
 ABOUT = """\
-stabflow's `default`, `fast`, `smooth` and (fixed-camera clips) `tripod` pipelines against
-ffmpeg's vid.stab (vidstabdetect + vidstabtransform: defaults, `smoothing=30`, and `tripod=1` on
+stabflow's `default`, `fast`, `smooth`, `full` (full-frame) and (fixed-camera clips) `tripod`
+pipelines against ffmpeg's vid.stab (vidstabdetect + vidstabtransform: defaults, `smoothing=30`, and `tripod=1` on
 fixed-camera clips), on real clips and on generated clips with known shake, all encoded with
 the same settings (libx264, preset medium, crf 18). Written by `make bench` (`bench/run.py`) at
 the end of a full run; edits by hand are lost at the next one. The legend under the tables

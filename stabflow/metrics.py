@@ -223,7 +223,9 @@ class Framing:
     """How much of each output frame shows the current input frame, and how much of the input
     it shows, from the input-to-output mapping the neutral tracker measures frame by frame."""
 
-    border_mean: float  # share of output pixels that show no part of the current input frame
+    # Share of output pixels that show no part of the current input frame: a border, or what a
+    # fill gave them (from other frames, or a guess); the neutral tracker cannot tell which.
+    border_mean: float
     border_max: float
     fov_mean: float  # share of the input frame that the output shows
     fov_min: float
@@ -358,7 +360,8 @@ class Comparison:
             f = self.framing
             out += [f"cropping    {f.fov_mean:.3f} of the picture kept (worst frame "
                     f"{f.fov_min:.3f})",
-                    f"border      {100 * f.border_mean:.2f} % of the output (worst frame "
+                    f"not shown   {100 * f.border_mean:.2f} % of the output is not its frame's "
+                    f"picture: border, or filled from other frames (worst frame "
                     f"{100 * f.border_max:.2f} %)",
                     f"distortion  {f.distortion_min:.3f} (worst frame; 1 is none)"]
         return out

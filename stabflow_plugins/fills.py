@@ -140,12 +140,16 @@ class MosaicFill(Fill):
         black = float(picture.black[0])
         stacks = [_Stack(picture, box, region, mask, self.props["samples"])
                   for box in _boxes(region, block)]
+        # A box stops looking after this many neighbours in a row gave it nothing: what they
+        # did not show, the farther ones seldom do.
+        patience = 2 * self.props["samples"]
         for neighbour in around.neighbours:
-            open_stacks = [stack for stack in stacks if stack.open.any()]
-            if not open_stacks:
+            looking = [stack for stack in stacks if stack.idle < patience and stack.open.any()]
+            if not looking:
                 break
             to_neighbour = around.to_neighbour(neighbour)
-            for stack in open_stacks:
+            for stack in looking:
+                stack.idle += 1
                 x0, y0, x1, y1 = box = stack.box
                 covered = covered_in(to_neighbour, width, height, box)
                 wanted = stack.open & covered
@@ -157,9 +161,10 @@ class MosaicFill(Fill):
                 overlap = stack.band & covered
                 gain = _gain(here[overlap] - black, seen[overlap] - black)
                 seen = (seen - black) * gain + black
-                used = wanted & _agreement(np.abs(here - seen), overlap, tile, tolerance)
+                used = wanted & stack.agreement(np.abs(here - seen), overlap, tile, tolerance)
                 if used.any():
                     stack.add(neighbour.picture, to_neighbour, used, seen, gain)
+                    stack.idle = 0
         planes = [plane.copy() for plane in picture.planes]
         for stack in stacks:
             stack.compose(planes, mask, distance, feather)
@@ -175,10 +180,20 @@ class _Stack:
     def __init__(self, picture: Picture, box, region: np.ndarray, mask: np.ndarray,
                  samples: int):
         self.picture, self.box, self.samples = picture, box, samples
+        self.idle = 0  # neighbours in a row that gave it nothing
         x0, y0, x1, y1 = box
         inside = region[y0:y1, x0:x1]
         self.open = inside.copy()  # luma pixels of the region with room for another sample
         self.band = inside & ~mask[y0:y1, x0:x1]  # the covered ones: the seam's band
+        # Each pixel's nearest band pixel (flat, in the box): a neighbour's verdict there
+        # holds for it, so what is taken follows the seam, not a grid.
+        if self.band.any():
+            _, labels = cv2.distanceTransformWithLabels((~self.band).astype(np.uint8),
+                                                        cv2.DIST_L2, 3,
+                                                        labelType=cv2.DIST_LABEL_PIXEL)
+            self.nearest = np.flatnonzero(self.band)[labels - 1]
+        else:
+            self.nearest = None
         self.boxes, self.counts, self.values = [], [], []
         for index, plane in enumerate(picture.planes):
             sx, sy = picture.scales[index]
@@ -247,20 +262,39 @@ class _Stack:
                                   interpolation=cv2.INTER_NEAREST)
             current = plane[y0:y1, x0:x1].astype(np.float32)
             voted = self.counts[index] > 0
+            # Where no neighbour gave a value, the blur fill; its edge with the values the
+            # neighbours gave is blended over the feather too (no hard-edged patches).
+            share = voted.astype(np.float32)
             unfilled = uncovered & ~voted
             if unfilled.any():
                 margin = 8  # the blur sees the frame around the box
                 bx0, by0 = max(0, x0 - margin), max(0, y0 - margin)
                 around = blurred(plane[by0:y1 + margin, bx0:x1 + margin])
                 soft = around[y0 - by0:y1 - by0, x0 - bx0:x1 - bx0].astype(np.float32)
-                current[unfilled] = soft[unfilled]
+                current[uncovered] = soft[uncovered]
+                if feather:
+                    share = np.minimum(share, cv2.GaussianBlur(share, (0, 0), feather / 2))
             reach = np.clip(away / feather, 0.0, 1.0) if feather else np.ones_like(away)
-            weight = np.where(uncovered, 0.0, 0.5 + 0.5 * reach).astype(np.float32)
+            weight = np.where(uncovered, 1.0 - share, 0.5 + 0.5 * reach).astype(np.float32)
             if current.ndim == 3:
                 weight, voted = weight[..., None], voted[..., None]
             mixed = np.where(voted, weight * current + (1 - weight) *
                              np.nan_to_num(self.median(index)), current)
             plane[y0:y1, x0:x1] = np.clip(np.rint(mixed), 0, (1 << self.picture.depth) - 1)
+
+    def agreement(self, difference: np.ndarray, overlap: np.ndarray, span: int,
+                  tolerance: float) -> np.ndarray:
+        """Where a neighbour may be used: its mean difference from the frame on their overlap
+        along the seam, over ``span`` pixels around each band pixel, within ``tolerance``, as
+        found at each pixel's nearest band pixel; where the seam shows nothing of it, it
+        agrees."""
+        if self.nearest is None:
+            return np.ones(difference.shape, bool)
+        weight = overlap.astype(np.float32)
+        summed = cv2.boxFilter(difference * weight, -1, (span, span), normalize=False)
+        counted = cv2.boxFilter(weight, -1, (span, span), normalize=False)
+        bad = (counted >= max(4, span // 2)) & (summed > tolerance * counted)
+        return ~bad.ravel()[self.nearest]
 
     def voted_uncovered(self, mask: np.ndarray) -> np.ndarray:
         """The uncovered luma pixels of the box that got a value from another frame."""
@@ -285,27 +319,41 @@ def _near(mask: np.ndarray, reach: int, block: int) -> tuple[np.ndarray, np.ndar
 
 
 def _boxes(region: np.ndarray, block: int) -> list[tuple[int, int, int, int]]:
-    """Rectangles (x0, y0, x1, y1) covering ``region``, on a grid of ``block`` pixels: runs of
-    the grid's cells along each row, merged down the rows while they stay the same (a ring
-    along the frame's edges becomes its four sides)."""
+    """At most four disjoint rectangles (x0, y0, x1, y1) covering ``region``, one per side of
+    the frame: on a grid of ``block`` pixels each cell of the region goes to its nearest edge;
+    the top and bottom strips span the width, the left and right ones the rows between."""
     height, width = region.shape
     rows, cols = -(-height // block), -(-width // block)
-    padded = np.pad(region, ((0, rows * block - height), (0, cols * block - width)))
-    cells = padded.reshape(rows, block, cols, block).any(axis=(1, 3))
-    boxes, growing = [], {}
-    for row in range(rows + 1):
-        runs = set()
-        if row < rows:
-            edges = np.flatnonzero(np.diff(np.concatenate(([0], cells[row].view(np.int8),
-                                                           [0]))))
-            runs = {(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])}
-        for run in [run for run in growing if run not in runs]:
-            first = growing.pop(run)
-            boxes.append((run[0] * block, first * block, min(run[1] * block, width),
-                          min(row * block, height)))
-        for run in runs:
-            growing.setdefault(run, row)
-    return boxes
+    cells = _cells(region, block).any(axis=(1, 3))
+    r, c = np.nonzero(cells)
+    if not len(r):
+        return []
+    to_top, to_bottom, to_left, to_right = r, rows - 1 - r, c, cols - 1 - c
+    vertical = np.minimum(to_top, to_bottom) <= np.minimum(to_left, to_right)
+    top = vertical & (to_top <= to_bottom)
+    bottom = vertical & ~top
+    t = int(r[top].max()) + 1 if top.any() else 0
+    b = int(r[bottom].min()) if bottom.any() else rows
+    side = ~vertical & (r >= t) & (r < b)
+    left, right = side & (to_left <= to_right), side & (to_left > to_right)
+    l_ = int(c[left].max()) + 1 if left.any() else 0
+    r_ = int(c[right].min()) if right.any() else cols
+    boxes = [(0, 0, cols, t), (0, b, cols, rows), (0, t, l_, b), (r_, t, cols, b)]
+    found = []
+    for x0, y0, x1, y1 in boxes:
+        if x1 > x0 and y1 > y0 and cells[y0:y1, x0:x1].any():
+            found.append((x0 * block, y0 * block, min(x1 * block, width),
+                          min(y1 * block, height)))
+    return found
+
+
+def _cells(image: np.ndarray, size: int) -> np.ndarray:
+    """``image`` (2-D) zero-padded to whole ``size`` cells, as (rows, size, cols, size)."""
+    height, width = image.shape
+    rows, cols = -(-height // size), -(-width // size)
+    padded = np.zeros((rows * size, cols * size), image.dtype)
+    padded[:height, :width] = image
+    return padded.reshape(rows, size, cols, size)
 
 
 def _gain(here: np.ndarray, seen: np.ndarray) -> float:
@@ -316,32 +364,6 @@ def _gain(here: np.ndarray, seen: np.ndarray) -> float:
     if denominator <= 1.0:
         return 1.0
     return float(np.clip(here.mean() / denominator, 0.7, 1.4))
-
-
-def _agreement(difference: np.ndarray, overlap: np.ndarray, tile: int,
-               tolerance: float) -> np.ndarray:
-    """Where a neighbour may be used: per ``tile`` of the box, whether its mean difference from
-    the frame on their overlap is within ``tolerance``; a tile without overlap takes the worst
-    verdict of the tiles around it (two tiles away at most), else agrees."""
-    height, width = difference.shape
-    rows, cols = -(-height // tile), -(-width // tile)
-    pad = ((0, rows * tile - height), (0, cols * tile - width))
-    summed = np.pad(np.where(overlap, difference, 0.0), pad).reshape(rows, tile, cols, tile)
-    counted = np.pad(overlap, pad).reshape(rows, tile, cols, tile)
-    total, count = summed.sum(axis=(1, 3)), counted.sum(axis=(1, 3))
-    known = count >= max(4, tile // 2)
-    bad = known & (total > tolerance * np.maximum(count, 1))
-    unknown = ~known
-    spread = bad.astype(np.uint8)
-    for _ in range(2):
-        spread = np.where(unknown, cv2.dilate(spread, np.ones((3, 3), np.uint8)), spread)
-    agrees = spread == 0
-    return np.repeat(np.repeat(agrees, tile, axis=0), tile, axis=1)[:height, :width]
-
-
-def _box(mask: np.ndarray) -> tuple[int, int, int, int]:
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
 
 
 def _disc(radius: int) -> np.ndarray:

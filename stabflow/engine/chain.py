@@ -236,11 +236,13 @@ class Renderer:
         self.chain, self.camera = chain, camera
         self.window = (fill.window if fill is not None else 0) if window is None else window
         self._held: deque[Frame] = deque()
+        self._poses: deque[Transform] = deque()  # the held frames' camera poses
         self._next = 0  # the next frame to render
 
     def push(self, frame: Frame) -> list[Frame]:
         """``frame`` (the one after the last pushed); the frames rendered, in order."""
         self._held.append(frame)
+        self._poses.append(self.camera.pose(frame.index))
         return self._rendered(self._held[-1].index - self.window)
 
     def finish(self) -> list[Frame]:
@@ -253,6 +255,7 @@ class Renderer:
             self._next += 1
             while self._held and self._held[0].index < self._next - self.window:
                 self._held.popleft()
+                self._poses.popleft()
         return done
 
     def _render(self, index: int) -> Frame:
@@ -263,9 +266,9 @@ class Renderer:
             for other in (index - distance, index + distance):
                 if first <= other <= self._held[-1].index and self.camera.joined(index, other):
                     neighbours.append(Neighbour(other, self._held[other - first].picture,
-                                                self.camera.pose(other)))
+                                                self._poses[other - first]))
         picture = self.chain.compensate(frame, self.camera.warp(index),
-                                        self.camera.pose(index), tuple(neighbours))
+                                        self._poses[index - first], tuple(neighbours))
         return Frame(frame.index, frame.pts, frame.time_base, picture)
 
 
