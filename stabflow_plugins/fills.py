@@ -73,6 +73,7 @@ class KeepFill(Fill):
             planes = [np.where(_along(plane_mask(picture.uncovered, plane), plane), old, plane)
                       for plane, old in zip(picture.planes, self._previous.planes)]
             picture = dataclasses.replace(picture, planes=planes)
+            self.post(StageData("fill", around.index, {"filled": float(picture.uncovered.mean())}))
         self._previous = dataclasses.replace(picture, uncovered=None)
         return self._previous
 

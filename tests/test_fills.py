@@ -30,17 +30,23 @@ def grey(frame) -> Picture:
     return Picture([frame], [(1.0, 1.0)], frame.shape[1], frame.shape[0], [0.0])
 
 
-def compensated(pictures_and_warps, fill) -> list[Picture]:
+def compensated(pictures_and_warps, fill, bus=None) -> list[Picture]:
     """Each (picture, warp) through the warp compensator and ``fill``, in order."""
-    chain = Chain({"compensator": WarpCompensator(), "fill": fill})
+    chain = Chain({"compensator": WarpCompensator(), "fill": fill}, bus=bus)
     return [chain.compensate(Frame(index, index, TICK, picture), warp)
             for index, (picture, warp) in enumerate(pictures_and_warps)]
 
 
 def test_keep_fills_uncovered_areas_from_the_previous_output():
     first, second = yuv420_picture(luma=100, chroma=90), yuv420_picture(luma=150, chroma=60)
+    posted, messages = [], stabflow.bus.Bus()
+    messages.subscribe(lambda m: posted.append(m) if m.source == "fill" else None,
+                       stabflow.bus.StageData)
     still, moved = compensated([(first, RigidTransform()),
-                                (second, RigidTransform(translation=(20.0, 0.0)))], KeepFill())
+                                (second, RigidTransform(translation=(20.0, 0.0)))], KeepFill(),
+                               messages)
+    # what came from another frame (the previous output) is reported as filled: 20 of 64 columns
+    assert [(m.frame, round(m.data["filled"], 4)) for m in posted] == [(1, round(20 / 64, 4))]
     assert still.planes[0].min() == 100  # nothing uncovered, nothing kept
     luma, chroma = moved.planes[0], moved.planes[1]
     assert (luma[:, :40] == 150).all() and (luma[:, -20:] == 100).all()  # right edge: kept
