@@ -9,6 +9,7 @@ import av
 
 from stabflow import InputStreams, Property, Sink
 from stabflow.errors import ConfigError, NoEffect, UsageError
+from stabflow.suggest import shown
 
 from .containers import can_hold, unwritable
 from .encoder import check_settings, parse_bitrate
@@ -51,7 +52,8 @@ class AvSink(Sink):
         try:
             codec = av.codec.Codec(name, "w")
         except (av.error.FFmpegError, ValueError):
-            raise ConfigError("stages.sink.codec", f"no encoder '{name}' in this FFmpeg") from None
+            raise ConfigError("stages.sink.codec", f"no encoder {shown(name)} in this FFmpeg") \
+                from None
         if codec.type != "video":
             raise ConfigError("stages.sink.codec", f"'{name}' is not a video encoder")
         formats = [f.name for f in codec.video_formats or ()]
