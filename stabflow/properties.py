@@ -231,15 +231,18 @@ def _number(value) -> str:
 
 
 def validate_properties(
-    declared: tuple[Property, ...], given: dict, path: str, owner: str
+    declared: tuple[Property, ...], given: dict, path: str, owner: str,
+    moved: dict[str, str] | None = None
 ) -> dict:
     """Check ``given`` against ``declared`` and return every property with defaults filled in
-    (copies of them: a default list or mapping must not be shared between stages)."""
+    (copies of them: a default list or mapping must not be shared between stages). ``moved``:
+    keys no longer declared, with where what they did is set now."""
     by_name = {prop.name: prop for prop in declared}
     values = {prop.name: copy.deepcopy(prop.default) for prop in declared}
     for key, value in given.items():
         if key not in by_name:
-            hint = did_you_mean(key, by_name)
+            hint = f" (now {moved[key]})" if moved and key in moved else \
+                did_you_mean(key, by_name)
             raise ConfigError(f"{path}.{key_text(key)}", f"unknown property of {owner}{hint}")
         values[key] = by_name[key].validate(value, f"{path}.{key}")
     return values

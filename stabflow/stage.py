@@ -133,10 +133,14 @@ class Stage:
     # Modules the stage imports at its first use rather than at start-up (they are slow to
     # import); a batch imports them once in the server its worker processes are forked from.
     lazy_imports: ClassVar[tuple[str, ...]] = ()
+    # Properties this stage no longer has, and where what they did is set now: a pipeline file
+    # still setting one is refused with that said.
+    moved: ClassVar[dict[str, str]] = {}
     plugin: str | None = None  # the plugin that provides it, set by the runner for messages
 
     def __init__(self, **props: Any):
-        self.props = validate_properties(self.properties, props, self.name, f"stage '{self.name}'")
+        self.props = validate_properties(self.properties, props, self.name, f"stage '{self.name}'",
+                                         self.moved)
         self.check(self.props, frozenset(props))
         self.bus = None
         self.caps: Caps | None = None

@@ -58,6 +58,8 @@ class WarpingCompensator(Compensator):
                  "(a share of the zoom)", minimum=0.0, exclusive_minimum=True),
     )
 
+    moved = {"border": "stages.fill: black, replicate, reflect, keep, blur or mosaic"}
+
     @classmethod
     def check(cls, props: dict, given: frozenset) -> None:
         path = f"stages.{cls.kind}"

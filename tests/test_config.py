@@ -66,6 +66,9 @@ def test_stage_given_as_mapping_gets_properties_and_defaults(write_pipeline):
     ({"smoother": "stil"}, "stages.smoother: unknown smoother stage 'stil' (did you mean 'still'?)"),
     ({"smoothr": "still"}, "stages.smoothr: unknown stage kind (did you mean 'smoother'?)"),
     ({"sink": {"name": "av", "crf": 99}}, "stages.sink.crf: must be <= 63, got 99"),
+    ({"compensator": {"name": "warp", "border": "blur"}},  # a key of older pipeline files
+     "stages.compensator.border: unknown property of compensator stage 'warp' (now "
+     "stages.fill: black, replicate, reflect, keep, blur or mosaic)"),
 ])
 def test_stage_errors_name_their_yaml_path(write_pipeline, stages, expected):
     path = write_pipeline(stages=stages)

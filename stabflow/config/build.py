@@ -210,7 +210,8 @@ def _stage(plugins: PluginSet, kind: str, spec, applied: Applied,
     dropped: dict[str, list[str]] = {}  # why -> the keys dropped for it
     while True:
         props = {key: value for key, value in spec.items() if key != "name"}
-        values = validate_properties(info.cls.properties, props, path, f"{kind} stage '{name}'")
+        values = validate_properties(info.cls.properties, props, path, f"{kind} stage '{name}'",
+                                     info.cls.moved)
         stage = StageConfig(info, values, frozenset(props))
         try:
             _construct(stage, list(props), path)
