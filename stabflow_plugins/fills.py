@@ -193,6 +193,8 @@ class _Stack:
                                                         cv2.DIST_L2, 3,
                                                         labelType=cv2.DIST_LABEL_PIXEL)
             self.nearest = np.flatnonzero(self.band)[labels - 1]
+            rows, cols = np.flatnonzero(self.band.any(axis=1)), np.flatnonzero(self.band.any(axis=0))
+            self.seam = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
         else:
             self.nearest = None
         self.boxes, self.counts, self.values = [], [], []
@@ -291,10 +293,13 @@ class _Stack:
         agrees."""
         if self.nearest is None:
             return np.ones(difference.shape, bool)
-        weight = overlap.astype(np.float32)
-        summed = cv2.boxFilter(difference * weight, -1, (span, span), normalize=False)
+        # Only the band's own rectangle is filtered: the verdicts are read at band pixels.
+        weight = overlap[self.seam].astype(np.float32)
+        summed = cv2.boxFilter(difference[self.seam] * weight, -1, (span, span),
+                               normalize=False)
         counted = cv2.boxFilter(weight, -1, (span, span), normalize=False)
-        bad = (counted >= max(4, span // 2)) & (summed > tolerance * counted)
+        bad = np.zeros(difference.shape, bool)
+        bad[self.seam] = (counted >= max(4, span // 2)) & (summed > tolerance * counted)
         return ~bad.ravel()[self.nearest]
 
     def voted_uncovered(self, mask: np.ndarray) -> np.ndarray:
