@@ -146,6 +146,8 @@ class WarpingCompensator(Compensator):
                                    (plane.shape[1], plane.shape[0]), flags=flags,
                                    borderMode=cv2.BORDER_REPLICATE))
         uncovered = uncovered_mask(warp, picture.width, picture.height) if bare else None
+        # The share the fill is given, counted in the pixels it is given them in.
+        bare = float(uncovered.mean()) if uncovered is not None else 0.0
         self.post(StageData("compensator", self._index, {
             "zoom": float(zoom), "crop": float(1.0 - 1.0 / zoom), "border": bare}))
         self._index += 1

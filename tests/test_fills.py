@@ -246,7 +246,7 @@ def test_a_full_frame_run_through_the_cli_reports_the_filled_share(tmp_path, wri
     summary = pipeline.run(source, tmp_path / "out.mp4")
     assert summary.frames == 24 and len(probe(tmp_path / "out.mp4")["pts"]) == 24
     assert summary.crop["max"] == 0.0 and summary.border["max"] > 0.02
-    assert 0.02 < summary.filled["max"] <= summary.border["max"] + 0.01  # pixels vs area
+    assert 0.02 < summary.filled["max"] <= summary.border["max"]
     assert "filled from other frames up to" in summary.line()
     small = pipeline.run(source, tmp_path / "small.mp4", **{"analysis.memory": 0.5})
     (warning,) = [w for w in small.warnings if w.startswith("stages.fill: holds")]
