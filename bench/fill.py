@@ -310,11 +310,16 @@ class FillMeasure:
     def lost(self) -> int:
         return len(self.frames) - len(self.measured)
 
+    def _mean(self, figure: str) -> float | None:
+        """The mean of a frame ``figure`` over the measured frames that have it."""
+        values = [getattr(frame, figure) for frame in self.measured]
+        values = [value for value in values if value is not None]
+        return float(np.mean(values)) if values else None
+
     @property
     def gap_db(self) -> float | None:
         """Mean band-minus-centre PSNR over the measured frames, dB (negative: band worse)."""
-        gaps = [frame.gap_db for frame in self.measured]
-        return float(np.mean(gaps)) if gaps else None
+        return self._mean("gap_db")
 
     @property
     def worse_share(self) -> float | None:
@@ -324,26 +329,21 @@ class FillMeasure:
 
     @property
     def band_db(self) -> float | None:
-        values = [frame.band_db for frame in self.measured]
-        return float(np.mean(values)) if values else None
+        return self._mean("band_db")
 
     @property
     def centre_db(self) -> float | None:
-        values = [frame.centre_db for frame in self.measured]
-        return float(np.mean(values)) if values else None
+        return self._mean("centre_db")
 
     @property
     def uncovered(self) -> float | None:
-        values = [frame.uncovered for frame in self.measured]
-        return float(np.mean(values)) if values else None
+        return self._mean("uncovered")
 
     @property
     def uncovered_db(self) -> float | None:
         """Mean PSNR of the pixels not showing the current input frame (what a fill made),
         over the frames with at least MIN_UNCOVERED of them."""
-        values = [frame.uncovered_db for frame in self.measured
-                  if frame.uncovered_db is not None]
-        return float(np.mean(values)) if values else None
+        return self._mean("uncovered_db")
 
     def worst(self, count: int) -> list[FrameFill]:
         """The ``count`` measured frames with the lowest band PSNR, worst first."""

@@ -24,14 +24,7 @@ class BlackFill(Fill):
     description = "Each plane's black level where the frame does not reach."
 
     def fill(self, picture: Picture, around: Around) -> Picture:
-        if picture.uncovered is None:
-            return picture
-        planes = []
-        for plane, level in zip(picture.planes, picture.black):
-            plane = plane.copy()
-            plane[plane_mask(picture.uncovered, plane)] = level
-            planes.append(plane)
-        return dataclasses.replace(picture, planes=planes, uncovered=None)
+        return _filled(picture, lambda index, plane: picture.black[index])
 
 
 class ReplicateFill(Fill):
@@ -47,16 +40,11 @@ class ReflectFill(Fill):
     description = "The frame mirrored at its edges."
 
     def fill(self, picture: Picture, around: Around) -> Picture:
-        if picture.uncovered is None:
-            return picture
-        planes = []
-        for index, plane in enumerate(picture.planes):
-            mask = plane_mask(picture.uncovered, plane)
-            box = (0, 0, plane.shape[1], plane.shape[0])
-            mirrored = resampled(around.picture, index, around.shown, picture.scales[index],
-                                 box, border=cv2.BORDER_REFLECT)
-            planes.append(np.where(_along(mask, plane), mirrored, plane))
-        return dataclasses.replace(picture, planes=planes, uncovered=None)
+        def mirrored(index, plane):
+            return resampled(around.picture, index, around.shown, picture.scales[index],
+                             (0, 0, plane.shape[1], plane.shape[0]), border=cv2.BORDER_REFLECT)
+
+        return _filled(picture, mirrored)
 
 
 class KeepFill(Fill):
@@ -69,11 +57,10 @@ class KeepFill(Fill):
         self._previous: Picture | None = None
 
     def fill(self, picture: Picture, around: Around) -> Picture:
-        if picture.uncovered is not None and self._previous is not None and around.index > 0:
-            planes = [np.where(_along(plane_mask(picture.uncovered, plane), plane), old, plane)
-                      for plane, old in zip(picture.planes, self._previous.planes)]
-            picture = dataclasses.replace(picture, planes=planes)
+        previous = self._previous
+        if picture.uncovered is not None and previous is not None and around.index > 0:
             self.post(StageData("fill", around.index, {"filled": float(picture.uncovered.mean())}))
+            picture = _filled(picture, lambda index, plane: previous.planes[index])
         self._previous = dataclasses.replace(picture, uncovered=None)
         return self._previous
 
@@ -83,11 +70,7 @@ class BlurFill(Fill):
     description = "A blurred copy of the frame's stretched edge."
 
     def fill(self, picture: Picture, around: Around) -> Picture:
-        if picture.uncovered is None:
-            return picture
-        planes = [np.where(_along(plane_mask(picture.uncovered, plane), plane), blurred(plane),
-                           plane) for plane in picture.planes]
-        return dataclasses.replace(picture, planes=planes, uncovered=None)
+        return _filled(picture, lambda index, plane: blurred(plane))
 
 
 class MosaicFill(Fill):
@@ -374,6 +357,18 @@ def _gain(here: np.ndarray, seen: np.ndarray) -> float:
 
 def _disc(radius: int) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius + 1, 2 * radius + 1))
+
+
+def _filled(picture: Picture, value) -> Picture:
+    """``picture`` with each plane's uncovered pixels given ``value(index, plane)`` (an array
+    of the plane's shape, or one sample value), the rest as they are; as it is when nothing is
+    uncovered."""
+    if picture.uncovered is None:
+        return picture
+    planes = [np.where(_along(plane_mask(picture.uncovered, plane), plane), value(index, plane),
+                       plane).astype(plane.dtype, copy=False)
+              for index, plane in enumerate(picture.planes)]
+    return dataclasses.replace(picture, planes=planes, uncovered=None)
 
 
 def _along(mask: np.ndarray, plane: np.ndarray) -> np.ndarray:
