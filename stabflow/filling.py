@@ -14,20 +14,24 @@ from .geometry import Transform
 from .stage import Picture
 
 
-def _outline(to_input: Transform, width: int, height: int) -> np.ndarray:
-    """The input frame's corners (pixel centres) in the output's pixels."""
-    matrix = to_input.to_pixels(width, height)
-    corners = np.array([[0, 0], [width - 1, 0], [width - 1, height - 1], [0, height - 1]], float)
+def _outline(to_input: Transform, width: int, height: int, scale: float = 1.0) -> np.ndarray:
+    """The input frame's corners (pixel centres) in the output's pixels (of a plane at
+    ``scale`` of the frame)."""
+    matrix = to_input.to_pixels(width, height, scale, scale)
+    right, bottom = (width - 1) * scale, (height - 1) * scale
+    corners = np.array([[0, 0], [right, 0], [right, bottom], [0, bottom]], float)
     return cv2.perspectiveTransform(corners[None], np.linalg.inv(matrix))[0]
 
 
 def covered_in(to_input: Transform, width: int, height: int,
-               box: tuple[int, int, int, int]) -> np.ndarray:
-    """Within ``box`` (x0, y0, x1, y1) of the output: where ``to_input`` lands inside the input
-    frame, as a bool array of the box's size."""
+               box: tuple[int, int, int, int], scale: float = 1.0) -> np.ndarray:
+    """Within ``box`` (x0, y0, x1, y1) of the output (a ``width`` x ``height`` frame, in the
+    pixels of a plane at ``scale`` of it): where ``to_input`` lands inside the input frame, as
+    a bool array of the box's size."""
     x0, y0, x1, y1 = box
     covered = np.zeros((y1 - y0, x1 - x0), np.uint8)
-    vertices = np.round((_outline(to_input, width, height) - [x0, y0]) * 16).astype(np.int32)
+    outline = _outline(to_input, width, height, scale)
+    vertices = np.round((outline - [x0, y0]) * 16).astype(np.int32)
     cv2.fillConvexPoly(covered, vertices, 1, lineType=cv2.LINE_8, shift=4)  # 4 fractional bits
     return covered > 0
 

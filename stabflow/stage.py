@@ -90,6 +90,7 @@ Kinds and their contracts:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from fractions import Fraction
 from typing import Any, ClassVar
@@ -622,6 +623,14 @@ class Fill(Stage):
         frame that shows no border (return it as it is)."""
         raise NotImplementedError
 
+    def hold(self, picture: Picture) -> Picture:
+        """What the renderer keeps of an input frame's ``picture`` for the fills of the frames
+        around it (their :attr:`Neighbour.picture`): the picture itself here. A fill that reads
+        its neighbours at a reduced size returns a reduced copy (its planes' ``scales`` saying
+        so): the window then holds, and counts in ``analysis.memory``, that copy besides the
+        frames still to be rendered."""
+        return picture
+
 
 @dataclass(frozen=True)
 class Neighbour:
@@ -649,7 +658,12 @@ class Around:
         """The map from this frame's output to ``neighbour``'s input: the scene point the output
         shows at p (``pose⁻¹ ∘ shown``, in the path's reference) as the neighbour's camera saw
         it (``neighbour.pose``). Exact for a distant or planar scene."""
-        return neighbour.pose @ self.pose.inverse @ self.shown
+        return neighbour.pose @ self._in_reference
+
+    @functools.cached_property
+    def _in_reference(self) -> Transform:
+        """The map from this frame's output to the path's reference (computed once)."""
+        return self.pose.inverse @ self.shown
 
 
 @dataclass

@@ -147,7 +147,7 @@ def rendered(clip, fill, reliable=None) -> tuple[list[Frame], Renderer]:
     out = []
     for index in range(len(clip)):
         out += renderer.push(clip.video_frame(index))
-        assert len(renderer._held) <= 2 * renderer.window + 1  # memory flat with length
+        assert renderer.held <= 3 * renderer.window + 1  # memory flat with length
     return out + renderer.finish(), renderer
 
 

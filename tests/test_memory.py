@@ -161,5 +161,5 @@ def test_the_default_budget_keeps_small_frames_queued_as_before_and_1080p_ones_f
     assert budget.queue // (480 * 360 * 3 // 2) >= 8  # analysis.queue's 8 frames: unchanged
     assert budget.queue // (1920 * 1080 * 3 // 2) == 2
     assert budget.queue // (3840 * 2160 * 3 // 2) == 0  # one at a time (a queue takes one)
-    assert budget.holds_lookahead(48, 640 * 480 * 3 // 2)
-    assert not budget.holds_lookahead(48, 1920 * 1080 * 3 // 2)
+    assert budget.holds(49 * 640 * 480 * 3 // 2)  # a lookahead of 48 and the frame analysed
+    assert not budget.holds(49 * 1920 * 1080 * 3 // 2)

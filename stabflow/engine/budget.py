@@ -43,10 +43,10 @@ class FrameBudget:
     def lookahead(self) -> int:
         return self.total // 2
 
-    def holds_lookahead(self, lookahead: int, frame_bytes: int) -> bool:
-        """Whether ``lookahead`` frames of ``frame_bytes`` each, and the one being analysed,
-        fit in the lookahead's share."""
-        return (lookahead + 1) * frame_bytes <= self.lookahead
+    def holds(self, held: int) -> bool:
+        """Whether the lookahead's share holds ``held`` bytes (the smoother's lookahead, the
+        fill's window and the frame being analysed)."""
+        return held <= self.lookahead
 
 
 def picture_bytes(picture: Picture) -> int:

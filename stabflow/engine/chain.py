@@ -229,46 +229,53 @@ class Renderer:
     """The render loop: frames in, in order, whose warps are known; each compensated (and
     filled) once the ``window`` frames after it are in (the fill's, unless given: fewer where
     memory allows fewer), so the fill is shown the frames on both sides; :meth:`finish`
-    renders the rest. Holds at most ``2 window + 1`` frames."""
+    renders the rest. Holds the ``window + 1`` frames not rendered yet and, for the fill, what
+    it keeps of the last ``2 window + 1`` (:meth:`Fill.hold`)."""
 
     def __init__(self, chain: Chain, camera: CameraPath, window: int | None = None):
-        fill = chain.stages.get("fill")
+        self.fill = chain.stages.get("fill")
         self.chain, self.camera = chain, camera
-        self.window = (fill.window if fill is not None else 0) if window is None else window
-        self._held: deque[Frame] = deque()
-        self._poses: deque[Transform] = deque()  # the held frames' camera poses
+        self.window = (self.fill.window if self.fill is not None else 0) if window is None \
+            else window
+        self._waiting: deque[Frame] = deque()  # pushed, not rendered yet
+        self._kept: deque[Neighbour] = deque()  # the window's frames, as the fill keeps them
         self._next = 0  # the next frame to render
 
     def push(self, frame: Frame) -> list[Frame]:
         """``frame`` (the one after the last pushed); the frames rendered, in order."""
-        self._held.append(frame)
-        self._poses.append(self.camera.pose(frame.index))
-        return self._rendered(self._held[-1].index - self.window)
+        self._waiting.append(frame)
+        picture = frame.picture
+        if self.fill is not None and self.window:
+            picture = call_stage(self.fill, f"frame {frame.index}", self.fill.hold, picture)
+        self._kept.append(Neighbour(frame.index, picture, self.camera.pose(frame.index)))
+        return self._rendered(frame.index - self.window)
 
     def finish(self) -> list[Frame]:
-        return self._rendered(self._held[-1].index if self._held else -1)
+        return self._rendered(self._waiting[-1].index if self._waiting else -1)
+
+    @property
+    def held(self) -> int:
+        """Frames held: those not rendered yet and those kept for the window."""
+        return len(self._waiting) + len(self._kept)
 
     def _rendered(self, last: int) -> list[Frame]:
         done = []
         while self._next <= last:
-            done.append(self._render(self._next))
+            done.append(self._render(self._waiting.popleft()))
             self._next += 1
-            while self._held and self._held[0].index < self._next - self.window:
-                self._held.popleft()
-                self._poses.popleft()
+            while self._kept and self._kept[0].index < self._next - self.window:
+                self._kept.popleft()
         return done
 
-    def _render(self, index: int) -> Frame:
-        first = self._held[0].index
-        frame = self._held[index - first]
+    def _render(self, frame: Frame) -> Frame:
+        index, first = frame.index, self._kept[0].index
         neighbours = []
         for distance in range(1, self.window + 1):
             for other in (index - distance, index + distance):
-                if first <= other <= self._held[-1].index and self.camera.joined(index, other):
-                    neighbours.append(Neighbour(other, self._held[other - first].picture,
-                                                self._poses[other - first]))
+                if first <= other <= self._kept[-1].index and self.camera.joined(index, other):
+                    neighbours.append(self._kept[other - first])
         picture = self.chain.compensate(frame, self.camera.warp(index),
-                                        self._poses[index - first], tuple(neighbours))
+                                        self._kept[index - first].pose, tuple(neighbours))
         return Frame(frame.index, frame.pts, frame.time_base, picture)
 
 

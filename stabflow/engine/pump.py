@@ -178,8 +178,12 @@ class Peeked:
             self._head.append(item)
             if isinstance(item, Frame):
                 break
-        first = next((item for item in self._head if isinstance(item, Frame)), None)
-        self.frame_bytes = picture_bytes(first.picture) if first is not None else 0
+
+    @property
+    def picture(self):
+        """The first frame's picture until the items are iterated (None then, or without a
+        frame): not kept beyond, so it is not held through the run."""
+        return next((item.picture for item in self._head if isinstance(item, Frame)), None)
 
     def __iter__(self):
         head, self._head = self._head, []

@@ -30,7 +30,7 @@ from ..files import discard, publish, temporary_path
 from ..geometry import Transform
 from ..motion import Motion
 from ..records import PipelineInfo, RunSummary
-from ..stage import Frame, Stage, call_stage
+from ..stage import Frame, Picture, Stage, call_stage
 from .budget import FrameBudget, picture_bytes
 from .chain import CameraPath, Chain, Renderer, Stabilizer
 from .encoder import Encoder
@@ -136,8 +136,8 @@ class Run:
             return self._from_motion()
         with self._open_source() as reader:
             items = Peeked(reader)
-            self._two_pass = self._needs_two_passes(items.frame_bytes)
-            self._fit_window(items.frame_bytes)
+            self._two_pass = self._needs_two_passes(items.picture)
+            self._fit_window(items.picture)
             info = self._info(self._two_pass)
             self._hook("stabflow_start_pipeline", info=info)
             if self._two_pass:
@@ -145,32 +145,49 @@ class Run:
                 return info, camera, None, analysis_seconds
             return (info, *self._single_pass(items, temporary))
 
-    def _needs_two_passes(self, frame_bytes: int) -> bool:
+    def _needs_two_passes(self, picture: Picture | None) -> bool:
         """Whether the whole path must be known before the first frame is rendered, or the
-        smoother's lookahead would hold more frames of ``frame_bytes`` than the budget allows
-        (read after the stages have started: a stage may decide from the stream's caps)."""
+        smoother's lookahead and the fill's window would hold more frames like ``picture``
+        (the first) than the budget allows (read after the stages have started: a stage may
+        decide from the stream's caps)."""
         lookahead = self.stages["smoother"].lookahead
         if lookahead is None or self.stages["compensator"].lookahead is None:
             return True
-        return not self.budget.holds_lookahead(lookahead + 2 * self._wanted_window(), frame_bytes)
+        held = lookahead * _bytes(picture) + self._window_bytes(self._wanted_window(), picture)
+        return not self.budget.holds(held)
 
     def _wanted_window(self) -> int:
         fill = self.stages.get("fill")
         return fill.window if fill is not None else 0
 
-    def _fit_window(self, frame_bytes: int) -> None:
+    def _window_bytes(self, window: int, picture: Picture | None) -> int:
+        """The bytes the renderer holds for a fill's ``window`` of frames like ``picture``: the
+        frames not rendered yet, and what the fill keeps of the window's (:meth:`Fill.hold`:
+        the frames themselves, or reduced copies besides them)."""
+        frame = _bytes(picture)
+        fill = self.stages.get("fill")
+        if not window or fill is None or picture is None:
+            return frame
+        kept = call_stage(fill, "hold", fill.hold, picture)
+        if kept is picture:
+            return (2 * window + 1) * frame
+        return (window + 1) * frame + (2 * window + 1) * picture_bytes(kept)
+
+    def _fit_window(self, picture: Picture | None) -> None:
         """The frames held on each side of the one rendered for the fill's window: all it asks
         for, unless (in a second pass, alone in the lookahead's share of the budget) they
         would hold more than the budget allows, with a warning."""
-        wanted = self._wanted_window()
-        if not self._two_pass or self.budget.holds_lookahead(2 * wanted, frame_bytes):
-            self._window = wanted
+        wanted = self._window = self._wanted_window()
+        if not self._two_pass:
             return
-        self._window = max(0, (self.budget.lookahead // max(frame_bytes, 1) - 1) // 2)
-        text = (f"stages.fill: holds {self._window} frames on each side, not the {wanted} "
-                f"its window asks for: analysis.memory ({self.config.analysis['memory']:g} "
-                f"MiB) holds no more of these frames; raise it for the whole window")
-        self.bus.post(messages.Warning("runner", text))
+        while self._window and not self.budget.holds(self._window_bytes(self._window, picture)):
+            self._window -= 1
+        if self._window < wanted:
+            text = (f"stages.fill: holds {self._window} frames on each side, not the {wanted} "
+                    f"its window asks for: analysis.memory "
+                    f"({self.config.analysis['memory']:g} MiB) holds no more of these frames; "
+                    "raise it for the whole window")
+            self.bus.post(messages.Warning("runner", text))
 
     def _analysed(self, reader, observe: bool = True):
         """Each of the reader's items with its analysis step (None for another stream's item):
@@ -283,7 +300,7 @@ class Run:
                         continue
                     if renderer is None:
                         if self._window is None:  # rendering from a motion: known only now
-                            self._fit_window(picture_bytes(item.picture))
+                            self._fit_window(item.picture)
                         renderer = Renderer(self.chain, camera, self._window)
                     if item.index >= frames:
                         raise MediaError(f"{self.input_file}: decoded more frames the second "
@@ -348,3 +365,7 @@ class Run:
         with self._detect_lock:
             self._detect_seconds += time.perf_counter() - started
         return Detected(None if self._two_pass else frame, proxy, found, frame.pts)
+
+
+def _bytes(picture: Picture | None) -> int:
+    return picture_bytes(picture) if picture is not None else 0
