@@ -152,10 +152,10 @@ CUT = "scene cut"  # two generated clips spliced: no accumulated truth across th
 
 def stabflow_pipelines(clip: BenchClip) -> list[str]:
     """The presets the bench runs on ``clip``: the default, fast, smooth and full-frame ones
-    everywhere (default and fast only at 4K, where every encode is slow), tripod on real
-    fixed-camera clips."""
+    everywhere (default, fast and full-frame only at 4K, where every encode is slow), tripod
+    on real fixed-camera clips."""
     if clip.role == UHD:
-        return ["default", "fast"]
+        return ["default", "fast", "full"]
     return ["default", "fast", "smooth", "full"] + (["tripod"] if _fixed_real(clip) else [])
 
 
