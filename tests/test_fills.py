@@ -166,30 +166,48 @@ def test_a_third_party_fill_gets_the_uncovered_pixels_and_the_frames_around_on_o
     assert len(painted) >= 15  # a shaken clip held still leaves borders in most frames
 
 
-def test_mosaic_fills_the_border_from_the_neighbours_as_the_scene_is():
-    """Held still at frame 0's view with its true path, the full-frame output's border shows
-    the scene as the clean rendering does; the blur fill only guesses it."""
-    clip, clean = still_scene()
-    mosaic = MosaicFill(window=1.0)
-    filled, _ = rendered(clip, mosaic)
-    blurred, _ = rendered(clip, BlurFill())
-    errors, guesses, shares = [], [], []
+def border_errors(clip, clean, fill) -> tuple[list[float], list[float], Renderer]:
+    """Per frame with a border away from the frame's edges (what no frame of the clip ever
+    saw is left out): the mean luma error of ``fill``'s output there against the clean
+    rendering, and the border's share."""
+    filled, renderer = rendered(clip, fill)
+    errors, shares = [], []
     for index in range(len(clip)):
         picture = WarpCompensator().compensate(clip.video_frame(index).picture,
                                                RigidTransform.from_vector(clip.poses[index]))
         if picture.uncovered is None:
             continue
-        # The border, away from the frame's edges (what no frame of the clip ever saw).
         band = picture.uncovered.copy()
         band[:3], band[-3:], band[:, :3], band[:, -3:] = False, False, False, False
         if not band.any():
             continue
         truth = clean.video_frame(index).picture.planes[0].astype(float)
         errors.append(np.abs(filled[index].picture.planes[0] - truth)[band].mean())
-        guesses.append(np.abs(blurred[index].picture.planes[0] - truth)[band].mean())
         shares.append(band.mean())
+    return errors, shares, renderer
+
+
+def test_mosaic_fills_the_border_from_the_neighbours_as_the_scene_is():
+    """Held still at frame 0's view with its true path, the full-frame output's border shows
+    the scene as the clean rendering does; the blur fill only guesses it."""
+    clip, clean = still_scene()
+    errors, shares, _ = border_errors(clip, clean, MosaicFill(window=1.0))
+    guesses, _, _ = border_errors(clip, clean, BlurFill())
     assert len(errors) >= 20 and np.mean(shares) > 0.03
-    assert np.median(errors) < 6.0 and np.median(errors) < 0.4 * np.median(guesses)
+    assert np.median(errors) < 1.5 and np.median(errors) < 0.1 * np.median(guesses)
+
+
+def test_a_mosaic_working_at_half_size_holds_half_size_neighbours_and_still_fills():
+    """``detail`` half the short side: the window's frames are held at half size (a quarter of
+    the bytes), the border composed there and scaled up, close to the scene still."""
+    clip, clean = still_scene()
+    mosaic = MosaicFill(window=1.0, detail=60)
+    errors, _, renderer = border_errors(clip, clean, mosaic)
+    assert mosaic.reduction == 2
+    held = renderer._kept[-1].picture
+    assert held.planes[0].shape == (60, 80) and held.scales[0] == (0.5, 0.5)
+    guesses, _, _ = border_errors(clip, clean, BlurFill())
+    assert np.median(errors) < 4.0 and np.median(errors) < 0.25 * np.median(guesses)
 
 
 def ghosts(fill) -> list[int]:
