@@ -93,7 +93,9 @@ class MosaicFill(Fill):
     frame's), its exposure matched by a gain measured where it overlaps this frame along the
     seam, and used only in the tiles where it agrees with this frame there (a moving object, a
     parallax step or a misfit shows as disagreement). Up to ``samples`` neighbours vote per
-    pixel and the median is kept, so a moving object seen by one of them is not pasted in.
+    pixel (three on the covered side of the seam, which is only blended) and the median is
+    kept, so a moving object seen by one of them is not pasted in; beyond 6 frames away they
+    are read at spread distances (:data:`SPREAD`).
     Seams are feathered over ``feather`` of the short side; what no neighbour shows gets the
     blur fill. The window ends at a scene cut or an unreliable frame (the runner's
     :class:`~stabflow.Around` holds only frames on the same path).
