@@ -394,7 +394,7 @@ def test_switching_keeps_what_the_two_stages_share(write_pipeline):
                      "(shared by both)"]
     # l1 declares max_crop with a default of its own: still the shared crop window.
     assert load_pipeline(preset_path("walking"), ["smoother=l1"]).stages["smoother"] \
-        .props["max_crop"] == 0.15
+        .props["max_crop"] == 0.25
     again = load_pipeline(preset_path("default"), ["smoother=gaussian", "smoother=kalman"])
     assert again.stages["smoother"].props["window"] == 48  # every key kalman's own again
 
@@ -456,7 +456,7 @@ def test_a_files_own_meaningless_key_is_refused_whatever_else_is_overridden(writ
 def test_a_motion_model_the_user_chooses_drops_what_its_path_makes_meaningless(write_pipeline):
     notes = []
     config = load_pipeline("pan", ["motion=translation"], note=notes.append)
-    assert config.stages["smoother"].given == {"max_crop"}
+    assert config.stages["smoother"].given == {"max_crop", "auto_crop"}
     assert notes == ["dropped stages.smoother.horizon_lock from the pipeline: has no effect on "
                      "a translation path (it has no roll θ)"]
     assert error_of("pan", ["motion=translation", "smoother.max_angle=2"]) == (
@@ -494,7 +494,7 @@ def test_null_unsets_a_key_so_its_default_applies():
     assert api.analysis["width"] == 240 and api.stages["smoother"].props["tripod"] is False
     # The stage's name: the kind's default stage, keeping what the two share.
     drone = load_pipeline(preset_path("drone"), ["smoother.name=null"]).stages["smoother"]
-    assert drone.info.name == "kalman" and drone.given == {"max_crop"}
+    assert drone.info.name == "kalman" and drone.given == {"max_crop", "auto_crop"}
 
 
 def test_null_is_the_documented_value_of_a_nullable_key():
