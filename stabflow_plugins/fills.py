@@ -329,17 +329,17 @@ class _Stack:
 
     def compose(self, planes, mask, feather) -> int:
         """Into ``planes`` (the output, in place): the median where the box has samples, the
-        blur fill where it has none (on the grid, then scaled up to the frame), blended across
-        the seam (the frame weighs more the farther from the uncovered pixels, up to
-        ``feather`` luma pixels). Returns the uncovered luma pixels given another frame's value."""
+        blur fill where it has none, blended across the seam (the frame weighs more the
+        farther from the uncovered pixels, up to ``feather`` luma pixels), all on the grid;
+        the values and the frame's weight are then scaled up to the frame, where only the
+        blend itself is done. Returns the uncovered luma pixels given another frame's value."""
         filled = 0
         k = self.grid.k
         lx0, ly0, lx1, ly1 = self.grid.full(self.picture, 0, self.box)
-        distance = np.minimum(self.distance * k, feather)  # in the frame's pixels, capped
-        if k > 1:
-            size = ((self.box[2] - self.box[0]) * k, (self.box[3] - self.box[1]) * k)
-            distance = cv2.resize(distance, size, interpolation=cv2.INTER_LINEAR)
-            distance = distance[:ly1 - ly0, :lx1 - lx0]
+        # The frame's distance to the uncovered pixels, in its own pixels, as a share of the
+        # feather (1: a feather away or more).
+        reach = np.minimum(self.distance * (k / feather), 1.0) if feather else \
+            np.ones_like(self.distance)
         for index, plane in enumerate(planes):
             gx0, gy0, gx1, gy1 = gbox = self.boxes[index]
             x0, y0, x1, y1 = self.grid.full(self.picture, index, gbox)
@@ -355,34 +355,40 @@ class _Stack:
                 # too (no hard-edged patches).
                 share = voted
                 if feather:
-                    share = np.minimum(share, cv2.GaussianBlur(share, (0, 0),
-                                                               feather / 2 / self.grid.k))
+                    share = np.minimum(share, cv2.GaussianBlur(share, (0, 0), feather / 2 / k))
                 if values.ndim == 3:
                     share = share[..., None]
                 values = share * values + (1 - share) * soft.astype(np.float32)
-            if self.grid.k > 1:  # up to the frame's pixels
-                size = ((gx1 - gx0) * self.grid.k, (gy1 - gy0) * self.grid.k)
-                values = cv2.resize(values, size, interpolation=cv2.INTER_LINEAR)
-                voted = cv2.resize(voted, size, interpolation=cv2.INTER_LINEAR)
-                values, voted = values[:y1 - y0, :x1 - x0], voted[:y1 - y0, :x1 - x0]
+            # The frame's weight: across the seam from 1/2 at the border to 1 a feather away,
+            # where a neighbour gave a value; none where it shows nothing (set below, at the
+            # frame's own pixels).
+            size = (gx1 - gx0, gy1 - gy0)
+            away = reach if index == 0 else cv2.resize(reach, size,
+                                                       interpolation=cv2.INTER_NEAREST)
+            weight = 1.0 - 0.5 * (1.0 - away) * voted
+            if k > 1:  # up to the frame's pixels
+                size = ((gx1 - gx0) * k, (gy1 - gy0) * k)
+                values = cv2.resize(values, size, interpolation=cv2.INTER_LINEAR)[:y1 - y0,
+                                                                                   :x1 - x0]
+                weight = cv2.resize(weight, size, interpolation=cv2.INTER_LINEAR)[:y1 - y0,
+                                                                                   :x1 - x0]
+                voted = cv2.resize(voted, size, interpolation=cv2.INTER_LINEAR)[:y1 - y0,
+                                                                                 :x1 - x0]
             if index == 0:
-                uncovered, away = mask[y0:y1, x0:x1], distance
+                uncovered = mask[y0:y1, x0:x1]
                 filled = int(np.count_nonzero(uncovered & (voted > 0.5)))
             else:
-                size = (x1 - x0, y1 - y0)
-                uncovered = cv2.resize(mask[ly0:ly1, lx0:lx1].view(np.uint8), size,
-                                       interpolation=cv2.INTER_AREA) > 0
-                away = cv2.resize(distance, size, interpolation=cv2.INTER_NEAREST)
-            # The frame's weight: none where it shows nothing; across the seam from 1/2 at the
-            # border to 1 a feather away, where a neighbour gave a value.
-            reach = np.clip(away / feather, 0.0, 1.0) if feather else np.ones_like(away)
-            weight = np.where(uncovered, 0.0, 1.0 - 0.5 * (1.0 - reach) * voted)
-            weight = weight.astype(np.float32)
+                uncovered = cv2.resize(mask[ly0:ly1, lx0:lx1].view(np.uint8),
+                                       (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA) > 0
+            weight[uncovered] = 0.0
             if values.ndim == 3:
                 weight = weight[..., None]
-            current = plane[y0:y1, x0:x1].astype(np.float32)
-            mixed = weight * current + (1 - weight) * values
-            plane[y0:y1, x0:x1] = np.clip(np.rint(mixed), 0, (1 << self.picture.depth) - 1)
+            # current + (values - current)(1 - weight), rounded, in place.
+            mixed = plane[y0:y1, x0:x1].astype(np.float32)
+            mixed -= values
+            mixed *= weight
+            mixed += values
+            plane[y0:y1, x0:x1] = np.rint(mixed, out=mixed)
         return filled
 
     def agreement(self, seen: np.ndarray, overlap: np.ndarray, span: int,
