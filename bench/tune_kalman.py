@@ -10,12 +10,17 @@ Then the bench's generated followed-subject clips (:mod:`bench.clips`) with thei
 path given to the default pipeline's smoother, as it is, with straight ends, and at other
 strengths and models (with the default's ends): the background residual
 (:func:`bench.metrics.path_residual`) the smoother alone leaves, against the bench's limit.
-Run: ``.venv/bin/python bench/tune_kalman.py [paths|followed]``.
+
+Then the swaying followed-subject clip at other lengths, with the default's and the full-frame
+preset's smoothers: how much of that residual the clip's ends leave (where the smoother sees
+one side only and its forecast has too little clip to be tested) and how much its middle.
+Run: ``.venv/bin/python bench/tune_kalman.py [paths|followed|lengths]``.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from fractions import Fraction
 from pathlib import Path
@@ -140,9 +145,30 @@ def followed_subject() -> None:
               f"{jitter(desired, clip.fps)[0]:.3f}")
 
 
+def by_length(lengths=(150, 300, 600), presets=("default", "full")) -> None:
+    """The swaying followed-subject clips at ``lengths`` frames, smoothed by each preset's
+    smoother from their true path: the background residual the smoother alone leaves, over
+    the whole clip and without its first and last two seconds (its middle)."""
+    specs = [spec for spec in generated_specs(False, False)
+             if spec.subject_area and spec.intended == "sway"]
+    print(f"swaying followed-subject clips by length, true camera path in: background residual "
+          f"(px) the smoother alone leaves, whole clip / middle (limit {MAX_BACKGROUND_PX})")
+    for spec in specs:
+        for frames in lengths:
+            clip = synthetic_clip(dataclasses.replace(spec, frames=frames))
+            cells = []
+            for preset in presets:
+                desired = desired_path(preset, clip)
+                middle = slice(2 * round(clip.fps), frames - 2 * round(clip.fps))
+                whole = path_residual(desired, clip.intended, clip.fps)
+                inner = path_residual(desired[middle], clip.intended[middle], clip.fps)
+                cells.append(f"{preset} {whole:.2f} / {inner:.2f}")
+            print(f"  {spec.name} {frames} frames: " + "   ".join(cells), flush=True)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("part", nargs="?", choices=("paths", "followed"),
+    parser.add_argument("part", nargs="?", choices=("paths", "followed", "lengths"),
                         help="only the synthetic paths by strength, or only the followed-subject "
                         "clips (default: both)")
     args = parser.parse_args(argv)
@@ -150,6 +176,8 @@ def main(argv=None) -> None:
         by_strength()
     if args.part in (None, "followed"):
         followed_subject()
+    if args.part in (None, "lengths"):
+        by_length()
 
 
 if __name__ == "__main__":
