@@ -156,8 +156,9 @@ class MosaicFill(Fill):
         feather = int(round(self.props["feather"] * min(width, height)))  # frame pixels
         # The grid the border is worked on: the frame at 1/k (every size below in its pixels).
         grid = _Grid(width, height, k)
+        # A grid pixel is uncovered where the frame pixel at its centre is.
         small = mask if k == 1 else cv2.resize(mask.view(np.uint8), grid.size,
-                                               interpolation=cv2.INTER_AREA) > 0
+                                               interpolation=cv2.INTER_NEAREST_EXACT) > 0
         short = min(grid.size)
         seam = max(2, short // 50)  # the overlap band compared with the frame
         tile = max(8, short // 16)
