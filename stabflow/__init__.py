@@ -13,6 +13,7 @@ from .geometry import (  # noqa: E402
     Transform,
     TranslationTransform,
 )
+from .locations import Location  # noqa: E402
 from .properties import Property  # noqa: E402
 from .stage import (  # noqa: E402
     Around,
@@ -45,7 +46,7 @@ __all__ = [
     "Clusterer", "MotionModel", "Smoother", "Compensator", "Fill", "Around", "Neighbour",
     "Picture", "Frame", "Proxy", "Matches",
     "Clustering", "MotionEstimate", "Caps", "VideoStream", "Colour", "InputStreams",
-    "PassthroughStream", "Analysis", "AnalysisStep", "Exclusion", "PathSmoother", "CropWindow",
+    "PassthroughStream", "Location", "Analysis", "AnalysisStep", "Exclusion", "PathSmoother", "CropWindow",
     "Pipeline", "Chain", "batch",
 ]
 

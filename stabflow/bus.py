@@ -33,6 +33,13 @@ class Warning(Message):  # noqa: A001 - the bus's vocabulary, GStreamer-style
 
 
 @dataclass(frozen=True)
+class Note(Message):
+    """What the user should know of how a run goes, not a problem: a live input's latency."""
+
+    text: str
+
+
+@dataclass(frozen=True)
 class Error(Message):
     text: str
 

@@ -19,6 +19,7 @@ from .batching import DEFAULT_TEMPLATE, EXECUTORS, REPORT_NAME
 from .config import (ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, file_plugins_allowed, load_pipeline,
                      presets, resolve_plugin)
 from .errors import StabflowError, StopFlag, UsageError
+from .locations import STANDARD, Location
 from .plugins import PluginSet
 from .stage import KIND_TITLES
 from .suggest import did_you_mean, exception_line, one_line
@@ -42,8 +43,9 @@ class _Reporter:
 
     MAX_WARNINGS = 10
 
-    def __init__(self, quiet: bool):
+    def __init__(self, quiet: bool, video_on_stdout: bool = False):
         self.quiet = quiet
+        self.video_on_stdout = video_on_stdout  # -o -: the summary and JSON go to stderr
         self.tty = sys.stderr.isatty()
         self.shown_warnings = 0
         self._bar = None
@@ -64,6 +66,7 @@ class _Reporter:
             return
         bus.subscribe(self.progress, messages.Progress)
         bus.subscribe(self.warning, messages.Warning)
+        bus.subscribe(lambda message: (self.end_line(), _note(message.text)), messages.Note)
 
     def progress(self, message: messages.Progress) -> None:
         if not self.tty:
@@ -95,19 +98,21 @@ class _Reporter:
             self._bar.close()
             self._bar = None
 
-    def guard(self, work, debug: bool, as_json: bool = False):
+    def guard(self, work, debug: bool, as_json: bool = False, live: bool = False):
         """``work(stop)``, a run's, under :func:`_guarded`, the progress bar closed before
-        anything prints."""
-        result = _guarded(work, debug, as_json, self.end_line, stops=True)
+        anything prints. ``live``: a signal ends a live input's recording, which the run
+        then finishes and keeps (a success: its summary follows)."""
+        result = _guarded(work, debug, as_json, self.end_line, stops=True,
+                          json_err=self.video_on_stdout, signal_ends=live)
         self.end_line()
         return result
 
     def summary(self, summary, as_json: bool) -> None:
         """A run's summary on stdout: as JSON, or its one line unless quiet."""
         if as_json:
-            click.echo(json.dumps(summary.as_dict(), indent=2))
+            click.echo(json.dumps(summary.as_dict(), indent=2), err=self.video_on_stdout)
         elif not self.quiet:
-            click.echo(summary.line())
+            click.echo(summary.line(), err=self.video_on_stdout)
 
 
 NOTHING_WRITTEN = "no output written"  # what a stopped command leaves, unless it says
@@ -172,18 +177,25 @@ class _Signals:
 
 
 def _guarded(work, debug: bool, as_json: bool = False, before_failing=None,
-             stops: bool = False, left: str = NOTHING_WRITTEN):
+             stops: bool = False, left: str = NOTHING_WRITTEN, json_err: bool = False,
+             signal_ends: bool = False):
     """Return ``work()`` (with ``stops``: ``work(stop)``, ``stop`` an event the signals set,
     for its runs to honour); any failure of it (Ctrl-C, SIGTERM and SIGHUP included) ends the
     command with one line on stderr (and with ``--json`` a JSON object on stdout) and its exit
     code, after ``before_failing()``; so does a signal received while it ran, even if it
-    finished. ``left``: what a command stopped by a signal leaves, for that line."""
+    finished. ``left``: what a command stopped by a signal leaves, for that line;
+    ``json_err``: the JSON object goes to stderr (stdout carries the video); ``signal_ends``:
+    the first signal only ends the work's input (a live recording), which then finishes as
+    usual."""
     with _Signals(stops, left) as signals:
         try:
             result = work(signals.stop) if stops else work()
             signalled = signals.ended(finished=True)
-            if signalled is not None:
+            if signalled is not None and not (signal_ends and len(signals.received) == 1):
                 raise signalled
+            if signalled is not None:
+                _note(f"{signal.Signals(signals.received[0]).name} ended the live input; "
+                      "what came before it was written")
             return result
         except BaseException as error:  # noqa: BLE001 - every failure becomes one line
             if before_failing is not None:
@@ -191,7 +203,7 @@ def _guarded(work, debug: bool, as_json: bool = False, before_failing=None,
             signalled = signals.ended(finished=False)
             if signalled is not None and not isinstance(error, Terminated) and not debug:
                 error = signalled
-            _fail(error, debug, as_json)
+            _fail(error, debug, as_json, json_err)
 
 
 def _failure(error: BaseException) -> tuple[str, int]:
@@ -206,7 +218,7 @@ def _failure(error: BaseException) -> tuple[str, int]:
     return f"internal error: {exception_line(error)} (run with --debug for a traceback)", 1
 
 
-def _fail(error: BaseException, debug: bool, as_json: bool) -> None:
+def _fail(error: BaseException, debug: bool, as_json: bool, json_err: bool = False) -> None:
     """Report ``error`` and exit with its code (``--debug``: re-raise it, for the traceback)."""
     if debug or isinstance(error, SystemExit):
         raise error
@@ -214,7 +226,7 @@ def _fail(error: BaseException, debug: bool, as_json: bool) -> None:
     prefix = "error: " if isinstance(error, StabflowError) else ""
     click.echo(f"stabflow: {prefix}{message}", err=True)
     if as_json:
-        click.echo(json.dumps({"error": message, "exit_code": code}))
+        click.echo(json.dumps({"error": message, "exit_code": code}), err=json_err)
     sys.exit(code)
 
 
@@ -277,10 +289,25 @@ class _ListsPresets(_TakesPipeline):
 
 @main.command(cls=_ListsPresets)
 @click.argument("pipeline", required=False, type=click.Path(path_type=Path))
-@click.option("-i", "--input", "input_path", type=click.Path(path_type=Path),
-              help="Input video (overrides the pipeline's input).")
-@click.option("-o", "--output", "output_path", type=click.Path(path_type=Path),
-              help="Output video (overrides the pipeline's output).")
+@click.option("-i", "--input", "input_path", metavar="INPUT",
+              help="Input video (overrides the pipeline's input): a file, - for standard "
+                   "input, a pipe, a URL FFmpeg opens (udp://, rtsp://, srt://, http://, ...) "
+                   "or a device (with --input-format). Anything but a file is read once, as "
+                   "it comes, in one pass.")
+@click.option("--input-format", metavar="DEMUXER",
+              help="The input's demuxer, as ffmpeg's -f before -i (v4l2, mpegts, ...).")
+@click.option("--input-option", "input_options", multiple=True, metavar="KEY=VALUE",
+              help="A demuxer or protocol option, as ffmpeg takes before -i (rtsp_transport="
+                   "tcp, timeout=5000000, ...); repeatable.")
+@click.option("--live", is_flag=True,
+              help="Read the input as it comes, even a file (one still being written, a "
+                   "recording to end with Ctrl-C): one pass, as for a stream.")
+@click.option("-o", "--output", "output_path", metavar="OUTPUT",
+              help="Output video (overrides the pipeline's output): a file, - for standard "
+                   "output, a pipe or a URL (udp://, srt://, rtmp://, ...).")
+@click.option("--format", "output_format", metavar="MUXER",
+              help="The output's container (sets stages.sink.container): what - or a URL "
+                   "is written as (mpegts, matroska, flv, ...).")
 @_set_option
 @_plugin_option
 @_no_file_plugins_option
@@ -291,17 +318,38 @@ class _ListsPresets(_TakesPipeline):
 @click.option("--json", "as_json", is_flag=True,
               help="Print the summary as JSON. " + _JSON_ERRORS)
 @_debug_option
-def run(pipeline, input_path, output_path, overrides, plugins, file_plugins, overwrite,
-        side_by_side, quiet, as_json, debug):
+def run(pipeline, input_path, input_format, input_options, live, output_path, output_format,
+        overrides, plugins, file_plugins, overwrite, side_by_side, quiet, as_json, debug):
     """Run PIPELINE (default: the preset 'default') on a video."""
-    reporter = _Reporter(quiet)
+    reporter = _Reporter(quiet, output_path is not None and
+                         Location.of(output_path).kind == STANDARD)
+    if output_format:
+        overrides = (f"sink.container={output_format}", *overrides)
+    source = None
+    if input_path is not None or input_format or input_options or live:
+        if input_path is None:
+            raise click.UsageError("--input-format, --input-option and --live need -i/--input")
+        source = Location.of(input_path, input_format, _options(input_options), live)
 
     def work(stop):
         runnable, bus = reporter.load(pipeline, overrides, plugins, file_plugins)
-        return runnable.run(input_path, output_path, overwrite=overwrite, bus=bus,
+        return runnable.run(source, output_path, overwrite=overwrite, bus=bus,
                             side_by_side=side_by_side, stop=stop)
 
-    reporter.summary(reporter.guard(work, debug, as_json), as_json)
+    reporter.summary(reporter.guard(work, debug, as_json,
+                                    live=source is not None and not source.rereadable), as_json)
+
+
+def _options(pairs: tuple[str, ...]) -> dict[str, str]:
+    """``--input-option`` values (``KEY=VALUE``) as a mapping."""
+    options = {}
+    for pair in pairs:
+        key, equals, value = pair.partition("=")
+        if not equals or not key:
+            raise click.BadParameter(f"'{pair}': expected KEY=VALUE",
+                                     param_hint="'--input-option'")
+        options[key] = value
+    return options
 
 
 def _pipeline_and(arguments: tuple, names: str,

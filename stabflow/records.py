@@ -39,6 +39,8 @@ class RunSummary:
     filled: dict | None = None  # share of output pixels taken from other frames: mean, max
     components: tuple[str, ...] = ("x", "y", "theta")  # what a row of path and desired holds
     latency: int | None = None  # frames each frame waited for later ones (None: two passes)
+    latency_ms: float | None = None  # the same at the input's frame rate
+    dropped: int = 0  # live input: frames dropped as they came, the run being behind
     path: np.ndarray | None = field(default=None, repr=False)  # (N, C) accumulated camera path
     desired: np.ndarray | None = field(default=None, repr=False)  # (N, C) smoothed path
 
@@ -51,6 +53,10 @@ class RunSummary:
         flagged = f", {self.weak_frames} weak" if self.weak_frames else ""
         cuts = f", {self.cuts} cuts" if self.cuts else ""
         passes = ", two passes" if self.latency is None else f", latency {self.latency} frames"
+        if self.latency_ms is not None:
+            passes += f" ({self.latency_ms:g} ms)"
+        if self.dropped:
+            passes += f", {self.dropped} dropped"
         return (f"{self.frames} frames in {self.seconds:.1f} s ({self.fps:.1f} fps{flagged}{cuts}"
                 f"{', %d warnings' % len(self.warnings) if self.warnings else ''}"
                 f"{self._framing_text()}{passes}) -> {self.output}")

@@ -483,20 +483,26 @@ class MotionEstimate:
 class Source(Stage):
     kind = "source"
 
-    def open(self, path, video_only: bool = False):
+    def open(self, location, video_only: bool = False):
+        """Open the input: a :class:`~stabflow.Location` (a file, standard input, a pipe, a
+        URL, a device or a stream; ``os.fspath`` gives a file's path). A location that is not
+        ``rereadable`` is opened once and read as it comes."""
         raise NotImplementedError
 
 
 class Sink(Stage):
     kind = "sink"
 
-    def check_output(self, path) -> None:
+    def check_output(self, location) -> None:
         """Refuse, before any media is opened, an output this sink cannot write as named (a
         name that gives no container, a container that cannot hold the codec): raise
-        :class:`~stabflow.errors.UsageError` naming ``path`` (the output the user named, not
-        the temporary file) and what to set. The default accepts any."""
+        :class:`~stabflow.errors.UsageError` naming ``location`` (the output the user named,
+        a :class:`~stabflow.Location`) and what to set. The default accepts any."""
 
-    def open(self, path, streams: "InputStreams"):
+    def open(self, location, streams: "InputStreams"):
+        """Open the output: a :class:`~stabflow.Location`, a file's temporary file (renamed
+        by the runner when complete) or standard output, a pipe or a URL, written as the
+        frames come."""
         raise NotImplementedError
 
 

@@ -214,7 +214,7 @@ def test_the_reference_says_how_set_switches_a_stage():
 
 # -- presets by name -------------------------------------------------------------------------
 
-PRESETS = "basejump, default, drone, fast, full, handheld, pan, smooth, tripod, walking"
+PRESETS = "basejump, default, drone, fast, full, handheld, live, pan, smooth, tripod, walking"
 
 
 def test_run_help_lists_the_presets_with_when_to_use_them():

@@ -55,7 +55,7 @@ def test_an_exclusion_mask_is_read_at_validation_relative_to_the_pipeline(tmp_pa
 def test_stage_given_as_mapping_gets_properties_and_defaults(write_pipeline):
     config = load_pipeline(write_pipeline(stages={"features": {"name": "lk", "step": 4}}))
     assert config.stages["features"].props == {"step": 4}
-    assert config.stages["sink"].props["codec"] == "libx264"
+    assert config.stages["sink"].props["codec"] is None  # the container's
 
 
 @pytest.mark.parametrize("stages, expected", [

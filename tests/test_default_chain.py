@@ -88,7 +88,8 @@ def test_every_preset_says_when_to_use_it_and_runs(preset, clip, tmp_path):
     assert preset.read_text().startswith("# "), "a preset starts with a comment saying when"
     pipeline = Pipeline.from_yaml(preset)
     stages = {kind: stage.info.name for kind, stage in pipeline.config.stages.items()}
-    analysis = ("klt", "ransac", "rigid") if preset.stem == "fast" else ("sift", "fuzzy", "rigid")
+    analysis = ("klt", "ransac", "rigid") if preset.stem in ("fast", "live") else \
+        ("sift", "fuzzy", "rigid")
     assert (stages["features"], stages["clusterer"], stages["motion"]) == analysis
     summary = pipeline.run(clip, tmp_path / "out.mp4")
     assert summary.frames == 24

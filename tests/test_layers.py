@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: In order: a module may import from its own layer and the ones before it.
 LAYERS = {
-    "base": {"errors", "suggest", "files", "bus", "geometry", "properties", "regions",
+    "base": {"errors", "suggest", "files", "locations", "bus", "geometry", "properties", "regions",
              "records", "environment", "pixels"},
     "stage SDK": {"stage", "features", "smoothing", "motion", "synthetic", "clustered",
                   "warping", "filling"},

@@ -156,12 +156,13 @@ def test_encoder_settings_are_checked_before_any_media_is_opened(tmp_path, clip,
                                    "'notatune'"),
     ("sink.options.preset=warp-speed", "stages.sink.options.preset: encoder 'libx264' refused "
                                        "'warp-speed'"),
-    ("sink.container=webm", "stages.sink.codec: webm cannot hold 'libx264' video"),
+    ("sink.container=webm,sink.codec=libx264", "stages.sink.codec: webm cannot hold 'libx264' "
+                                               "video"),
 ])
 def test_what_the_encoder_and_container_refuse_fails_validation(write_pipeline, setting, message):
     pipeline = write_pipeline(plugins=[str(TEST_STAGES), "stabflow_plugins.av"])
     with pytest.raises(ConfigError, match=re.escape(message)):
-        stabflow.Pipeline.from_yaml(pipeline, overrides=[setting])
+        stabflow.Pipeline.from_yaml(pipeline, overrides=setting.split(","))
 
 
 def test_an_encoder_taking_only_full_range_gets_it(tmp_path, clip, stabilize):
@@ -182,17 +183,20 @@ def test_a_target_without_a_known_container_is_named_as_given(tmp_path, clip):
     assert leftovers(tmp_path) == [] and not (tmp_path / "out.xyz").exists()
 
 
-@pytest.mark.parametrize("name, message", [
-    ("noext", "FFmpeg has no container for a name without extension; set stages.sink.container"),
-    ("out.xyz", "FFmpeg has no container for extension .xyz; set stages.sink.container"),
-    ("out.webm", "webm cannot hold 'libx264' video; set stages.sink.container"),
+@pytest.mark.parametrize("name, codec, message", [
+    ("noext", None, "FFmpeg has no container for a name without extension; set "
+                    "stages.sink.container"),
+    ("out.xyz", None, "FFmpeg has no container for extension .xyz; set stages.sink.container"),
+    ("out.webm", "libx264", "webm cannot hold 'libx264' video; set stages.sink.container"),
 ])
-def test_an_output_the_sink_cannot_write_is_refused_before_any_media(tmp_path, name, message):
+def test_an_output_the_sink_cannot_write_is_refused_before_any_media(tmp_path, name, codec,
+                                                                      message):
     from stabflow_plugins.av.sink import AvSink
 
+    sink = AvSink(codec=codec) if codec else AvSink()
     with pytest.raises(UsageError, match=re.escape(f"output '{tmp_path / name}': {message}")) \
             as refused:
-        AvSink().check_output(tmp_path / name)
+        sink.check_output(tmp_path / name)
     assert refused.value.exit_code == 2 and list(tmp_path.iterdir()) == []
 
 
@@ -205,13 +209,17 @@ def test_an_output_named_with_its_container_or_set_one_is_accepted(tmp_path):
     assert list(tmp_path.iterdir()) == []  # nothing opened, nothing written
 
 
-def test_a_container_that_cannot_hold_the_codec_is_refused(tmp_path, clip, stabilize):
-    with pytest.raises(StabflowError, match=r"out\.webm': webm cannot hold 'libx264' video; "
-                       r"set stages\.sink\.container"):
-        stabilize(clip, tmp_path / "out.webm")
+def test_the_codec_follows_the_container_unless_one_is_named(tmp_path, clip, stabilize):
+    """No codec named: H.264 in mp4, mkv and MPEG-TS, VP9 in webm. One named that the container
+    cannot hold is refused, naming both."""
     require_encoders("libvpx-vp9")
-    stabilize(clip, tmp_path / "out.webm", codec="libvpx-vp9", crf=40)
-    assert probe(tmp_path / "out.webm")["video_codec"] == "vp9"
+    for name, codec in (("out.mp4", "h264"), ("out.mkv", "h264"), ("out.ts", "h264"),
+                        ("out.webm", "vp9")):
+        stabilize(clip, tmp_path / name, codec=None, crf=40)
+        assert probe(tmp_path / name)["video_codec"] == codec, name
+    with pytest.raises(StabflowError, match=r"bad\.webm': webm cannot hold 'libx264' video; "
+                       r"set stages\.sink\.container"):
+        stabilize(clip, tmp_path / "bad.webm", codec="libx264")
 
 
 @pytest.mark.parametrize("codec, pix_fmt", [("libx264", "yuv420p10le"), ("libx264", "yuv444p"),

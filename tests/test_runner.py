@@ -217,12 +217,11 @@ def test_pipeline_from_a_mapping_and_a_failure_on_the_bus(clip, tmp_path, window
     errors = []
     messages = bus.Bus()
     messages.subscribe(errors.append, bus.Error)
-    refusal = (f"output '{tmp_path / 'b.webm'}': webm cannot hold 'libx264' video; set "
-               "stages.sink.container to one that can (matroska holds most) or choose another "
-               "stages.sink.codec")
+    refusal = (f"output '{tmp_path / 'b.xyz'}': FFmpeg has no container for extension .xyz; "
+               "set stages.sink.container")
     with pytest.raises(UsageError, match=re.escape(refusal)):
-        pipeline.run(clip, tmp_path / "b.webm", bus=messages)
-    assert not errors and not list(tmp_path.glob("*b.*webm"))
+        pipeline.run(clip, tmp_path / "b.xyz", bus=messages)
+    assert not errors and not list(tmp_path.glob("*b.*xyz"))
 
     failing = Pipeline.from_dict({"plugins": plugins, "stages": {
         **TEST_CHAIN, "features": {"name": "counting", "fail_at": 3}}})

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import ConfigError, NoEffect
+from ..locations import STANDARD, URL, Location
 from ..plugins import PluginSet, is_file_spec
 from ..properties import Property, validate_properties
 from ..regions import check_regions, read_mask
@@ -44,8 +45,8 @@ class PipelineConfig:
     stages: dict[str, StageConfig]
     analysis: dict
     plugins: PluginSet
-    input: Path | None = None
-    output: Path | None = None
+    input: Path | str | None = None  # str: standard input or output, a URL
+    output: Path | str | None = None
     source: str | None = None  # the pipeline file, for error messages
     raw: dict = field(default_factory=dict)
     base_dir: Path | None = None
@@ -180,6 +181,8 @@ def _path(value, key: str, base_dir: Path | None) -> Path | None:
         raise ConfigError(key, f"must be a path, got {shown(value)}")
     if not value:
         return None
+    if key in ("input", "output") and Location.of(value).kind in (STANDARD, URL):
+        return value  # standard input or output, a URL: never a path
     try:
         path = Path(value).expanduser()
     except RuntimeError:  # ~user that does not exist

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-from pathlib import Path
 
 from ..errors import MediaError, StabflowError, Stopped
 from ..stage import Frame, InputStreams, Stage, call_stage
@@ -13,12 +12,13 @@ from .pump import END, Queue, put_until
 
 
 class Encoder:
-    """Feeds ``sink``'s writer for ``temporary`` (``target`` in messages) from a queue: frames
+    """Feeds ``sink``'s writer for ``temporary`` (a :class:`~stabflow.Location`: a file's
+    temporary file, or the output itself; ``target`` in messages) from a queue: frames
     are encoded, other items passed through. ``wide``: the pictures are twice the stream's
     width (side by side). A failure of the writer is raised at the next :meth:`put`; leaving
     the context on an error drops what is queued and closes the output incomplete."""
 
-    def __init__(self, sink: Stage, streams: InputStreams, temporary: Path, target: Path,
+    def __init__(self, sink: Stage, streams: InputStreams, temporary, target,
                  channel: Queue, wide: bool = False):
         if wide:  # the sink learns the wider picture it will be given
             streams = dataclasses.replace(streams, video=dataclasses.replace(

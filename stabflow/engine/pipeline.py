@@ -6,14 +6,14 @@ from __future__ import annotations
 
 import queue
 import threading
-from pathlib import Path
 
 from .. import bus as messages
 from ..config import PipelineConfig, build_config, load_pipeline
-from ..errors import MediaError, Stopped, UsageError
+from ..errors import Stopped, UsageError
 from ..motion import Motion
 from ..records import RunSummary
 from ..files import check_name
+from ..locations import FILE, Location, check_readable
 from ..stage import Frame, Sink, Stage, VideoStream, call_stage
 from .pump import END, put_until
 from .run import Run
@@ -48,12 +48,13 @@ class Pipeline:
         once it is set, from any thread, the run ends at its next frame, writes nothing and
         raises :class:`~stabflow.errors.Stopped`."""
         config = self.config.with_overrides(overrides) if overrides else self.config
-        source = Path(input) if input is not None else config.input
-        target = Path(output) if output is not None else config.output
-        if source is None:
+        input = input if input is not None else config.input
+        output = output if output is not None else config.output
+        if input is None:
             raise UsageError("no input: give -i/--input or 'input:' in the pipeline")
-        if target is None:
+        if output is None:
             raise UsageError("no output: give -o/--output or 'output:' in the pipeline")
+        source, target = Location.of(input), Location.of(output)
         check_paths(source, target, overwrite)
         check_output(config, target)
         return Run(config, source, target, bus or messages.Bus(),
@@ -63,9 +64,9 @@ class Pipeline:
         """The stabilized frames of ``input``, in order, as :class:`~stabflow.Frame` s (index,
         pts, time base and the picture, as the sink would encode it; ``frame.to_ndarray()``):
         for embedding stabflow in other tools; no file is written. Leaving the loop early stops
-        the run."""
-        source = Path(input)
-        check_source(source)
+        the run. ``input`` as for :meth:`run`."""
+        source = Location.of(input)
+        check_readable(source)
         handoff: queue.Queue = queue.Queue(maxsize=2)
         sink = _HandoffSink(handoff)
         failure: list[BaseException] = []
@@ -94,10 +95,10 @@ class Pipeline:
         """Measure ``input``'s camera motion (the analysis stages only: nothing is smoothed or
         rendered) and, with ``output``, write it as a motion file (:mod:`stabflow.motion`).
         ``stop`` as for :meth:`run`."""
-        source = Path(input)
-        check_source(source)
+        source = Location.of(input)
+        check_readable(source)
         if output is not None:
-            check_target(source, Path(output), overwrite)
+            check_target(source, Location.of(output), overwrite)
         motion = Run(self.config, source, None, bus or messages.Bus(), stop=stop).measure()
         if output is not None:
             motion.write(output)
@@ -112,7 +113,7 @@ class Pipeline:
         from .. import motion as motions
 
         config = self.config.with_overrides(overrides) if overrides else self.config
-        source, target = Path(input), Path(output)
+        source, target = Location.of(input), Location.of(output)
         check_paths(source, target, overwrite)
         check_output(config, target)
         if not isinstance(motion, Motion):
@@ -123,28 +124,22 @@ class Pipeline:
     def probe(self, input) -> VideoStream:
         """What the pipeline's source stage says of ``input``'s video (size, rate, pixel
         format, ...) before any frame: what :meth:`Chain.start` tells the stages."""
-        source = Path(input)
-        check_source(source)
+        source = Location.of(input)
+        check_readable(source)
         stage = self.build("source")
         with call_stage(stage, f"opening {source}", stage.open, source, True) as reader:
             return reader.streams.video
 
 
-def check_source(source: Path) -> None:
-    """An input that cannot be read is refused before anything is opened."""
-    if not source.exists():
-        raise MediaError(f"{source}: no such file")
-    if source.is_dir():
-        raise MediaError(f"{source}: is a directory, not a video file")
-    if source.stat().st_size == 0:
-        raise MediaError(f"{source}: is empty")
-
-
-def check_target(source: Path, target: Path, overwrite: bool) -> None:
-    """An output that would replace the input or an existing file (without ``overwrite``), or
-    that has nowhere to go, is refused before anything is opened (a usage error: exit 2)."""
+def check_target(source: Location, target: Location, overwrite: bool) -> None:
+    """An output file that would replace the input or an existing file (without
+    ``overwrite``), or that has nowhere to go, is refused before anything is opened (a usage
+    error: exit 2). Standard output, a pipe, a URL or a stream is written as it is."""
+    if target.kind != FILE:
+        return
+    target = target.path
     check_name(target)
-    if target.exists() and target.resolve() == source.resolve():
+    if target.exists() and source.kind == FILE and target.resolve() == source.path.resolve():
         raise UsageError(f"{target}: output is the input; choose another output path")
     if target.is_dir():
         raise UsageError(f"{target}: output is a directory; give a file name")
@@ -154,13 +149,13 @@ def check_target(source: Path, target: Path, overwrite: bool) -> None:
         raise UsageError(f"{target.parent}: output directory does not exist")
 
 
-def check_paths(source: Path, target: Path, overwrite: bool) -> None:
+def check_paths(source: Location, target: Location, overwrite: bool) -> None:
     """Refuse, before anything is opened, every input/output combination that would lose data."""
-    check_source(source)
+    check_readable(source)
     check_target(source, target, overwrite)
 
 
-def check_output(config: PipelineConfig, target: Path) -> None:
+def check_output(config: PipelineConfig, target: Location) -> None:
     """The sink refuses, before any media is opened, an output it cannot write as named
     (:meth:`~stabflow.stage.Sink.check_output`)."""
     sink = config.stages["sink"].build()
@@ -177,7 +172,7 @@ class _HandoffSink(Sink):
         self.handoff = handoff
         self.stopped = threading.Event()
 
-    def open(self, path, streams):
+    def open(self, location, streams):
         return self
 
     def write(self, frame: Frame) -> None:

@@ -7,6 +7,7 @@ next step, so both cores work; each queue is bounded in items and in bytes of de
 
 from __future__ import annotations
 
+import dataclasses
 import queue
 import threading
 from collections import deque
@@ -95,12 +96,16 @@ class Pump:
     """Iterates ``items`` on a thread of its own, a bounded queue ahead of the consumer;
     ``prepare``, if given, turns each :class:`Frame` into what is queued (other items pass),
     on ``workers`` threads of their own, in order. ``yielding``: the thread runs at a lower
-    priority (:func:`~stabflow.engine.threads.yield_to_the_encoder`). Neither thread keeps an
-    item once it has passed it on."""
+    priority (:func:`~stabflow.engine.threads.yield_to_the_encoder`). ``behind``: a live
+    input's pump never waits for room for a frame; a frame that finds the queue full is handed
+    to ``behind(frame)`` and dropped, and the frames after it are numbered on without a gap.
+    Neither thread keeps an item once it has passed it on."""
 
     def __init__(self, items, channel: Queue, name: str, prepare=None, yielding: bool = False,
-                 workers: int = 1):
+                 workers: int = 1, behind: Callable[[Frame], None] | None = None):
         self.queue = channel
+        self.behind = behind
+        self._numbered = 0  # with behind: frames queued so far
         self.yielding = yielding
         self.workers = workers
         self.stop = threading.Event()
@@ -148,7 +153,18 @@ class Pump:
         self._offer(END)
 
     def _offer(self, item) -> bool:
-        """Queue ``item`` unless the consumer has stopped listening; say whether it was queued."""
+        """Queue ``item`` unless the consumer has stopped listening; say whether it was queued
+        (a live input's frame dropped for want of room counts as queued: the pump goes on)."""
+        if self.behind is not None and isinstance(item, Frame):
+            if item.index != self._numbered:
+                item = dataclasses.replace(item, index=self._numbered)
+            try:
+                self.queue.put(item, timeout=0)
+            except queue.Full:
+                self.behind(item)
+                return not self.stop.is_set()
+            self._numbered += 1
+            return True
         return put_until(self.queue, item, self.stop.is_set)
 
     def __iter__(self):

@@ -18,15 +18,16 @@ proxies, the second decodes it again and renders.
 
 from __future__ import annotations
 
+import importlib
 import os
 import threading
 import time
-from pathlib import Path
 
 from .. import bus as messages
 from ..config import PipelineConfig
 from ..errors import MediaError, PluginError, StageError, UsageError, check_stop
 from ..files import discard, publish, temporary_path
+from ..locations import FILE, Location
 from ..geometry import Transform
 from ..motion import Motion
 from ..records import PipelineInfo, RunSummary
@@ -37,6 +38,11 @@ from .encoder import Encoder
 from .progress import Framing, Progress
 from .pump import Detected, Peeked, Pump, Queue
 from .threads import one_thread_per_library_call
+
+#: Seconds of frames a live input that does not wait (a camera, UDP) may queue ahead of the
+#: analysis, within the budget's bytes, before frames are dropped: a burst passes (what the
+#: demuxer read while probing the stream, a moment's stall), a lasting lag does not.
+BURST = 2.0
 
 #: Frames detected at once in the first pass of a two-pass run (no encoder runs then), for a
 #: backend whose ``detect`` may run concurrently; at most the number of cores.
@@ -49,11 +55,17 @@ class Run:
     motion instead of analysing; ``sink`` replaces the pipeline's; ``stop``: once set, the run
     ends at its next frame."""
 
-    def __init__(self, config: PipelineConfig, input_file: Path, output_file: Path | None,
+    def __init__(self, config: PipelineConfig, input_file: Location,
+                 output_file: Location | None,
                  bus: messages.Bus, motion: Motion | None = None, sink: Stage | None = None,
                  side_by_side: bool = False, stop: threading.Event | None = None):
         self.config = config
-        self.stop = stop
+        # A live input (read once, as it comes) is recorded until it ends or ``stop`` is set:
+        # a stop ends the input there and the output is finished with what came; a file's run
+        # stops at its next frame and leaves nothing.
+        self.live = not input_file.rereadable
+        self.ends_input, self.stop = (stop, None) if self.live else (None, stop)
+        self.dropped = 0  # live: frames dropped as they came while the run was behind
         self.motion = motion
         self.input_file, self.output_file = input_file, output_file
         self.bus = bus
@@ -84,17 +96,23 @@ class Run:
 
     def _execute(self) -> RunSummary:
         started = time.perf_counter()
-        temporary = None if self.output_file is None else temporary_path(self.output_file)
+        # A file is written to a temporary file beside it, renamed when complete; standard
+        # output, a pipe or a URL is written as the frames come.
+        output = self.output_file
+        temporary = None
+        if output is not None:
+            temporary = Location.of(temporary_path(output.path)) if output.kind == FILE \
+                else output
         try:
             info, camera, frames, analysis_seconds = self._first_pass(temporary)
             if info.two_pass:
                 frames = self._render(temporary, camera)
             check_stop(self.stop)  # asked to stop after the last frame: still nothing written
-            if temporary is not None:
-                publish(temporary, self.output_file)
+            if temporary is not None and temporary.kind == FILE:
+                publish(temporary.path, output.path)
         except BaseException as error:
-            if temporary is not None:
-                discard(temporary)
+            if temporary is not None and temporary.kind == FILE:
+                discard(temporary.path)
             if isinstance(error, Exception):
                 self.bus.post(messages.Error("runner", str(error)))
             raise
@@ -106,7 +124,8 @@ class Run:
                              len(path) / analysis_seconds if analysis_seconds else 0.0,
                              self.analysis.weak, self.analysis.cuts, list(self.warnings),
                              *self._framing.summary(), self.chain.kind.components,
-                             info.latency, path, camera.desired.array())
+                             info.latency, self._milliseconds(info.latency), self.dropped,
+                             path, camera.desired.array())
         self._hook("stabflow_finish_pipeline", info=info, summary=summary)
         return summary
 
@@ -120,13 +139,20 @@ class Run:
                 if name == "stabflow_finish_pipeline" and self.output_file is not None else ""
             raise StageError(f"{error}{written}") from error
 
+    def _milliseconds(self, frames: int | None) -> float | None:
+        """``frames`` of the input's video, in milliseconds (None without a frame rate)."""
+        video = self.chain.caps.video if self.chain.caps is not None else None
+        if frames is None or video is None or not video.fps:
+            return None
+        return round(1000.0 * frames / float(video.fps), 1)
+
     def _info(self, two_pass: bool) -> PipelineInfo:
         latency = None if two_pass else self.stages["smoother"].lookahead + self._window
         return PipelineInfo(self.input_file, self.output_file,
                             {kind: stage.name for kind, stage in self.stages.items()},
                             two_pass, latency)
 
-    def _first_pass(self, temporary: Path | None):
+    def _first_pass(self, temporary: Location | None):
         """Analyse the clip (and render it, in a single-pass run): the pipeline's info, the
         camera path, the frames written (None when a render pass is to follow) and the analysis
         time. The reader is gone when this returns: PyAV frees a decoder (its threads'
@@ -134,12 +160,22 @@ class Run:
         into the second pass."""
         if self.motion is not None:
             return self._from_motion()
+        if self.live:  # what the stages import at first use, before the input starts coming
+            for stage in self.stages.values():
+                for module in stage.lazy_imports:
+                    importlib.import_module(module)
         with self._open_source() as reader:
             items = Peeked(reader)
             self._two_pass = self._needs_two_passes(items.picture)
             self._fit_window(items.picture)
             info = self._info(self._two_pass)
             self._hook("stabflow_start_pipeline", info=info)
+            if self.live:
+                late = self._milliseconds(info.latency)
+                self.bus.post(messages.Note("runner", f"{self.input_file}: live, one pass: each "
+                                            f"frame is encoded {info.latency} frames"
+                                            f"{f' ({late:g} ms)' if late is not None else ''} "
+                                            "after it arrives"))
             if self._two_pass:
                 camera, analysis_seconds = self._analyse_only(items)
                 return info, camera, None, analysis_seconds
@@ -150,11 +186,25 @@ class Run:
         smoother's lookahead and the fill's window would hold more frames like ``picture``
         (the first) than the budget allows (read after the stages have started: a stage may
         decide from the stream's caps)."""
-        lookahead = self.stages["smoother"].lookahead
-        if lookahead is None or self.stages["compensator"].lookahead is None:
+        smoother, compensator = self.stages["smoother"], self.stages["compensator"]
+        lookahead = smoother.lookahead
+        whole = [stage for stage in (smoother, compensator) if stage.lookahead is None]
+        if whole and not self.input_file.rereadable:
+            raise UsageError(f"{self.input_file}: is read once, as it comes, but {whole[0]} "
+                             "needs the whole clip before the first frame is rendered; run the "
+                             "'live' preset, or a pipeline of one pass (a smoother with a "
+                             "window, a compensator with framing: window or none)")
+        if whole:
             return True
         held = lookahead * _bytes(picture) + self._window_bytes(self._wanted_window(), picture)
-        return not self.budget.holds(held)
+        if self.budget.holds(held):
+            return False
+        if not self.input_file.rereadable:
+            raise UsageError(f"{self.input_file}: is read once, as it comes, but the smoother's "
+                             f"lookahead ({lookahead} frames) and the fill's window hold more "
+                             f"of its frames than analysis.memory "
+                             f"({self.config.analysis['memory']:g} MiB) allows; raise it")
+        return True
 
     def _wanted_window(self) -> int:
         fill = self.stages.get("fill")
@@ -201,7 +251,7 @@ class Run:
             self._step_seconds += time.perf_counter() - tick
             yield item, step
 
-    def _single_pass(self, reader: Peeked, temporary: Path | None):
+    def _single_pass(self, reader: Peeked, temporary: Location | None):
         stabilizer = Stabilizer(self.chain, self._window)
         self._step_seconds = 0.0
         with self._encoder(reader, temporary) as encoder:
@@ -277,7 +327,7 @@ class Run:
                 progress.step()
         return measured
 
-    def _render(self, temporary: Path | None, camera: CameraPath) -> int:
+    def _render(self, temporary: Location | None, camera: CameraPath) -> int:
         """The second pass: every frame decoded again, warped by its planned warp, encoded."""
         frames = len(camera.measured)
         written = 0
@@ -336,7 +386,7 @@ class Run:
             self.chain.start(reader.streams.video)
         return reader
 
-    def _encoder(self, reader, temporary: Path | None) -> Encoder:
+    def _encoder(self, reader, temporary: Location | None) -> Encoder:
         return Encoder(self.stages["sink"], reader.streams, temporary, self.output_file,
                        self._queue(), wide=self.chain.side_by_side)
 
@@ -353,8 +403,28 @@ class Run:
         workers = 1
         if self._two_pass and self.stages["features"].concurrent_detect:
             workers = max(1, min(DETECT_WORKERS, os.cpu_count() or 1))  # no encoder to share with
-        return Pump(Pump(reader, self._queue(), "decode"), self._queue(), "detect",
-                    self._detect, yielding=True, workers=workers)
+        if self.live:
+            channel = self._queue()
+            if self.input_file.realtime:  # a burst (the demuxer's probe, a stall) is not a lag
+                fps = reader.streams.video.fps
+                channel.items = max(channel.items, round(BURST * float(fps or 30)))
+            decoded = Pump(_until(reader, self.ends_input), channel, "decode",
+                           behind=self._behind if self.input_file.realtime else None)
+        else:
+            decoded = Pump(reader, self._queue(), "decode")
+        return Pump(decoded, self._queue(), "detect", self._detect, yielding=True,
+                    workers=workers)
+
+    def _behind(self, frame: Frame) -> None:
+        """A live input's frame that came while the queue ahead of the analysis was full
+        (:data:`BURST` seconds of frames, or the budget's bytes): dropped (the input is never
+        kept waiting), counted, said once."""
+        self.dropped += 1
+        if self.dropped == 1:
+            self.bus.post(messages.Warning("runner", f"{self.input_file}: frames come faster "
+                                           f"than they are stabilised; dropping those that "
+                                           f"find the queue full (from frame {frame.index})",
+                                           frame.index))
 
     def _detect(self, frame: Frame) -> Detected:
         """The frame-local part of the analysis; the detect thread runs it ahead of the step.
@@ -365,6 +435,14 @@ class Run:
         with self._detect_lock:
             self._detect_seconds += time.perf_counter() - started
         return Detected(None if self._two_pass else frame, proxy, found, frame.pts)
+
+
+def _until(items, stop: threading.Event | None):
+    """``items`` until ``stop`` is set (checked after each): a live input's end on request."""
+    for item in items:
+        yield item
+        if stop is not None and stop.is_set():
+            return
 
 
 def _bytes(picture: Picture | None) -> int:

@@ -10,6 +10,7 @@ from pathlib import Path
 import av
 
 from stabflow.errors import MediaError
+from stabflow.locations import FILE, PIPE, STANDARD, STREAM, URL, Location
 
 # Containers whose muxer would shift every stream so that the first packet (often an audio
 # priming packet before 0, as mp4 demuxes AAC) starts at 0; they store negative times as they are.
@@ -25,34 +26,65 @@ HVC1 = {"mp4", "mov"}
 AUDIO_FALLBACKS = ("aac", "libopus", "libvorbis", "libmp3lame", "flac", "pcm_s16le")
 
 
-def muxer_for(path: Path, container: str | None) -> str | None:
-    """The muxer that writes ``path``: ``container`` when set, else the one FFmpeg picks by the
-    name (its extension); None when it picks none. No file is touched."""
+#: The video encoder for a container when the pipeline names none: H.264 where it is held,
+#: else the first of these the muxer holds (webm: VP9; gif: GIF).
+VIDEO_ENCODERS = ("libx264", "libvpx-vp9", "gif")
+
+
+def muxer_for(target: Location, container: str | None) -> str | None:
+    """The muxer that writes ``target``: ``container`` when set, else the one FFmpeg picks by
+    the name (its extension); None when it picks none. Nothing is opened."""
     if container:
         return container
+    if target.kind not in (FILE, PIPE, URL) or not Path(target.text).suffix:
+        return None  # standard output, a stream: the name says nothing
     try:
-        output = av.open(str(path), "w")  # opens no file until a header is written
+        output = av.open(target.text, "w")  # opens nothing until a header is written
     except ValueError:
         return None
     with output:
         return output.format.name
 
 
-def unwritable(target: Path, container: str | None, codec: str) -> str | None:
+def video_encoder(target: Location | None, container: str | None, codec: str | None) -> str:
+    """The encoder for ``target`` (None: not known yet): ``codec`` when the pipeline names
+    one, else the container's (:data:`VIDEO_ENCODERS`)."""
+    if codec:
+        return codec
+    muxer = container or (muxer_for(target, None) if target is not None else None)
+    if muxer is not None:
+        for name in VIDEO_ENCODERS:
+            if can_hold(muxer, av.Codec(name, "w")):
+                return name
+    return VIDEO_ENCODERS[0]
+
+
+def unwritable(target: Location, container: str | None, codec: str) -> str | None:
     """Why ``codec`` video cannot be written to ``target`` (the output the user named) with
     ``container`` (None: by the name): no muxer for the name, or one that cannot hold the
     codec; None when it can be."""
     muxer = muxer_for(target, container)
     if muxer is None:
-        named = f"extension {target.suffix}" if target.suffix else "a name without extension"
+        if target.kind in (STANDARD, STREAM):
+            named = "standard output" if target.kind == STANDARD else "a stream"
+            return (f"output '{target}': {named} has no name to choose a container by; give "
+                    "one with --format or stages.sink.container (mpegts, matroska, ...)")
+        suffix = Path(target.text).suffix
+        named = f"extension {suffix}" if suffix else "a name without extension"
         return (f"output '{target}': FFmpeg has no container for {named}; set "
-                "stages.sink.container (mp4, matroska, mov, ...) or name the output with an "
-                "extension such as .mp4")
+                "stages.sink.container (mp4, matroska, mov, ...; --format) or name the output "
+                "with an extension such as .mp4")
     if not can_hold(muxer, av.Codec(codec, "w")):
         return (f"output '{target}': {muxer} cannot hold '{codec}' video; set "
                 "stages.sink.container to one that can (matroska holds most) or choose "
                 "another stages.sink.codec")
     return None
+
+
+#: Codecs muxers hold beyond what FFmpeg's query lists for them: the MPEG-TS muxer answers
+#: only with its defaults (MPEG-2 video, MP2 audio), though it writes these too.
+UNLISTED = {"mpegts": ("h264", "hevc", "mpeg1video", "mpeg4", "av1", "aac", "mp3", "ac3",
+                       "eac3", "opus", "dvb_subtitle")}
 
 
 def can_hold(format_name: str, codec: av.Codec) -> bool:
@@ -64,7 +96,7 @@ def can_hold(format_name: str, codec: av.Codec) -> bool:
 @functools.lru_cache(maxsize=None)
 def _held_codec_ids(format_name: str) -> frozenset:
     with av.open(io.BytesIO(), "w", format=format_name) as container:
-        names = container.supported_codecs
+        names = set(container.supported_codecs) | set(UNLISTED.get(format_name, ()))
     held = set()
     for name in names:
         for mode in ("r", "w"):

@@ -3,17 +3,16 @@ writer it opens (:mod:`.writer`)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import av
 
 from stabflow import InputStreams, Property, Sink
 from stabflow.errors import ConfigError, NoEffect, UsageError
+from stabflow.locations import Location
 from stabflow.suggest import shown
 
-from .containers import can_hold, unwritable
+from .containers import can_hold, unwritable, video_encoder
 from .encoder import check_settings, parse_bitrate
-from .writer import AvWriter
+from .writer import AvWriter, written_for
 
 
 class AvSink(Sink):
@@ -23,7 +22,9 @@ class AvSink(Sink):
     properties = (
         Property("container", str, None, "container format (mp4, matroska, mov, ...); "
                  "null: from the output file's extension", nullable=True),
-        Property("codec", str, "libx264", "video encoder"),
+        Property("codec", str, None, "video encoder; null: the container's (libx264 where "
+                 "it holds H.264: mp4, matroska, mov, mpegts; libvpx-vp9 in webm; gif in gif)",
+                 nullable=True),
         Property("crf", int, None, "constant rate factor; null: 18 where the encoder has one",
                  minimum=0, maximum=63, nullable=True),
         Property("preset", str, None, "encoder preset (x264/x265: ultrafast ... veryslow); "
@@ -48,7 +49,10 @@ class AvSink(Sink):
         """Everything about the encoder and container that can be known before any media is
         opened: the encoder opens (on a small picture) with the settings, and the container,
         when set, holds the codec (else it is checked when the output is opened)."""
-        name = props["codec"]
+        if props["container"] and props["container"] not in av.formats_available:
+            raise ConfigError("stages.sink.container", f"no muxer '{props['container']}' in "
+                              "this FFmpeg")
+        name = video_encoder(None, props["container"], props["codec"])
         try:
             codec = av.codec.Codec(name, "w")
         except (av.error.FFmpegError, ValueError):
@@ -60,9 +64,6 @@ class AvSink(Sink):
         if props["pix_fmt"] and formats and props["pix_fmt"] not in formats:
             raise ConfigError("stages.sink.pix_fmt", f"'{name}' cannot encode "
                               f"'{props['pix_fmt']}' (it can: {', '.join(formats)})")
-        if props["container"] and props["container"] not in av.formats_available:
-            raise ConfigError("stages.sink.container", f"no muxer '{props['container']}' in "
-                              "this FFmpeg")
         if props["container"] and not can_hold(props["container"], codec):
             raise ConfigError("stages.sink.codec", f"{props['container']} cannot hold '{name}' "
                               "video (choose another codec or container)")
@@ -73,13 +74,19 @@ class AvSink(Sink):
             parse_bitrate(props["bitrate"])
         check_settings(codec, props, props["pix_fmt"] or (formats[0] if formats else "yuv420p"))
 
-    def check_output(self, path) -> None:
-        """Refuse an output FFmpeg would find no container for by its name (``-o noext``) or
-        whose container cannot hold the codec, before any media is opened (the writer would
-        find out only after an analysis pass)."""
-        why = unwritable(Path(path), self.props["container"], self.props["codec"])
+    def check_output(self, location) -> None:
+        """Refuse an output FFmpeg would find no container for by its name (``-o noext``, ``-o
+        -`` without ``--format``) or whose container cannot hold the codec, before any media
+        is opened (the writer would find out only after an analysis pass)."""
+        location = Location.of(location)
+        why = unwritable(location, self.props["container"], self._codec(location))
         if why is not None:
             raise UsageError(why)
 
-    def open(self, path: Path, streams: InputStreams) -> AvWriter:
-        return AvWriter(Path(path), streams, self.props, self.post)
+    def open(self, location, streams: InputStreams) -> AvWriter:
+        location = Location.of(location)
+        props = {**self.props, "codec": self._codec(written_for(location))}
+        return AvWriter(location, streams, props, self.post)
+
+    def _codec(self, target: Location) -> str:
+        return video_encoder(target, self.props["container"], self.props["codec"])

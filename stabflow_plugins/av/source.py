@@ -1,5 +1,7 @@
-"""The av source: demuxes and decodes any file FFmpeg reads, yielding the video's frames and
-the other streams' packets in demux order, and warning where the file is damaged or cut.
+"""The av source: demuxes and decodes any input FFmpeg reads (a file, standard input, a pipe, a
+URL of its protocols, a capture device: a :class:`~stabflow.Location`), yielding the video's
+frames and the other streams' packets in demux order, and warning where the input is damaged,
+cut or ends early.
 
 Following PyAV's own examples: ``av.open`` as a context, ``thread_type = "AUTO"``.
 """
@@ -9,13 +11,13 @@ from __future__ import annotations
 import itertools
 import re
 from fractions import Fraction
-from pathlib import Path
 
 import av
 
 from stabflow import Frame, InputStreams, PassthroughStream, Property, Source, VideoStream
 from stabflow.bus import Warning as BusWarning
 from stabflow.errors import MediaError
+from stabflow.locations import FILE, Location
 from stabflow.pixels import working_format
 
 from .colour import FIELD_ORDERS, colour_of
@@ -36,8 +38,8 @@ class AvSource(Source):
     )
     example = "stages:\n  source: {name: av, threads: 0}"
 
-    def open(self, path: Path, video_only: bool = False) -> AvReader:
-        return AvReader(Path(path), video_only, self.props["threads"], self.post)
+    def open(self, location, video_only: bool = False) -> AvReader:
+        return AvReader(Location.of(location), video_only, self.props["threads"], self.post)
 
 
 class AvReader:
@@ -51,18 +53,22 @@ class AvReader:
     frame's tags. PyAV exposes no chroma location, so it stays None.
     """
 
-    def __init__(self, path: Path, video_only: bool, threads: int, post):
+    def __init__(self, location: Location, video_only: bool, threads: int, post):
         self._post = post
-        self.path = path
+        self.path = location  # how messages name the input
         try:
-            self.container = av.open(str(path))
+            self.container = av.open(location.opened("r"), format=location.format,
+                                     options={k: str(v) for k, v in location.options.items()})
         except av.error.FFmpegError as error:
-            raise MediaError(f"{path}: not a media file FFmpeg can read "
-                             f"({reason(error)})") from None
+            what = "not a media file FFmpeg can read" if location.kind == FILE else \
+                "cannot be opened"
+            raise MediaError(f"{location}: {what} ({reason(error)})") from None
+        except ValueError as error:  # an unknown demuxer (format) name
+            raise MediaError(f"{location}: {error}") from None
         if not self.container.streams.video:
             kinds = sorted({s.type for s in self.container.streams}) or ["no streams"]
             self.container.close()
-            raise MediaError(f"{path}: has no video stream (found: {', '.join(kinds)})")
+            raise MediaError(f"{location}: has no video stream (found: {', '.join(kinds)})")
         try:
             self._prepare(video_only, threads)
         except BaseException:
@@ -174,8 +180,11 @@ class AvReader:
                     continue
                 yield from decoded
         except av.error.FFmpegError as error:
-            self._post(BusWarning("source", f"{self.path}: stopped reading at frame "
-                                  f"{self.frames_read}: {reason(error)}", self.frames_read))
+            # A stream that stalls past its read timeout, or breaks off, ends the input there.
+            what = "stopped reading" if self.path.kind == FILE else "the stream ended"
+            self._post(BusWarning("source", f"{self.path}: {what} at frame {self.frames_read}: "
+                                  f"{reason(error)}; kept the frames received before",
+                                  self.frames_read))
             yield from self._drain()
             return
         self._shifted = joined.offset if joined is not None else 0.0

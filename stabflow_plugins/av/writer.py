@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import replace
 from fractions import Fraction
-from pathlib import Path
 
 import av
 import numpy as np
@@ -18,6 +17,7 @@ from stabflow import Frame, InputStreams, PassthroughStream, VideoStream
 from stabflow.bus import Warning as BusWarning
 from stabflow.errors import MediaError
 from stabflow.files import target_of
+from stabflow.locations import FILE, Location
 from stabflow.pixels import PLANAR, kind, subsampling
 
 from .colour import colour_values
@@ -25,6 +25,14 @@ from .containers import (HVC1, KEEP_NEGATIVE_TS, NO_PTS_FORMATS, audio_encoder, 
                          unwritable)
 from .encoder import configure, first_encoding, negotiate, size_rule
 from .ffmpeg_log import ffmpeg_errors, reason
+
+
+def written_for(location: Location) -> Location:
+    """The output ``location`` is written for, to name it in messages and to choose its muxer
+    by: a file's target when the runner writes its temporary file (:func:`target_of`)."""
+    if location.kind != FILE:
+        return location
+    return Location.of(target_of(location.path))
 
 
 class AvWriter:
@@ -39,12 +47,12 @@ class AvWriter:
     padded or cropped (``odd_size``), with a warning; full range for an encoder taking no other.
     """
 
-    def __init__(self, path: Path, streams: InputStreams, props: dict, post):
+    def __init__(self, location: Location, streams: InputStreams, props: dict, post):
         self._post = post
         self.props = props
         self.streams = streams
-        self.path = path
-        self.target = target_of(path)  # the runner writes a temporary file
+        self.location = location
+        self.target = written_for(location)  # the runner writes a file's temporary file
         info = streams.video
         if info.pix_fmt not in PLANAR:
             raise MediaError(f"stages.sink: cannot encode pictures in '{info.pix_fmt}' "
@@ -87,8 +95,11 @@ class AvWriter:
         unfit = unwritable(self.target, self.props["container"], self.props["codec"])
         if unfit is not None:
             raise MediaError(unfit)
+        location = self.location
         try:
-            self.container = av.open(str(self.path), "w", format=self.props["container"])
+            self.container = av.open(location.opened("w"), "w",
+                                     format=self.props["container"] or location.format,
+                                     options={k: str(v) for k, v in location.options.items()})
         except av.error.FFmpegError as error:
             raise MediaError(f"{self.target}: cannot create output ({reason(error)})") from None
         # The same input and settings make the same bytes: without it some muxers write a

@@ -1,0 +1,218 @@
+"""Live and streamed video: standard input and output, pipes, UDP on 127.0.0.1, what a
+location is, the one pass a live input runs in, its latency, frames dropped when a run falls
+behind, and Ctrl-C ending a recording that is kept."""
+
+from __future__ import annotations
+
+import io
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import av
+import numpy as np
+import pytest
+
+from media import write_clip
+from stabflow import Location, Pipeline
+from stabflow import bus as messages
+from stabflow.engine.pump import Pump, Queue
+from stabflow.stage import Frame, Picture
+
+FRAMES = 60
+
+
+@pytest.fixture(scope="module")
+def stream_clip(tmp_path_factory) -> Path:
+    """60 frames at 160x120, 30 fps, with an AAC tone, as MPEG-TS: what a live sender sends."""
+    path = tmp_path_factory.mktemp("live") / "clip.ts"
+    write_clip(path, n_frames=FRAMES, rate=30, vfr=False)
+    return path
+
+
+def decoded(data: bytes | Path) -> tuple[int, set[str]]:
+    """The video frames an output holds, and its streams' kinds."""
+    with av.open(io.BytesIO(data) if isinstance(data, bytes) else str(data)) as container:
+        kinds = {stream.type for stream in container.streams}
+        return sum(1 for _ in container.decode(video=0)), kinds
+
+
+def stabflow_cli(*arguments: str, **popen) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "stabflow", *arguments],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **popen)
+
+
+def test_a_location_is_what_its_name_says(tmp_path):
+    """``-`` and ``pipe:`` are standard input or output; a URL is never taken for a path (not
+    even where a file of that name could be made); ``file:`` names a file; a FIFO is a pipe;
+    only a regular file is read twice, and only a device or a UDP-borne stream runs at its own
+    pace."""
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    found = {text: Location.of(text) for text in (
+        "-", "pipe:", "udp://127.0.0.1:23000", "srt://127.0.0.1:9000?mode=listener",
+        "http://127.0.0.1/clip.mp4", f"file:{tmp_path / 'a.mp4'}", str(fifo),
+        str(tmp_path / "b.mp4"))}
+    assert [location.kind for location in found.values()] == [
+        "standard", "standard", "url", "url", "url", "file", "pipe", "file"]
+    assert [location.rereadable for location in found.values()] == [
+        False, False, False, False, False, True, False, True]
+    assert [location.realtime for location in found.values()] == [
+        False, False, True, True, False, False, False, False]
+    assert found[f"file:{tmp_path / 'a.mp4'}"].path == tmp_path / "a.mp4"
+    assert Location.of(tmp_path / "b.mp4", live=True).rereadable is False
+    with pytest.raises(TypeError, match="is a url, not a file system path"):
+        os.fspath(found["udp://127.0.0.1:23000"])
+
+
+def test_standard_input_to_standard_output_keeps_every_frame_and_the_audio(stream_clip):
+    """``cat clip.ts | stabflow run live -i - -o - --format mpegts | reader``: the video comes
+    out on stdout, every frame and the audio with it; the summary goes to stderr."""
+    run = stabflow_cli("run", "live", "-i", "-", "-o", "-", "--format", "mpegts",
+                       stdin=subprocess.PIPE)
+    out, err = run.communicate(stream_clip.read_bytes(), timeout=120)
+    assert run.returncode == 0, err.decode()
+    assert decoded(out) == (FRAMES, {"video", "audio"})
+    lines = err.decode().splitlines()
+    assert re.fullmatch(r"note: -: live, one pass: each frame is encoded 14 frames \(4[56]\d"
+                        r"(\.\d)? ms\) after it arrives", lines[0]), lines[0]
+    assert lines[-1].startswith(f"{FRAMES} frames in ") and lines[-1].endswith(" -> -")
+
+
+def test_a_pipe_that_closes_early_ends_the_run_with_what_came(stream_clip, tmp_path):
+    """Half a stream, then the writer closes its end: the frames that came are stabilised
+    into a complete, playable file, and the run succeeds."""
+    data = stream_clip.read_bytes()
+    run = stabflow_cli("run", "live", "-i", "-", "-o", str(tmp_path / "out.mp4"),
+                       stdin=subprocess.PIPE)
+    _, err = run.communicate(data[: len(data) // 2], timeout=120)
+    assert run.returncode == 0, err.decode()
+    frames, kinds = decoded(tmp_path / "out.mp4")
+    assert 10 < frames < FRAMES and "video" in kinds
+
+
+def test_a_udp_stream_is_stabilised_into_a_file(stream_clip, tmp_path):
+    """MPEG-TS sent over UDP to 127.0.0.1 (PyAV as the sender, remuxing the clip): every frame
+    arrives and is stabilised; the stream ends where nothing comes for the read timeout."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    url = f"udp://127.0.0.1:{port}"
+    result, bus = {}, messages.Bus()
+    warnings = []
+    bus.subscribe(warnings.append, messages.Warning)
+
+    def receive():
+        source = Location.of(url, options={"timeout": "1000000"})
+        result["summary"] = Pipeline.from_yaml("live").run(source, tmp_path / "out.mp4",
+                                                           bus=bus)
+
+    receiver = threading.Thread(target=receive)
+    receiver.start()
+    time.sleep(1.0)  # listening before anything is sent (UDP keeps nothing for later)
+    with av.open(str(stream_clip)) as clip, \
+            av.open(f"{url}?pkt_size=1316", "w", format="mpegts") as sent:
+        streams = {s.index: sent.add_stream_from_template(s) for s in clip.streams}
+        started = time.perf_counter()
+        for packet in clip.demux():
+            if packet.dts is None:
+                continue
+            due = float(packet.dts * packet.time_base)
+            time.sleep(max(0.0, started + due - time.perf_counter()))  # in real time, 30 fps
+            packet.stream = streams[packet.stream.index]
+            sent.mux(packet)
+    receiver.join(timeout=60)
+    summary = result["summary"]
+    assert (summary.frames, summary.dropped) == (FRAMES, 0)
+    assert decoded(tmp_path / "out.mp4")[0] == FRAMES
+    assert any("the stream ended at frame" in w.text for w in warnings)
+
+
+def test_a_pipeline_that_needs_the_whole_clip_refuses_a_live_input(stream_clip, tmp_path):
+    """The default's framing plans over the whole clip, which a pipe cannot give: one line
+    saying so and what to run instead, before any output."""
+    run = stabflow_cli("run", "-i", "-", "-o", str(tmp_path / "out.mp4"),
+                       stdin=subprocess.PIPE)
+    _, err = run.communicate(stream_clip.read_bytes(), timeout=120)
+    assert run.returncode == 2
+    assert err.decode().splitlines()[-1] == (
+        "stabflow: error: -: is read once, as it comes, but compensator stage 'warp' (plugin "
+        "'warp') needs the whole clip before the first frame is rendered; run the 'live' "
+        "preset, or a pipeline of one pass (a smoother with a window, a compensator with "
+        "framing: window or none)")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_standard_output_needs_a_container(stream_clip):
+    run = stabflow_cli("run", "live", "-i", str(stream_clip), "-o", "-")
+    out, err = run.communicate(timeout=60)
+    assert run.returncode == 2 and out == b""
+    assert err.decode().strip() == ("stabflow: error: output '-': standard output has no name "
+                                    "to choose a container by; give one with --format or "
+                                    "stages.sink.container (mpegts, matroska, ...)")
+
+
+def test_each_frame_waits_for_the_declared_latency_and_no_longer(stream_clip):
+    """An open binary stream, read once: each stabilised frame comes out once the smoother's
+    12 future frames are analysed, never more than the declared 14 (it releases 3 at a time)
+    and the queues between the run's threads after."""
+    analysed = []
+    bus = messages.Bus()
+    bus.subscribe(lambda m: analysed.append(m.frame) if m.source == "motion" else None,
+                  messages.StageData)
+    notes = []
+    bus.subscribe(notes.append, messages.Note)
+    waits = []
+    with open(stream_clip, "rb") as stream:
+        for frame in Pipeline.from_yaml("live").frames(stream, bus=bus):
+            waits.append(max(analysed) - frame.index)
+    assert len(waits) == FRAMES
+    steady = waits[: FRAMES - 14]  # the last ones come out at the end of the input
+    assert min(steady) >= 12 and max(steady) <= 14 + 8
+    assert len(notes) == 1 and re.fullmatch(
+        rf"{re.escape(str(stream_clip))}: live, one pass: each frame is encoded 14 frames "
+        r"\(4[56]\d(\.\d)? ms\) after it arrives", notes[0].text), notes
+
+
+def test_a_live_input_ahead_of_the_run_drops_frames_and_numbers_the_rest_on():
+    """A source that does not wait (a camera, UDP) is never kept waiting: a frame that finds
+    the queue full is dropped and counted; those after it are numbered on without a gap."""
+    dropped = []
+    picture = Picture([np.zeros((2, 2), np.uint8)], [(1.0, 1.0)], 2, 2, [0.0])
+    frames = (Frame(index, index, None, picture) for index in range(40))
+    pump = Pump(frames, Queue(2, 1 << 30), "decode", behind=dropped.append)
+    kept = []
+    for frame in pump:
+        kept.append(frame)
+        time.sleep(0.01)  # the run is slower than the source
+    assert len(kept) + len(dropped) == 40 and len(dropped) > 10
+    assert [frame.index for frame in kept] == list(range(len(kept)))
+    assert [frame.pts for frame in kept] == sorted(frame.pts for frame in kept)
+
+
+def test_ctrl_c_ends_a_live_recording_and_keeps_it(stream_clip, tmp_path):
+    """Ctrl-C while a live input is being recorded: the input ends there, the frames that came
+    are written into a complete, playable file, and the run ends as a success."""
+    data = stream_clip.read_bytes()
+    run = stabflow_cli("run", "live", "-i", "-", "-o", str(tmp_path / "rec.mp4"),
+                       stdin=subprocess.PIPE)
+    run.stdin.write(data[: 2 * len(data) // 3])
+    run.stdin.flush()
+    time.sleep(4.0)  # started, and the frames sent so far read
+    run.send_signal(signal.SIGINT)
+    time.sleep(0.5)
+    run.stdin.write(data[2 * len(data) // 3:])  # what comes after the stop is not recorded
+    run.stdin.close()
+    run.stdin = None
+    out, err = run.communicate(timeout=60)
+    assert run.returncode == 0, err.decode()
+    assert "note: SIGINT ended the live input; what came before it was written" in err.decode()
+    frames, _ = decoded(tmp_path / "rec.mp4")
+    assert 10 < frames < FRAMES
+    assert [p.name for p in tmp_path.iterdir()] == ["rec.mp4"]
