@@ -40,13 +40,16 @@ def working_format(fmt: av.VideoFormat) -> str:
 
 
 def best_pix_fmt(source: str, codec: av.Codec) -> str:
-    """The pictures' format if the encoder takes it, else the nearest it does: of the same kind
-    (RGB, grey, YUV) first, then of no lower depth, then of the same chroma subsampling, where
+    """The pictures' format if the encoder takes it, else the nearest it does: never grey for
+    pictures in colour, nor a palette format (gif takes both; it gets rgb8), of the same kind (RGB, grey, YUV) first, then of
+    no lower depth, then of the same chroma subsampling, where
     RGB pictures for an encoder taking no RGB aim at :data:`RGB_AS_YUV` (a PNG encoded by
     libx264 becomes yuv420p, not yuv444p)."""
     supported = [f.name for f in codec.video_formats or ()]
     if not supported or source in supported:
         return source
+    # A palette format needs a palette with each picture, which conversion does not make.
+    supported = [name for name in supported if not av.VideoFormat(name).has_palette] or supported
     fmt = av.VideoFormat(source)
     own_kind, own_subsampling, own_depth = kind(fmt), subsampling(fmt), depth(source)
     if own_kind == "RGB" and not any(kind(av.VideoFormat(name)) == "RGB" for name in supported):
@@ -54,7 +57,8 @@ def best_pix_fmt(source: str, codec: av.Codec) -> str:
 
     def cost(name: str) -> tuple:
         other = av.VideoFormat(name)
-        return (kind(other) != own_kind, depth(name) < own_depth,
+        return (kind(other) == "grey" != own_kind, kind(other) != own_kind,
+                depth(name) < own_depth,
                 own_kind != "grey" and subsampling(other) != own_subsampling,
                 abs(depth(name) - own_depth), len(other.components) != len(fmt.components))
 

@@ -541,3 +541,17 @@ def test_the_same_input_and_pipeline_give_the_same_bytes(tmp_path, clip, stabili
     stabilize(clip, tmp_path / f"a.{container}", threads=1)
     stabilize(clip, tmp_path / f"b.{container}", threads=1)
     assert (tmp_path / f"a.{container}").read_bytes() == (tmp_path / f"b.{container}").read_bytes()
+
+
+def test_a_gif_is_written_in_colour_without_the_audio(tmp_path, clip, stabilize):
+    """.gif: the gif encoder (the container's), pictures in colour (rgb8: the encoder also takes
+    grey, which would lose the colour), the audio, which gif cannot hold, dropped with a
+    warning."""
+    summary = stabilize(clip, tmp_path / "out.gif", codec=None, crf=None, preset=None)
+    assert any("gif holds no audio: dropped" in text for text in summary.warnings)
+    with av.open(str(tmp_path / "out.gif")) as container:
+        assert [s.type for s in container.streams] == ["video"]
+        frames = [f.to_ndarray(format="rgb24").astype(int) for f in container.decode(video=0)]
+    assert len(frames) == 24
+    spread = np.abs(frames[5][..., 0] - frames[5][..., 2]).mean()
+    assert spread > 5, "the clip's colours survive"

@@ -94,18 +94,33 @@ def can_hold(format_name: str, codec: av.Codec) -> bool:
 
 
 @functools.lru_cache(maxsize=None)
-def _held_codec_ids(format_name: str) -> frozenset:
+def _held_names(format_name: str) -> frozenset:
     with av.open(io.BytesIO(), "w", format=format_name) as container:
-        names = set(container.supported_codecs) | set(UNLISTED.get(format_name, ()))
-    held = set()
+        return frozenset(container.supported_codecs) | frozenset(UNLISTED.get(format_name, ()))
+
+
+@functools.lru_cache(maxsize=None)
+def _held_codec_ids(format_name: str) -> frozenset:
+    return frozenset(codec.id for codec in _held_codecs(format_name))
+
+
+@functools.lru_cache(maxsize=None)
+def _held_codecs(format_name: str) -> tuple:
+    names = _held_names(format_name)
+    held = []
     for name in names:
         for mode in ("r", "w"):
             try:
-                held.add(av.Codec(name, mode).id)
+                held.append(av.Codec(name, mode))
                 break
             except (av.error.FFmpegError, ValueError):
                 continue
-    return frozenset(held)
+    return tuple(held)
+
+
+def holds_audio(format_name: str) -> bool:
+    """Whether the muxer holds any audio at all (gif does not)."""
+    return any(codec.type == "audio" for codec in _held_codecs(format_name))
 
 
 def audio_encoder(format_name: str, wanted: str) -> str:

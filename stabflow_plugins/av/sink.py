@@ -48,11 +48,24 @@ class AvSink(Sink):
     def check(cls, props: dict, given: frozenset) -> None:
         """Everything about the encoder and container that can be known before any media is
         opened: the encoder opens (on a small picture) with the settings, and the container,
-        when set, holds the codec (else it is checked when the output is opened)."""
+        when set, holds the codec. Without a codec or a container the encoder is the output
+        name's container's, checked the same way when the output is named
+        (:meth:`check_output`)."""
         if props["container"] and props["container"] not in av.formats_available:
             raise ConfigError("stages.sink.container", f"no muxer '{props['container']}' in "
                               "this FFmpeg")
-        name = video_encoder(None, props["container"], props["codec"])
+        if props["bitrate"]:
+            if props["crf"] is not None:
+                raise NoEffect("stages.sink.bitrate", "cannot be combined with crf; set one",
+                               ("crf",), mutual=True)
+            parse_bitrate(props["bitrate"])
+        if props["codec"] or props["container"]:
+            cls._check_encoder(video_encoder(None, props["container"], props["codec"]), props)
+
+    @staticmethod
+    def _check_encoder(name: str, props: dict) -> None:
+        """The encoder ``name`` exists, takes the pixel format asked for, fits the container
+        when one is set, and opens with the settings."""
         try:
             codec = av.codec.Codec(name, "w")
         except (av.error.FFmpegError, ValueError):
@@ -67,11 +80,6 @@ class AvSink(Sink):
         if props["container"] and not can_hold(props["container"], codec):
             raise ConfigError("stages.sink.codec", f"{props['container']} cannot hold '{name}' "
                               "video (choose another codec or container)")
-        if props["bitrate"]:
-            if props["crf"] is not None:
-                raise NoEffect("stages.sink.bitrate", "cannot be combined with crf; set one",
-                               ("crf",), mutual=True)
-            parse_bitrate(props["bitrate"])
         check_settings(codec, props, props["pix_fmt"] or (formats[0] if formats else "yuv420p"))
 
     def check_output(self, location) -> None:
@@ -79,9 +87,12 @@ class AvSink(Sink):
         -`` without ``--format``) or whose container cannot hold the codec, before any media
         is opened (the writer would find out only after an analysis pass)."""
         location = Location.of(location)
-        why = unwritable(location, self.props["container"], self._codec(location))
+        codec = self._codec(location)
+        why = unwritable(location, self.props["container"], codec)
         if why is not None:
             raise UsageError(why)
+        if not (self.props["codec"] or self.props["container"]):  # the name chose the encoder
+            self._check_encoder(codec, self.props)
 
     def open(self, location, streams: InputStreams) -> AvWriter:
         location = Location.of(location)

@@ -22,7 +22,7 @@ from stabflow.pixels import PLANAR, kind, subsampling
 
 from .colour import colour_values
 from .containers import (HVC1, KEEP_NEGATIVE_TS, NO_PTS_FORMATS, audio_encoder, can_hold,
-                         unwritable)
+                         holds_audio, unwritable)
 from .encoder import configure, first_encoding, negotiate, size_rule
 from .ffmpeg_log import ffmpeg_errors, reason
 
@@ -163,6 +163,10 @@ class AvWriter:
             stream.metadata.update(template.metadata)
             return _Copy(stream, f"{other.type} stream #{other.index} ({other.codec})",
                          self._post)
+        if other.type == "audio" and not holds_audio(fmt):
+            self._post(BusWarning("sink", f"audio stream #{other.index} ({other.codec}): {fmt} "
+                                  "holds no audio: dropped"))
+            return None
         if other.type == "audio":
             audio = audio_encoder(fmt, self.props["audio_codec"])
             reason = f"{fmt} refused a copy: {why}" if why else f"cannot be stored in {fmt}"
