@@ -23,7 +23,8 @@ class Progress(Message):
     frame: int  # frames finished so far
     total: int | None  # expected frame count, when the container says
     fps: float
-    phase: str  # "analyse" (first pass of a two-pass run) or "render"
+    phase: str  # "analyse" (first pass of a two-pass run), "render", or "live" (a live input)
+    latency_ms: float | None = None  # live: what each frame waits, as declared
 
 
 @dataclass(frozen=True)

@@ -81,7 +81,8 @@ class _Reporter:
                              bar_format="{desc} {bar} {n_fmt}/{total_fmt} frames{postfix} "
                                         "ETA {remaining}" if message.total else
                                         "{desc} {n_fmt} frames{postfix}")
-        self._bar.set_postfix_str(f"{message.fps:.1f} fps", refresh=False)
+        latency = f", latency {message.latency_ms:g} ms" if message.latency_ms is not None else ""
+        self._bar.set_postfix_str(f"{message.fps:.1f} fps{latency}", refresh=False)
         self._bar.update(message.frame - self._bar.n)
 
     def warning(self, message: messages.Warning) -> None:

@@ -80,7 +80,7 @@ def test_standard_input_to_standard_output_keeps_every_frame_and_the_audio(strea
     assert run.returncode == 0, err.decode()
     assert decoded(out) == (FRAMES, {"video", "audio"})
     lines = err.decode().splitlines()
-    assert re.fullmatch(r"note: -: live, one pass: each frame is encoded 14 frames \(4[56]\d"
+    assert re.fullmatch(r"note: -: live, one pass: each frame is encoded 11 frames \(36\d"
                         r"(\.\d)? ms\) after it arrives", lines[0]), lines[0]
     assert lines[-1].startswith(f"{FRAMES} frames in ") and lines[-1].endswith(" -> -")
 
@@ -160,24 +160,28 @@ def test_standard_output_needs_a_container(stream_clip):
 
 def test_each_frame_waits_for_the_declared_latency_and_no_longer(stream_clip):
     """An open binary stream, read once: each stabilised frame comes out once the smoother's
-    12 future frames are analysed, never more than the declared 14 (it releases 3 at a time)
+    10 future frames are analysed, never more than the declared 11 (it releases 2 at a time)
     and the queues between the run's threads after."""
     analysed = []
     bus = messages.Bus()
     bus.subscribe(lambda m: analysed.append(m.frame) if m.source == "motion" else None,
                   messages.StageData)
-    notes = []
+    notes, progress = [], []
     bus.subscribe(notes.append, messages.Note)
+    bus.subscribe(progress.append, messages.Progress)
     waits = []
     with open(stream_clip, "rb") as stream:
         for frame in Pipeline.from_yaml("live").frames(stream, bus=bus):
             waits.append(max(analysed) - frame.index)
     assert len(waits) == FRAMES
-    steady = waits[: FRAMES - 14]  # the last ones come out at the end of the input
-    assert min(steady) >= 12 and max(steady) <= 14 + 8
+    steady = waits[: FRAMES - 11]  # the last ones come out at the end of the input
+    assert min(steady) >= 10 and max(steady) <= 11 + 8
+    # The progress line shows a rate and the latency; a live input has no end to count to.
+    assert {(p.phase, p.total) for p in progress} == {("live", None)}
+    assert len(progress) == FRAMES and 360 < progress[-1].latency_ms < 370
     assert len(notes) == 1 and re.fullmatch(
-        rf"{re.escape(str(stream_clip))}: live, one pass: each frame is encoded 14 frames "
-        r"\(4[56]\d(\.\d)? ms\) after it arrives", notes[0].text), notes
+        rf"{re.escape(str(stream_clip))}: live, one pass: each frame is encoded 11 frames "
+        r"\(36\d(\.\d)? ms\) after it arrives", notes[0].text), notes
 
 
 def test_a_live_input_ahead_of_the_run_drops_frames_and_numbers_the_rest_on():

@@ -17,8 +17,9 @@ class Progress:
     requested stop ends the run (between frames, where the run's cleanup can take over)."""
 
     def __init__(self, bus: messages.Bus, total: int | None, phase: str,
-                 stop: threading.Event | None):
+                 stop: threading.Event | None, latency_ms: float | None = None):
         self.bus, self.total, self.phase, self.stop = bus, total, phase, stop
+        self.latency_ms = latency_ms
         self.count = 0
         self.started = time.perf_counter()
 
@@ -27,7 +28,8 @@ class Progress:
         self.count += 1
         elapsed = time.perf_counter() - self.started
         self.bus.post(messages.Progress("runner", self.count, self.total,
-                                        self.count / elapsed if elapsed else 0.0, self.phase))
+                                        self.count / elapsed if elapsed else 0.0, self.phase,
+                                        self.latency_ms))
 
 
 class Framing:

@@ -255,7 +255,11 @@ class Run:
         stabilizer = Stabilizer(self.chain, self._window)
         self._step_seconds = 0.0
         with self._encoder(reader, temporary) as encoder:
-            progress = Progress(self.bus, reader.streams.video.frames, "render", self.stop)
+            if self.live:  # a rate and a latency, no end to count down to
+                late = self.stages["smoother"].lookahead + (self._window or 0)
+                progress = Progress(self.bus, None, "live", None, self._milliseconds(late))
+            else:
+                progress = Progress(self.bus, reader.streams.video.frames, "render", self.stop)
 
             def encode(frames) -> None:
                 for frame in frames:

@@ -10,7 +10,7 @@ from stabflow.errors import ConfigError, NoEffect, UsageError
 from stabflow.locations import Location
 from stabflow.suggest import shown
 
-from .containers import can_hold, unwritable, video_encoder
+from .containers import VIDEO_ENCODERS, can_hold, unwritable, video_encoder
 from .encoder import check_settings, parse_bitrate
 from .writer import AvWriter, written_for
 
@@ -49,8 +49,8 @@ class AvSink(Sink):
         """Everything about the encoder and container that can be known before any media is
         opened: the encoder opens (on a small picture) with the settings, and the container,
         when set, holds the codec. Without a codec or a container the encoder is the output
-        name's container's, checked the same way when the output is named
-        (:meth:`check_output`)."""
+        name's container's: the settings must suit one of those it may be, and are checked
+        against it when the output is named (:meth:`check_output`)."""
         if props["container"] and props["container"] not in av.formats_available:
             raise ConfigError("stages.sink.container", f"no muxer '{props['container']}' in "
                               "this FFmpeg")
@@ -61,6 +61,17 @@ class AvSink(Sink):
             parse_bitrate(props["bitrate"])
         if props["codec"] or props["container"]:
             cls._check_encoder(video_encoder(None, props["container"], props["codec"]), props)
+            return
+        # The output's name will choose among these: the settings must suit one of them (the
+        # first's refusal is the one said), and suit the chosen one when the output is named.
+        refusals = []
+        for name in VIDEO_ENCODERS:
+            try:
+                cls._check_encoder(name, props)
+                return
+            except ConfigError as refusal:
+                refusals.append(refusal)
+        raise refusals[0]
 
     @staticmethod
     def _check_encoder(name: str, props: dict) -> None:

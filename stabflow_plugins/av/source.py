@@ -80,7 +80,9 @@ class AvReader:
         ctx = self.video.codec_context
         if ctx is None or not ctx.width or not ctx.height or ctx.format is None:
             raise MediaError(f"{self.path}: video stream has no decodable picture")
-        self.video.thread_type = "AUTO"
+        # Frame threads hold a frame each before the first comes out: a live input, whose
+        # latency counts, decodes with slice threads only.
+        self.video.thread_type = "AUTO" if self.path.rereadable else "SLICE"
         ctx.thread_count = threads
         others = [s for s in self.container.streams if s.index != self.video.index
                   and s.type in ("audio", "subtitle") and self._known(s)]
