@@ -23,6 +23,7 @@ bench: $(STAMP)
 	@command -v ffmpeg >/dev/null 2>&1 && ffmpeg -hide_banner -filters 2>/dev/null | grep -q vidstabdetect \
 	  || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ffmpeg >/dev/null)
 	$(PY) bench/run.py --repeat 3
+	$(PY) bench/live.py
 
 docs: $(STAMP)
 	$(VENV)/bin/stabflow inspect --markdown > docs/reference.md

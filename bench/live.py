@@ -162,6 +162,17 @@ def say(text: str = "") -> None:
     _lines.append(text)
 
 
+def _markdown(lines: list[str]) -> str:
+    """The report's lines with a blank line around each table, as Markdown wants."""
+    out: list[str] = []
+    for line in "\n".join(lines).splitlines():
+        table = line.startswith("|")
+        if line and out and out[-1] and (out[-1].startswith("|") != table):
+            out.append("")
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0)
@@ -213,7 +224,7 @@ def main(argv=None) -> int:
                            f"{' --seconds %g' % args.seconds if args.seconds != 60 else ''}` "
                            "(2 CPUs): the `live` preset on a UDP stream in real time, the rates "
                            "it holds, and the shake it leaves against the default.\n\n"
-                           + "\n".join(_lines) + "\n")
+                           + _markdown(_lines))
     return 0 if ok else 1
 
 

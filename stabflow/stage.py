@@ -332,6 +332,9 @@ class Caps:
     video: VideoStream
     transform: type[Transform] = RigidTransform
     crop: float | None = None
+    # The stream is read once, as it comes (a pipe, a URL, a device): no stage may ask for
+    # the whole clip first (``lookahead`` None); one that plans looks ahead a bounded window.
+    live: bool = False
 
 
 @dataclass(frozen=True)

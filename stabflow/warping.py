@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from array import array
+from collections import deque
 
 import cv2
 import numpy as np
@@ -90,18 +91,43 @@ class WarpingCompensator(Compensator):
                                  "(set the smoother's max_crop)")
             self._zoom = 1.0 / (1.0 - caps.crop)
         if self.props["framing"] in ("auto", "adaptive"):
-            self.lookahead = None
             self._budget = caps.crop if caps.crop is not None else self.props["max_crop"]
+            self.lookahead = None
+            if caps.live and self.props["framing"] == "auto":
+                # One zoom for a whole clip that is never whole: the one its budget hides.
+                self.lookahead, self._zoom = 0, 1.0 / (1.0 - self._budget)
+            elif caps.live:
+                # A zoom rising at most zoom_rate per second reaches the budget's in this many
+                # frames: looking that far ahead, the streamed zoom is the planned one exactly.
+                self._step = -np.log1p(-min(self.props["zoom_rate"] *
+                                            caps.video.seconds_per_frame, 0.999))
+                self._top = -np.log1p(-self._budget)  # log of the budget's zoom
+                self.lookahead = int(np.ceil(self._top / self._step))
+                self._ahead: deque[float] = deque()  # log needed zooms, from the next frame
+                self._last = 0.0  # the previous frame's log zoom
 
     def plan(self, warp: Transform) -> None:
         """Gather the warps in small batches and keep only each frame's needed zoom (adaptive)
-        or the largest (auto): memory stays flat however long the clip."""
+        or the largest (auto): memory stays flat however long the clip. A live stream's
+        adaptive zoom keeps each frame's need until the frame is compensated."""
+        if self.props["framing"] == "adaptive" and self.caps.live:
+            video = self.caps.video
+            need = float(needed_zoom(warp.params[None], video.width, video.height)[0])
+            self._ahead.append(min(float(np.log(max(need, 1.0))), self._top))
+            self._planned += 1
+            self._most = max(self._most, need)
+            self._over += need > (1 + 1e-9) / (1.0 - self._budget)
+            return
         self._batch.append(warp.params)
         if len(self._batch) >= PLAN_BATCH:
             self._survey()
 
     def planned(self) -> None:
-        """The zooms, worked out in place in float32 (4 bytes a frame, adaptive; one, auto)."""
+        """The zooms, worked out in place in float32 (4 bytes a frame, adaptive; one, auto). A
+        live stream's were worked out frame by frame; only the warning is left."""
+        if self.props["framing"] == "adaptive" and self.caps.live:
+            self._say_over()
+            return
         self._survey()
         adaptive = self.props["framing"] == "adaptive"
         zooms = np.frombuffer(self._needed, dtype=np.float32).copy() if adaptive else \
@@ -111,11 +137,27 @@ class WarpingCompensator(Compensator):
         if adaptive:
             rate_limited(zooms, self.props["zoom_rate"] * self.caps.video.seconds_per_frame)
         self._zooms = zooms
+        self._say_over()
+
+    def _say_over(self) -> None:
         if self._over:
             self.post(BusWarning("compensator", f"{self._over} of {self._planned} frames need more "
                                  f"than max_crop {self._budget:g} (up to "
                                  f"{1 - 1 / self._most:.3f}); their borders are left to the "
                                  "fill"))
+
+    def _streamed_zoom(self) -> float:
+        """The next frame's zoom on a live stream: the smallest at or above its need whose
+        change from the previous frame's is within zoom_rate, and which rises in time for
+        the needs ahead (:func:`rate_limited`'s envelope over the ``lookahead`` frames
+        planned after it), rounded up one step."""
+        ahead = self._ahead
+        log = max([self._last - self._step] +
+                  [need - distance * self._step for distance, need in enumerate(ahead)])
+        if ahead:
+            ahead.popleft()
+        self._last = max(log, 0.0)
+        return float(np.nextafter(np.float32(np.exp(self._last)), np.float32(np.inf)))
 
     def _survey(self) -> None:
         """The needed zoom of the batch gathered so far."""
@@ -131,8 +173,11 @@ class WarpingCompensator(Compensator):
             self._needed.extend(np.nextafter(needed.astype(np.float32), np.float32(np.inf)))
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
-        zoom = self._zoom if self._zooms is None else \
-            self._zooms[min(self._index, len(self._zooms) - 1)]
+        if self.props["framing"] == "adaptive" and self.caps.live:
+            zoom = self._streamed_zoom()
+        else:
+            zoom = self._zoom if self._zooms is None else \
+                self._zooms[min(self._index, len(self._zooms) - 1)]
         if zoom != 1.0:
             warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
         flags = INTERPOLATIONS[self.props["interpolation"]] | cv2.WARP_INVERSE_MAP

@@ -5,6 +5,7 @@ behind, and Ctrl-C ending a recording that is kept."""
 from __future__ import annotations
 
 import io
+import json
 import os
 import re
 import signal
@@ -13,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from fractions import Fraction
 from pathlib import Path
 
 import av
@@ -134,19 +136,72 @@ def test_a_udp_stream_is_stabilised_into_a_file(stream_clip, tmp_path):
     assert any("the stream ended at frame" in w.text for w in warnings)
 
 
-def test_a_pipeline_that_needs_the_whole_clip_refuses_a_live_input(stream_clip, tmp_path):
-    """The default's framing plans over the whole clip, which a pipe cannot give: one line
-    saying so and what to run instead, before any output."""
-    run = stabflow_cli("run", "-i", "-", "-o", str(tmp_path / "out.mp4"),
+def test_the_default_runs_on_a_pipe_in_one_pass_its_zoom_streamed(stream_clip, tmp_path):
+    """The default's adaptive zoom plans ahead only as far as the zoom can rise in (its
+    budget at zoom_rate): on a pipe it runs in one pass, no frame showing a border, with the
+    latency it declares."""
+    run = stabflow_cli("run", "-i", "-", "-o", str(tmp_path / "out.mp4"), "--json",
                        stdin=subprocess.PIPE)
+    out, err = run.communicate(stream_clip.read_bytes(), timeout=120)
+    assert run.returncode == 0, err.decode()
+    summary = json.loads(out)
+    assert summary["frames"] == FRAMES and summary["border"]["max"] == 0.0
+    assert summary["crop"]["max"] > 0.0 and summary["latency"] is not None
+    assert f"each frame is encoded {summary['latency']} frames" in err.decode()
+    assert decoded(tmp_path / "out.mp4")[0] == FRAMES
+
+
+def test_a_pipeline_that_needs_the_whole_clip_refuses_a_live_input(stream_clip, tmp_path):
+    """A smoother over the whole path (window: null) cannot run on a pipe: one line saying so
+    and what to run instead, before any output."""
+    run = stabflow_cli("run", "-i", "-", "-o", str(tmp_path / "out.mp4"), "--set",
+                       "smoother.window=null", stdin=subprocess.PIPE)
     _, err = run.communicate(stream_clip.read_bytes(), timeout=120)
     assert run.returncode == 2
     assert err.decode().splitlines()[-1] == (
-        "stabflow: error: -: is read once, as it comes, but compensator stage 'warp' (plugin "
-        "'warp') needs the whole clip before the first frame is rendered; run the 'live' "
+        "stabflow: error: -: is read once, as it comes, but smoother stage 'kalman' (plugin "
+        "'kalman') needs the whole clip before the first frame is rendered; run the 'live' "
         "preset, or a pipeline of one pass (a smoother with a window, a compensator with "
         "framing: window or none)")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_streamed_adaptive_zoom_is_the_planned_one(tmp_path):
+    """Planned over a live stream, one frame at a time with the compensator's lookahead of
+    warps ahead, the adaptive zoom is the one planned over the whole clip, frame for frame."""
+    from stabflow.geometry import RigidTransform
+    from stabflow.stage import Caps, VideoStream
+    from stabflow_plugins.warp import WarpCompensator
+
+    video = VideoStream(160, 120, Fraction(30), Fraction(1, 30), "yuv420p", 200)
+    rng = np.random.default_rng(0)
+    shifts = np.convolve(rng.normal(size=200) * 6, np.ones(5) / 5, mode="same")
+    warps = [RigidTransform(rotation=0.01 * np.sin(i / 9), translation=(dx, dx / 2))
+             for i, dx in enumerate(shifts)]
+    picture = Picture([np.zeros((120, 160), np.uint8)] * 3, [(1, 1), (0.5, 0.5), (0.5, 0.5)],
+                      160, 120, [16.0, 128.0, 128.0])
+    picture.planes[1] = np.zeros((60, 80), np.uint8)
+    picture.planes[2] = np.zeros((60, 80), np.uint8)
+
+    def zooms(live: bool) -> list[float]:
+        stage = WarpCompensator(framing="adaptive", max_crop=0.1)
+        seen = []
+        stage.post = lambda message: seen.append(message.data["zoom"]) \
+            if "zoom" in getattr(message, "data", {}) else None
+        stage.start(Caps(video, live=live))
+        ahead = stage.lookahead if live else len(warps)
+        for index, warp in enumerate(warps):
+            stage.plan(warp)
+            if index >= ahead:
+                stage.compensate(picture, warps[index - ahead])
+        stage.planned()
+        for warp in warps[max(0, len(warps) - ahead):]:
+            stage.compensate(picture, warp)
+        return seen
+
+    live, planned = zooms(True), zooms(False)
+    assert len(live) == len(planned) == 200 and max(planned) > 1.02
+    np.testing.assert_allclose(live, planned, rtol=1e-6)
 
 
 def test_standard_output_needs_a_container(stream_clip):
@@ -200,23 +255,25 @@ def test_a_live_input_ahead_of_the_run_drops_frames_and_numbers_the_rest_on():
     assert [frame.pts for frame in kept] == sorted(frame.pts for frame in kept)
 
 
-def test_ctrl_c_ends_a_live_recording_and_keeps_it(stream_clip, tmp_path):
-    """Ctrl-C while a live input is being recorded: the input ends there, the frames that came
-    are written into a complete, playable file, and the run ends as a success."""
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_ends_a_live_recording_and_keeps_it(stream_clip, tmp_path, signum):
+    """Ctrl-C (or SIGTERM) while a live input is being recorded: the input ends there, the
+    frames that came are written into a complete, playable file, and the run succeeds."""
     data = stream_clip.read_bytes()
     run = stabflow_cli("run", "live", "-i", "-", "-o", str(tmp_path / "rec.mp4"),
                        stdin=subprocess.PIPE)
     run.stdin.write(data[: 2 * len(data) // 3])
     run.stdin.flush()
     time.sleep(4.0)  # started, and the frames sent so far read
-    run.send_signal(signal.SIGINT)
+    run.send_signal(signum)
     time.sleep(0.5)
     run.stdin.write(data[2 * len(data) // 3:])  # what comes after the stop is not recorded
     run.stdin.close()
     run.stdin = None
     out, err = run.communicate(timeout=60)
     assert run.returncode == 0, err.decode()
-    assert "note: SIGINT ended the live input; what came before it was written" in err.decode()
+    assert f"note: {signal.Signals(signum).name} ended the live input; what came before it " \
+           "was written" in err.decode()
     frames, _ = decoded(tmp_path / "rec.mp4")
     assert 10 < frames < FRAMES
     assert [p.name for p in tmp_path.iterdir()] == ["rec.mp4"]

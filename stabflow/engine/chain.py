@@ -82,11 +82,13 @@ class Chain:
         """The width of the grey frames motion is measured on (``analysis.width``)."""
         return self.settings.get("width", PROXY_WIDTH)
 
-    def start(self, video: VideoStream) -> Caps:
+    def start(self, video: VideoStream, live: bool = False) -> Caps:
         """Tell every stage the stream, once, before its first frame: the :class:`Caps` of the
-        video, the camera path's kind and the crop-aware smoother's window."""
+        video, the camera path's kind, the crop-aware smoother's window and whether the stream
+        is ``live`` (read once, as it comes)."""
         smoother = self.stages.get("smoother")
-        self.caps = Caps(video, self.kind, smoother.crop if smoother is not None else None)
+        self.caps = Caps(video, self.kind, smoother.crop if smoother is not None else None,
+                         live)
         for stage in self.stages.values():
             call_stage(stage, "start", stage.start, self.caps)
         return self.caps
@@ -154,8 +156,9 @@ class CameraPath:
     (:meth:`push`), the desired poses come out in frame order, the smoother's lookahead late,
     each checked (a list of finite poses of the path's size, never more than the frames it was
     given); with ``plan``, a compensator that asks for every warp first (``lookahead`` None) is
-    shown each frame's warp as its desired pose is known. Both paths are kept, C floats a frame
-    each, for the run's summary."""
+    shown each frame's warp as its desired pose is known (so is one that looks a bounded window
+    ahead, a live stream's). Both paths are kept, C floats a frame each, for the run's
+    summary."""
 
     def __init__(self, chain: Chain, plan: bool = True):
         self.chain = chain
@@ -164,7 +167,7 @@ class CameraPath:
         self.measured, self.desired = Poses(size), Poses(size)
         self.reliable = array("b")  # per frame: whether its motion from the previous is
         compensator = chain.stages.get("compensator")
-        self._planning = plan and compensator is not None and compensator.lookahead is None
+        self._planning = plan and compensator is not None and compensator.lookahead != 0
 
     def push(self, pose: np.ndarray, reliable: bool) -> list[np.ndarray]:
         """One frame's pose; the desired poses the smoother released."""
@@ -229,14 +232,19 @@ class Renderer:
     """The render loop: frames in, in order, whose warps are known; each compensated (and
     filled) once the ``window`` frames after it are in (the fill's, unless given: fewer where
     memory allows fewer), so the fill is shown the frames on both sides; :meth:`finish`
-    renders the rest. Holds the ``window + 1`` frames not rendered yet and, for the fill, what
-    it keeps of the last ``2 window + 1`` (:meth:`Fill.hold`)."""
+    renders the rest. Holds the ``window + 1`` frames not rendered yet (``ahead + 1`` for a
+    compensator looking further ahead) and, for the fill, what it keeps of the window's
+    (:meth:`Fill.hold`)."""
 
-    def __init__(self, chain: Chain, camera: CameraPath, window: int | None = None):
+    def __init__(self, chain: Chain, camera: CameraPath, window: int | None = None,
+                 ahead: int = 0):
         self.fill = chain.stages.get("fill")
         self.chain, self.camera = chain, camera
         self.window = (self.fill.window if self.fill is not None else 0) if window is None \
             else window
+        # Frames pushed after a frame before it is rendered: the fill's window, or a planning
+        # compensator's lookahead (a live stream's framing) where that is longer.
+        self.ahead = max(self.window, ahead)
         self._waiting: deque[Frame] = deque()  # pushed, not rendered yet
         self._kept: deque[Neighbour] = deque()  # the window's frames, as the fill keeps them
         self._next = 0  # the next frame to render
@@ -248,7 +256,7 @@ class Renderer:
         if self.fill is not None and self.window:
             picture = call_stage(self.fill, f"frame {frame.index}", self.fill.hold, picture)
         self._kept.append(Neighbour(frame.index, picture, self.camera.pose(frame.index)))
-        return self._rendered(frame.index - self.window)
+        return self._rendered(frame.index - self.ahead)
 
     def finish(self) -> list[Frame]:
         return self._rendered(self._waiting[-1].index if self._waiting else -1)
@@ -287,8 +295,10 @@ class Stabilizer:
 
     def __init__(self, chain: Chain, window: int | None = None):
         self.chain = chain
-        self.camera = chain.camera(plan=False)
-        self.renderer = Renderer(chain, self.camera, window)
+        self.camera = chain.camera()  # a compensator planning a bounded window ahead is shown it
+        compensator = chain.stages.get("compensator")
+        self.renderer = Renderer(chain, self.camera, window,
+                                 compensator.lookahead if compensator is not None else 0)
         self.lookahead = chain.stages["smoother"].lookahead
         self._pending: deque[Frame] = deque()
 

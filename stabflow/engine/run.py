@@ -146,8 +146,14 @@ class Run:
             return None
         return round(1000.0 * frames / float(video.fps), 1)
 
+    def _ahead(self) -> int:
+        """Frames a frame waits for after its desired pose is known: the fill's window, or a
+        live stream's compensator planning further ahead."""
+        compensator = self.stages["compensator"].lookahead or 0
+        return max(self._window or 0, compensator)
+
     def _info(self, two_pass: bool) -> PipelineInfo:
-        latency = None if two_pass else self.stages["smoother"].lookahead + self._window
+        latency = None if two_pass else self.stages["smoother"].lookahead + self._ahead()
         return PipelineInfo(self.input_file, self.output_file,
                             {kind: stage.name for kind, stage in self.stages.items()},
                             two_pass, latency)
@@ -196,7 +202,9 @@ class Run:
                              "window, a compensator with framing: window or none)")
         if whole:
             return True
-        held = lookahead * _bytes(picture) + self._window_bytes(self._wanted_window(), picture)
+        compensator_ahead = compensator.lookahead or 0
+        held = lookahead * _bytes(picture) + \
+            self._window_bytes(max(self._wanted_window(), compensator_ahead), picture)
         if self.budget.holds(held):
             return False
         if not self.input_file.rereadable:
@@ -256,7 +264,7 @@ class Run:
         self._step_seconds = 0.0
         with self._encoder(reader, temporary) as encoder:
             if self.live:  # a rate and a latency, no end to count down to
-                late = self.stages["smoother"].lookahead + (self._window or 0)
+                late = self.stages["smoother"].lookahead + self._ahead()
                 progress = Progress(self.bus, None, "live", None, self._milliseconds(late))
             else:
                 progress = Progress(self.bus, reader.streams.video.frames, "render", self.stop)
@@ -387,7 +395,7 @@ class Run:
         reader = call_stage(source, f"opening {self.input_file}", source.open, self.input_file)
         if not self._started:  # the stages learn the stream once, before its first frame
             self._started = True
-            self.chain.start(reader.streams.video)
+            self.chain.start(reader.streams.video, live=self.live)
         return reader
 
     def _encoder(self, reader, temporary: Location | None) -> Encoder:
