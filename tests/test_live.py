@@ -277,3 +277,54 @@ def test_ctrl_c_ends_a_live_recording_and_keeps_it(stream_clip, tmp_path, signum
     frames, _ = decoded(tmp_path / "rec.mp4")
     assert 10 < frames < FRAMES
     assert [p.name for p in tmp_path.iterdir()] == ["rec.mp4"]
+
+
+def test_a_url_that_cannot_be_opened_is_one_line_naming_it(tmp_path):
+    """Nothing listens there: the URL is named as given (never resolved as a path)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]  # closed again: a port nothing listens on
+    url = f"http://127.0.0.1:{port}/clip.ts"
+    run = stabflow_cli("run", "live", "-i", url, "-o", str(tmp_path / "out.mp4"))
+    _, err = run.communicate(timeout=60)
+    lines = err.decode().splitlines()
+    assert run.returncode == 1 and len(lines) == 1
+    assert lines[0].startswith(f"stabflow: error: {url}: cannot be opened (")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_stream_is_sent_to_a_url_and_to_a_fifo(stream_clip, tmp_path):
+    """-o udp://... --format mpegts: a receiver on 127.0.0.1 gets every frame; -o FIFO: a
+    reader on the other end gets them all too."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    got = {}
+
+    def receive(name, target):
+        got[name] = 0
+        with av.open(target, options={"timeout": "3000000"}) as container:
+            try:
+                for _ in container.decode(video=0):
+                    got[name] += 1
+            except av.error.OSError:  # UDP: nothing more within the timeout, the end
+                pass
+
+    receiver = threading.Thread(target=receive, args=("udp", f"udp://127.0.0.1:{port}"))
+    receiver.start()
+    time.sleep(0.5)
+    sent = stabflow_cli("run", "live", "-i", str(stream_clip), "--live", "-o",
+                        f"udp://127.0.0.1:{port}?pkt_size=1316", "--format", "mpegts")
+    _, err = sent.communicate(timeout=120)
+    assert sent.returncode == 0, err.decode()
+    receiver.join(timeout=30)
+
+    fifo = tmp_path / "out.ts"
+    os.mkfifo(fifo)
+    reader = threading.Thread(target=receive, args=("fifo", str(fifo)))
+    reader.start()
+    written = stabflow_cli("run", "live", "-i", str(stream_clip), "-o", str(fifo), "--live")
+    _, err = written.communicate(timeout=120)
+    assert written.returncode == 0, err.decode()
+    reader.join(timeout=30)
+    assert got == {"udp": FRAMES, "fifo": FRAMES}

@@ -543,15 +543,24 @@ def test_the_same_input_and_pipeline_give_the_same_bytes(tmp_path, clip, stabili
     assert (tmp_path / f"a.{container}").read_bytes() == (tmp_path / f"b.{container}").read_bytes()
 
 
-def test_a_gif_is_written_in_colour_without_the_audio(tmp_path, clip, stabilize):
-    """.gif: the gif encoder (the container's), pictures in colour (rgb8: the encoder also takes
-    grey, which would lose the colour), the audio, which gif cannot hold, dropped with a
-    warning."""
+def test_a_gif_gets_a_palette_of_each_picture_s_own_and_no_audio(tmp_path, clip, stabilize):
+    """.gif: the gif encoder (the container's), each picture with a palette of its own, closer
+    to the picture than the fixed rgb8 table (``sink.pix_fmt: rgb8``) and in colour (the
+    encoder also takes grey); the audio, which gif cannot hold, dropped with a warning."""
+
+    def frames(path: Path) -> list[np.ndarray]:
+        with av.open(str(path)) as container:
+            assert path.suffix != ".gif" or [s.type for s in container.streams] == ["video"]
+            return [f.to_ndarray(format="rgb24").astype(int) for f in container.decode(video=0)]
+
     summary = stabilize(clip, tmp_path / "out.gif", codec=None, crf=None, preset=None)
     assert any("gif holds no audio: dropped" in text for text in summary.warnings)
-    with av.open(str(tmp_path / "out.gif")) as container:
-        assert [s.type for s in container.streams] == ["video"]
-        frames = [f.to_ndarray(format="rgb24").astype(int) for f in container.decode(video=0)]
-    assert len(frames) == 24
-    spread = np.abs(frames[5][..., 0] - frames[5][..., 2]).mean()
-    assert spread > 5, "the clip's colours survive"
+    stabilize(clip, tmp_path / "fixed.gif", codec=None, crf=None, preset=None, pix_fmt="rgb8")
+    stabilize(clip, tmp_path / "ref.mkv", codec=None, crf=1)
+    paletted, fixed, reference = (frames(tmp_path / name)
+                                  for name in ("out.gif", "fixed.gif", "ref.mkv"))
+    assert len(paletted) == len(fixed) == 24
+    error = lambda frames: np.mean([np.abs(a - b).mean()  # noqa: E731
+                                    for a, b in zip(frames, reference)])
+    assert error(paletted) < 0.8 * error(fixed)  # 11.6 against 17.5 levels
+    assert np.abs(paletted[5][..., 0] - paletted[5][..., 2]).mean() > 5, "colours survive"

@@ -59,6 +59,10 @@ class AvWriter:
                              f"(planar formats only: {', '.join(sorted(PLANAR))})")
         codec = av.codec.Codec(props["codec"], "w")  # checked by AvSink.check
         self.encoding = first_encoding(info, codec, props)
+        self._palette = None
+        if codec.name == "gif" and not props["pix_fmt"]:  # a palette of each picture's own
+            self.encoding = replace(self.encoding, pix_fmt="pal8", conversion={})
+            self._palette = _Palette(info)
         self._tags = colour_values(info.colour)  # the pictures' own
         if kind(av.VideoFormat(info.pix_fmt)) == "RGB" != \
                 kind(av.VideoFormat(self.encoding.pix_fmt)) and not props["pix_fmt"]:
@@ -179,8 +183,15 @@ class AvWriter:
 
     def write(self, frame: Frame) -> None:
         native = self._native(frame)
+        if self._palette is not None:
+            for paletted in self._palette(native):
+                self._encode(paletted)
+            return
         if native.format.name != self.encoding.pix_fmt or self.encoding.conversion:
             native = native.reformat(format=self.encoding.pix_fmt, **self.encoding.conversion)
+        self._encode(native)
+
+    def _encode(self, native: av.VideoFrame | None) -> None:
         for packet in self.video.encode(native):
             self.container.mux(packet)
 
@@ -210,13 +221,47 @@ class AvWriter:
     def close(self, complete: bool) -> None:
         try:
             if complete:
-                for packet in self.video.encode(None):
-                    self.container.mux(packet)
+                for paletted in self._palette(None) if self._palette is not None else ():
+                    self._encode(paletted)
+                self._encode(None)
                 for handler in self._streams.values():
                     if handler is not None:
                         handler.flush()
         finally:
             self.container.close()
+
+
+class _Palette:
+    """Pictures as a GIF holds them best: pal8, each with a palette of its own (FFmpeg's
+    palettegen, ``stats_mode=single``, then paletteuse with ``new=1``: the colours of that
+    picture, dithered), rather than one fixed table (rgb8's 3-3-2 bits). Called with each
+    picture, then None at the end; returns the pictures ready, in order."""
+
+    def __init__(self, info: VideoStream):
+        import av.filter
+
+        graph = av.filter.Graph()
+        self._source = graph.add_buffer(width=info.width, height=info.height,
+                                        format=info.pix_fmt, time_base=info.time_base)
+        split = graph.add("split")
+        generate = graph.add("palettegen", "stats_mode=single")
+        use = graph.add("paletteuse", "new=1")
+        self._sink = graph.add("buffersink")
+        self._source.link_to(split)
+        split.link_to(generate, 0, 0)
+        split.link_to(use, 1, 0)
+        generate.link_to(use, 0, 1)
+        use.link_to(self._sink)
+        graph.configure()
+
+    def __call__(self, native: av.VideoFrame | None) -> list[av.VideoFrame]:
+        self._source.push(native)
+        ready = []
+        while True:
+            try:
+                ready.append(self._sink.pull())
+            except (av.error.BlockingIOError, av.error.EOFError):
+                return ready
 
 
 class _Refused(Exception):
