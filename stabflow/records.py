@@ -40,6 +40,8 @@ class RunSummary:
     components: tuple[str, ...] = ("x", "y", "theta")  # what a row of path and desired holds
     latency: int | None = None  # frames each frame waited for later ones (None: two passes)
     latency_ms: float | None = None  # the same at the input's frame rate
+    # live input: measured from each frame's arrival to the encoder, ms: mean, max
+    latency_measured: dict | None = None
     dropped: int = 0  # live input: frames dropped as they came, the run being behind
     path: np.ndarray | None = field(default=None, repr=False)  # (N, C) accumulated camera path
     desired: np.ndarray | None = field(default=None, repr=False)  # (N, C) smoothed path
@@ -55,6 +57,9 @@ class RunSummary:
         passes = ", two passes" if self.latency is None else f", latency {self.latency} frames"
         if self.latency_ms is not None:
             passes += f" ({self.latency_ms:g} ms)"
+        if self.latency_measured is not None:
+            passes += (f", each frame encoded {self.latency_measured['mean']:g} ms after it "
+                       f"arrived (at most {self.latency_measured['max']:g})")
         if self.dropped:
             passes += f", {self.dropped} dropped"
         return (f"{self.frames} frames in {self.seconds:.1f} s ({self.fps:.1f} fps{flagged}{cuts}"

@@ -132,6 +132,10 @@ def test_a_udp_stream_is_stabilised_into_a_file(stream_clip, tmp_path):
     receiver.join(timeout=60)
     summary = result["summary"]
     assert (summary.frames, summary.dropped) == (FRAMES, 0)
+    # Sent in real time, a frame waits for the 10 or 11 after it to come (about the declared
+    # 0.37 s) before it goes to the encoder; the last ones wait for the read timeout too.
+    declared = summary.latency_ms
+    assert 0.7 * declared < summary.latency_measured["mean"] < declared + 250
     assert decoded(tmp_path / "out.mp4")[0] == FRAMES
     assert any("the stream ended at frame" in w.text for w in warnings)
 
@@ -328,3 +332,38 @@ def test_a_stream_is_sent_to_a_url_and_to_a_fifo(stream_clip, tmp_path):
     assert written.returncode == 0, err.decode()
     reader.join(timeout=30)
     assert got == {"udp": FRAMES, "fifo": FRAMES}
+
+
+@pytest.mark.parametrize("preset", ["fast", "live"])
+def test_causal_alone_makes_a_preset_wait_for_no_frame(preset, stream_clip, tmp_path):
+    """``--set smoother.mode=causal`` on its own (the presets' fixed-lag window is dropped with
+    a note, not refused): latency 0."""
+    summary = Pipeline.from_yaml(preset, overrides=["smoother.mode=causal"]).run(
+        Location.of(stream_clip, live=True), tmp_path / "out.mp4")
+    assert (summary.frames, summary.latency) == (FRAMES, 0)
+
+
+def test_a_fifo_is_read_as_it_comes(stream_clip, tmp_path):
+    """A FIFO (as ``<(cat clip.ts)`` gives) is read once, in one pass, every frame kept."""
+    fifo = tmp_path / "in.ts"
+    os.mkfifo(fifo)
+    feeder = threading.Thread(target=lambda: fifo.write_bytes(stream_clip.read_bytes()))
+    feeder.start()
+    summary = Pipeline.from_yaml("live").run(str(fifo), tmp_path / "out.mp4")
+    feeder.join()
+    assert summary.frames == FRAMES and summary.latency == 11
+    assert decoded(tmp_path / "out.mp4")[0] == FRAMES
+
+
+def test_a_live_input_the_memory_cannot_hold_in_one_pass_is_refused(stream_clip, tmp_path):
+    """One pass holds the smoother's lookahead and the framing's: where analysis.memory holds
+    fewer of the frames, one line says how many and what to raise, before any output."""
+    run = stabflow_cli("run", "-i", "-", "-o", str(tmp_path / "out.mp4"), "--set",
+                       "analysis.memory=1", stdin=subprocess.PIPE)
+    _, err = run.communicate(stream_clip.read_bytes(), timeout=120)
+    assert run.returncode == 2
+    assert re.fullmatch(r"stabflow: error: -: is read once, as it comes, in one pass, which "
+                        r"holds \d+ of its frames \(the smoother's lookahead \d+, the framing's "
+                        r"and fill's \d+\): more than analysis.memory \(1 MiB\) allows; raise "
+                        r"it, or run the 'live' preset", err.decode().splitlines()[-1])
+    assert list(tmp_path.iterdir()) == []

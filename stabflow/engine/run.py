@@ -66,6 +66,10 @@ class Run:
         self.live = not input_file.rereadable
         self.ends_input, self.stop = (stop, None) if self.live else (None, stop)
         self.dropped = 0  # live: frames dropped as they came while the run was behind
+        # live: when each frame in flight came out of the source (by pts), and the waits from
+        # there to the encoder of those written: count, sum, longest (seconds)
+        self._arrivals: dict[int, float] = {}
+        self._waits = [0, 0.0, 0.0]
         self.motion = motion
         self.input_file, self.output_file = input_file, output_file
         self.bus = bus
@@ -124,8 +128,9 @@ class Run:
                              len(path) / analysis_seconds if analysis_seconds else 0.0,
                              self.analysis.weak, self.analysis.cuts, list(self.warnings),
                              *self._framing.summary(), self.chain.kind.components,
-                             info.latency, self._milliseconds(info.latency), self.dropped,
-                             path, camera.desired.array())
+                             info.latency, self._milliseconds(info.latency),
+                             self._measured_latency(), self.dropped, path,
+                             camera.desired.array())
         self._hook("stabflow_finish_pipeline", info=info, summary=summary)
         return summary
 
@@ -208,10 +213,12 @@ class Run:
         if self.budget.holds(held):
             return False
         if not self.input_file.rereadable:
-            raise UsageError(f"{self.input_file}: is read once, as it comes, but the smoother's "
-                             f"lookahead ({lookahead} frames) and the fill's window hold more "
-                             f"of its frames than analysis.memory "
-                             f"({self.config.analysis['memory']:g} MiB) allows; raise it")
+            ahead = max(self._wanted_window(), compensator_ahead)
+            raise UsageError(f"{self.input_file}: is read once, as it comes, in one pass, which "
+                             f"holds {lookahead + ahead} of its frames (the smoother's lookahead "
+                             f"{lookahead}, the framing's and fill's {ahead}): more than "
+                             f"analysis.memory ({self.config.analysis['memory']:g} MiB) "
+                             "allows; raise it, or run the 'live' preset")
         return True
 
     def _wanted_window(self) -> int:
@@ -272,6 +279,7 @@ class Run:
             def encode(frames) -> None:
                 for frame in frames:
                     encoder.put(frame)
+                    self._waited(frame)
                     progress.step()
 
             for item, step in self._analysed(reader):
@@ -420,18 +428,41 @@ class Run:
             if self.input_file.realtime:  # a burst (the demuxer's probe, a stall) is not a lag
                 fps = reader.streams.video.fps
                 channel.items = max(channel.items, round(BURST * float(fps or 30)))
-            decoded = Pump(_until(reader, self.ends_input), channel, "decode",
+            decoded = Pump(self._arrived(_until(reader, self.ends_input)), channel, "decode",
                            behind=self._behind if self.input_file.realtime else None)
         else:
             decoded = Pump(reader, self._queue(), "decode")
         return Pump(decoded, self._queue(), "detect", self._detect, yielding=True,
                     workers=workers)
 
+    def _arrived(self, items):
+        """``items``, each frame's arrival noted (a live input: for the latency measured)."""
+        for item in items:
+            if isinstance(item, Frame) and item.pts is not None:
+                self._arrivals[item.pts] = time.perf_counter()
+            yield item
+
+    def _waited(self, frame: Frame) -> None:
+        """A live input's frame handed to the encoder: how long since it arrived."""
+        arrived = self._arrivals.pop(frame.pts, None) if self.live else None
+        if arrived is not None:
+            wait = time.perf_counter() - arrived
+            count, total, longest = self._waits
+            self._waits = [count + 1, total + wait, max(longest, wait)]
+
+    def _measured_latency(self) -> dict | None:
+        """The waits from arrival to the encoder, ms: mean and longest (live inputs)."""
+        count, total, longest = self._waits
+        if not count:
+            return None
+        return {"mean": round(1000.0 * total / count, 1), "max": round(1000.0 * longest, 1)}
+
     def _behind(self, frame: Frame) -> None:
         """A live input's frame that came while the queue ahead of the analysis was full
         (:data:`BURST` seconds of frames, or the budget's bytes): dropped (the input is never
         kept waiting), counted, said once."""
         self.dropped += 1
+        self._arrivals.pop(frame.pts, None)
         if self.dropped == 1:
             self.bus.post(messages.Warning("runner", f"{self.input_file}: frames come faster "
                                            f"than they are stabilised; dropping those that "
