@@ -367,3 +367,32 @@ def test_a_live_input_the_memory_cannot_hold_in_one_pass_is_refused(stream_clip,
                         r"and fill's \d+\): more than analysis.memory \(1 MiB\) allows; raise "
                         r"it, or run the 'live' preset", err.decode().splitlines()[-1])
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_reader_that_closes_standard_output_early_stops_the_run_with_one_line(stream_clip):
+    """``stabflow run ... -o - | head -c 1000``: the reader leaves; one line says so."""
+    run = stabflow_cli("run", "live", "-i", str(stream_clip), "--live", "-o", "-", "--format",
+                       "mpegts", "-q")
+    run.stdout.read(1000)
+    run.stdout.close()
+    run.stdout = None
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 1
+    assert err.decode().splitlines() == [
+        "stabflow: error: -: the reader at the other end closed it (broken pipe); stopped "
+        "writing"]
+
+
+def test_the_input_format_and_options_reach_the_demuxer(stream_clip, tmp_path):
+    """--input-format names the demuxer, as ffmpeg's -f before -i does: the right one reads the
+    clip, one that does not exist is one line naming the input."""
+    ok = stabflow_cli("run", "live", "-i", str(stream_clip), "--input-format", "mpegts",
+                      "--input-option", "probesize=5000000", "-o", str(tmp_path / "a.mp4"))
+    _, err = ok.communicate(timeout=60)
+    assert ok.returncode == 0, err.decode()
+    bad = stabflow_cli("run", "live", "-i", str(stream_clip), "--input-format", "nosuchdemuxer",
+                       "-o", str(tmp_path / "b.mp4"))
+    _, err = bad.communicate(timeout=60)
+    assert bad.returncode == 1
+    assert err.decode().splitlines()[-1].startswith(f"stabflow: error: {stream_clip}: ")
+    assert not (tmp_path / "b.mp4").exists()

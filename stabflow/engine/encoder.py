@@ -72,5 +72,8 @@ class Encoder:
     def _failure(self, error: BaseException) -> BaseException:
         if isinstance(error, (StabflowError, KeyboardInterrupt, Stopped)):
             return error
+        if isinstance(error, BrokenPipeError):  # -o - | head: the reader left
+            return MediaError(f"{self.target}: the reader at the other end closed it (broken "
+                              "pipe); stopped writing")
         return MediaError(f"{self.sink} failed writing {self.target}: "
                           f"{type(error).__name__}: {error}")
