@@ -112,7 +112,7 @@ def test_plugin_paths_on_the_command_line_are_relative_to_the_working_directory(
 
 def test_progress_line_shows_frames_fps_and_eta(capsys):
     from stabflow import bus
-    from stabflow.cli import _Reporter
+    from stabflow.console import Reporter as _Reporter
 
     reporter = _Reporter(quiet=False)
     reporter.tty = True

@@ -19,7 +19,7 @@ LAYERS = {
     "config": {"config", "pipelines"},
     "engine": {"engine"},
     "apps": {"batching", "metrics", "plot", "demo"},
-    "cli": {"cli", "__main__"},
+    "cli": {"console", "cli", "__main__"},
 }
 ORDER = list(LAYERS)
 
