@@ -18,7 +18,7 @@ from .config import (ANALYSIS_PROPERTIES, TOP_LEVEL_KEYS, file_plugins_allowed, 
                      presets, resolve_plugin)
 from .console import Reporter, guarded, note, terminal
 from .errors import UsageError
-from .locations import STANDARD, Location
+from .locations import Location
 from .plugins import PluginSet
 from .stage import KIND_TITLES
 from .suggest import did_you_mean
@@ -109,8 +109,7 @@ class _ListsPresets(_TakesPipeline):
 def run(pipeline, input_path, input_format, input_options, live, output_path, output_format,
         overrides, plugins, file_plugins, overwrite, side_by_side, quiet, as_json, debug):
     """Run PIPELINE (default: the preset 'default') on a video."""
-    reporter = Reporter(quiet, output_path is not None and
-                         Location.of(output_path).kind == STANDARD)
+    reporter = Reporter(quiet, output_path is not None and Location.of(output_path).is_stdout)
     if output_format:
         overrides = (f"sink.container={output_format}", *overrides)
     source = None

@@ -98,6 +98,19 @@ class Location:
             return True
         return self.kind == URL and self.text.split(":", 1)[0].lower() in REALTIME
 
+    @property
+    def is_stdout(self) -> bool:
+        """Whether writing it writes this process's standard output (``-``, ``pipe:``,
+        ``/dev/stdout`` or the file stdout is redirected to): where nothing else may go."""
+        if self.kind == STANDARD:
+            return True
+        if self.path is None:
+            return False
+        try:
+            return os.path.samestat(os.stat(self.path), os.fstat(sys.stdout.fileno()))
+        except (OSError, ValueError, AttributeError):  # no such file yet, or no stdout
+            return False
+
     def opened(self, mode: str):
         """What ``av.open`` takes for it: the name, or the stream (standard input or output,
         or the given one)."""

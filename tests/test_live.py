@@ -396,3 +396,14 @@ def test_the_input_format_and_options_reach_the_demuxer(stream_clip, tmp_path):
     assert bad.returncode == 1
     assert err.decode().splitlines()[-1].startswith(f"stabflow: error: {stream_clip}: ")
     assert not (tmp_path / "b.mp4").exists()
+
+
+def test_dev_stdout_is_standard_output_and_keeps_the_summary_off_it(stream_clip):
+    """``-o /dev/stdout`` is standard output too: the video only there, the summary on
+    stderr."""
+    run = stabflow_cli("run", "live", "-i", str(stream_clip), "--live", "-o", "/dev/stdout",
+                       "--format", "mpegts")
+    out, err = run.communicate(timeout=120)
+    assert run.returncode == 0, err.decode()
+    assert decoded(out) == (FRAMES, {"video", "audio"})
+    assert err.decode().splitlines()[-1].endswith("-> /dev/stdout")
