@@ -407,3 +407,28 @@ def test_dev_stdout_is_standard_output_and_keeps_the_summary_off_it(stream_clip)
     assert run.returncode == 0, err.decode()
     assert decoded(out) == (FRAMES, {"video", "audio"})
     assert err.decode().splitlines()[-1].endswith("-> /dev/stdout")
+
+
+def test_stop_from_python_ends_a_live_input_and_keeps_what_came(stream_clip, tmp_path):
+    """``run(..., stop=event)`` on a live input: the input ends at the next frame once the event
+    is set, and the run finishes with the frames that came (a file's run writes nothing)."""
+    fifo = tmp_path / "in.ts"
+    os.mkfifo(fifo)
+    data = stream_clip.read_bytes()
+    stop = threading.Event()
+
+    def feed():
+        with open(fifo, "wb") as pipe:
+            pipe.write(data[: len(data) // 2])
+            pipe.flush()
+            time.sleep(3.0)
+            stop.set()
+            time.sleep(0.5)
+            pipe.write(data[len(data) // 2:])
+
+    feeder = threading.Thread(target=feed)
+    feeder.start()
+    summary = Pipeline.from_yaml("live").run(str(fifo), tmp_path / "out.mp4", stop=stop)
+    feeder.join()
+    assert 10 < summary.frames < FRAMES
+    assert decoded(tmp_path / "out.mp4")[0] == summary.frames

@@ -46,7 +46,10 @@ class Pipeline:
         (left) beside the stabilized frame (right), twice as wide, to compare them. ``stop``: a
         :class:`threading.Event` (in a signal handler, a :class:`~stabflow.errors.StopFlag`);
         once it is set, from any thread, the run ends at its next frame, writes nothing and
-        raises :class:`~stabflow.errors.Stopped`."""
+        raises :class:`~stabflow.errors.Stopped`; on a live input (not a regular file, or a
+        :class:`~stabflow.Location` read ``live``) it ends the input there instead, and the
+        run finishes with what came. ``input`` and ``output``: a path, ``-`` (standard input
+        or output), a URL, an open binary stream or a :class:`~stabflow.Location`."""
         config = self.config.with_overrides(overrides) if overrides else self.config
         input = input if input is not None else config.input
         output = output if output is not None else config.output
