@@ -6,9 +6,24 @@ import cv2
 import numpy as np
 
 from stabflow import Clusterer, Clustering, Property, hookimpl
+from stabflow.errors import NoEffect
 
 
 _KMEANS_STOP = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_MAX_ITER, 10, 1e-6)
+
+
+def one_minus_membership(values: np.ndarray, dist2: np.ndarray) -> np.ndarray:
+    """Eq. (4) as printed, read ``M(x_i, c_j) = 1 - ||x_i - c_j||²``, negative values 0: a value
+    a unit from the centroid (a degree of β, a pixel of translation) is no member."""
+    return np.clip(1.0 - dist2, 0.0, None)
+
+
+def inverse_membership(values: np.ndarray, dist2: np.ndarray) -> np.ndarray:
+    """Eq. (4) as printed, read ``M(x_i, c_j) = 1 / ||x_i - c_j||²``, capped at 1: a value within
+    a unit of the centroid is a full member, farther its membership falls as 1/d²."""
+    membership = np.ones_like(dist2)
+    np.divide(1.0, dist2, out=membership, where=dist2 > 1.0)
+    return membership
 
 
 def paper_membership(values: np.ndarray, dist2: np.ndarray) -> np.ndarray:
@@ -26,20 +41,43 @@ def linear_membership(values: np.ndarray, dist2: np.ndarray) -> np.ndarray:
     return 1.0 - dist2 / largest if largest > 0 else np.ones_like(dist2)
 
 
-MEMBERSHIPS = {"paper": paper_membership, "linear": linear_membership}
-THRESHOLDS = {"paper": 0.3, "linear": 0.9}  # eq. (6)'s t where the pipeline gives none
+MEMBERSHIPS = {"paper": paper_membership, "linear": linear_membership,
+               "one-minus": one_minus_membership, "inverse": inverse_membership}
+# eq. (6)'s t where the pipeline gives none (the printed readings: half a member)
+THRESHOLDS = {"paper": 0.3, "linear": 0.9, "one-minus": 0.5, "inverse": 0.5}
+#: The readings of eq. (4) that measure distance in the values' own units (the paper states
+#: none): β in ``angle_unit``, translations in pixels of the frame.
+IN_UNITS = ("one-minus", "inverse")
+
+
+def best_cluster(membership: np.ndarray, trust: np.ndarray) -> int:
+    """Eq. (5), ``c_best = argmax_c Σ_i M(x_i, c) T_xi``: the cluster whose members, weighted by
+    their membership and their trust, weigh most (``membership``: values × clusters)."""
+    return int(np.argmax(membership.T @ trust))
+
+
+def representatives(membership: np.ndarray, best: int, threshold: float) -> np.ndarray:
+    """Eq. (6), ``C = {x_i | x_i ∈ x, M(x_i, c_best) ≥ t}``: the values (a bool mask) whose
+    membership in the best cluster is at least ``threshold``."""
+    return membership[:, best] >= threshold
 
 
 class FuzzyClusterer(Clusterer):
     """k-means for the centroids, then eq. (4) memberships, eq. (5) best cluster, eq. (6) members.
 
-    Eq. (4) as printed, ``M(x, c) = 1 / ||x - c||²``, needs a scale before the threshold t of
-    eq. (6) can mean anything; ``membership`` chooses it:
+    Eq. (4) survives in our copy of the paper as ``M(x_i, c_j) = 1 x_i c_j 2``: the operator
+    between 1 and the squared distance is lost, and no unit is given. ``membership`` chooses a
+    reading:
 
-    - ``paper``: ``M = min(1, s² / ||x - c||²)`` with ``s² = median_i ||x_i - median(x)||²``,
-      the typical squared distance of a value from the data's (coordinate-wise) median. A value
-      within s of a centroid is a full member; farther, its membership falls as 1/d², eq. (4)
-      as printed, and eq. (6) accepts the values within s/√t of the best centroid. A cluster's
+    - ``one-minus`` and ``inverse``: as printed, ``1 - ||x - c||²`` (at least 0) or
+      ``1 / ||x - c||²`` (at most 1), distances in the values' own units: β in ``angle_unit``
+      (degrees by default: in radians every β of a frame, a few hundredths apart, would be a
+      full member), translations in pixels of the frame; eq. (6)'s t defaults to 0.5;
+    - ``paper``: the inverse reading scaled by the data, ``M = min(1, s² / ||x - c||²)`` with
+      ``s² = median_i ||x_i - median(x)||²``, the typical squared distance of a value from the
+      data's (coordinate-wise) median. A value within s of a centroid is a full member;
+      farther, its membership falls as 1/d², and eq. (6) accepts the values within s/√t of the
+      best centroid. A cluster's
       memberships do not depend on the other clusters, so a value may belong to several (the
       paper's reason for fuzzy sets when k is too large), and a median is not moved by a few
       outliers.
@@ -64,14 +102,25 @@ class FuzzyClusterer(Clusterer):
                  "within s/sqrt(t) of the centroid); null: 0.9 for linear, 0.3 for paper",
                  minimum=0.0, maximum=1.0, nullable=True),
         Property("membership", str, "linear",
-                 "scaling of eq. (4): paper (1/d² times the values' median squared distance "
-                 "from their median, capped at 1) or linear (1 - d²/max d²)",
-                 choices=tuple(MEMBERSHIPS)),
+                 "reading of eq. (4): paper (1/d² times the values' median squared distance "
+                 "from their median, capped at 1), linear (1 - d²/max d²), or as printed, "
+                 "in the values' own units: one-minus (1 - d², at least 0) or inverse (1/d², "
+                 "at most 1)", choices=tuple(MEMBERSHIPS)),
+        Property("angle_unit", str, "degrees",
+                 "one-minus and inverse: the unit β (one-dimensional values) is measured in "
+                 "(translations are in pixels of the frame)", choices=("degrees", "radians")),
         Property("trust_increment", float, 1.0,
                  "trust a feature gains each time it carries a global estimate", minimum=0.0),
         Property("seed", int, 0, "seed of the k-means initialisation", minimum=0),
     )
     example = "stages:\n  clusterer: {name: fuzzy, k: 4, membership: paper, threshold: 0.3}"
+
+    @classmethod
+    def check(cls, props: dict, given: frozenset) -> None:
+        if "angle_unit" in given and props["membership"] not in IN_UNITS:
+            raise NoEffect(f"stages.{cls.kind}.angle_unit", "only applies to membership: "
+                           "one-minus or inverse (the others are scaled by the data)",
+                           ("membership",))
 
     def __init__(self, **props):
         super().__init__(**props)
@@ -87,10 +136,14 @@ class FuzzyClusterer(Clusterer):
             return Clustering.empty(dims)
 
         centroids = self._centroids(values)
-        dist2 = ((values[:, None, :] - centroids[None, :, :]) ** 2).sum(axis=2)
+        scale = 1.0
+        if dims == 1 and self.props["membership"] in IN_UNITS and \
+                self.props["angle_unit"] == "degrees":
+            scale = np.degrees(1.0)  # β comes in radians
+        dist2 = (((values[:, None, :] - centroids[None, :, :]) * scale) ** 2).sum(axis=2)
         membership = MEMBERSHIPS[self.props["membership"]](values, dist2)
-        best = int(np.argmax(membership.T @ trust))
-        members = membership[:, best] >= self._threshold
+        best = best_cluster(membership, trust)
+        members = representatives(membership, best, self._threshold)
         return Clustering(members, centroids[best], membership, best)
 
     def _centroids(self, values: np.ndarray) -> np.ndarray:

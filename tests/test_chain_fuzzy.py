@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from stabflow.errors import ConfigError
 from stabflow_plugins.fuzzy import FuzzyClusterer, distinct_rows
 
 
@@ -133,3 +134,56 @@ def test_distinct_rows_are_numpys_unique_rows(dims):
         values[: n // 3] = rng.normal(size=(n // 3, dims))
         values[n // 2: n // 2 + 2] = -0.0  # -0.0 and 0.0 are one value
         assert np.array_equal(distinct_rows(values), np.unique(values, axis=0))
+
+
+def test_eq4_as_printed_read_both_ways_on_hand_computed_distances():
+    """Eq. (4), M = 1 - d² or M = 1/d², at squared distances 0, 0.25, 1 and 4 (units of the
+    values: degrees of β, pixels of translation)."""
+    from stabflow_plugins.fuzzy import inverse_membership, one_minus_membership
+
+    dist2 = np.array([[0.0], [0.25], [1.0], [4.0]])
+    np.testing.assert_allclose(one_minus_membership(None, dist2)[:, 0], [1.0, 0.75, 0.0, 0.0])
+    np.testing.assert_allclose(inverse_membership(None, dist2)[:, 0], [1.0, 1.0, 1.0, 0.25])
+
+
+def test_eq5_weighs_membership_by_trust_and_eq6_keeps_the_members_above_t():
+    """Two clusters, three features: the two in cluster 0 have trust 1, the one in cluster 1
+    trust 5, so eq. (5) picks cluster 1 (Σ M·T: 1 + 0.9 + 0.5 = 2.4 against 0.2 + 0.1 + 5 =
+    5.3), and eq. (6) at t = 0.5 keeps its one member."""
+    from stabflow_plugins.fuzzy import best_cluster, representatives
+
+    membership = np.array([[1.0, 0.2], [0.9, 0.1], [0.1, 1.0]])
+    trust = np.array([1.0, 1.0, 5.0])
+    assert best_cluster(membership, trust) == 1
+    np.testing.assert_array_equal(representatives(membership, 1, 0.5), [False, False, True])
+    assert best_cluster(membership, np.ones(3)) == 0  # equal trust: the larger cluster
+
+
+def test_the_printed_readings_measure_beta_in_degrees_unless_told_radians():
+    """β of 1.0°, 1.2° and 5.0° (in radians, as the motion model gives them): in degrees the
+    5° feature is no member of the 1.1° cluster; in radians every distance is below a unit, so
+    it is (why degrees is the default)."""
+    beta = np.radians([[1.0], [1.2], [5.0]])
+    trust = np.array([1.0, 1.0, 1.0])
+    for membership in ("one-minus", "inverse"):
+        degrees = FuzzyClusterer(k=2, membership=membership).cluster(beta, trust)
+        radians = FuzzyClusterer(k=2, membership=membership, angle_unit="radians").cluster(
+            beta, trust)
+        np.testing.assert_array_equal(degrees.members, [True, True, False])
+        np.testing.assert_array_equal(radians.members, [True, True, True])
+
+
+def test_translations_are_measured_in_pixels_by_the_printed_readings():
+    """Offsets (px) of 0, 0.4 and 3 along x: the 3 px one is 2.8 px from the centroid of the
+    others (0.2, 0), so 1 - d² and 1/d² both leave it out at t = 0.5."""
+    offsets = np.array([[0.0, 0.0], [0.4, 0.0], [3.0, 0.0], [3.1, 0.0], [0.2, 0.0]])
+    trust = np.array([2.0, 2.0, 1.0, 1.0, 2.0])
+    for membership in ("one-minus", "inverse"):
+        result = FuzzyClusterer(k=2, membership=membership).cluster(offsets, trust)
+        np.testing.assert_array_equal(result.members, [True, True, False, False, True])
+
+
+def test_angle_unit_without_a_printed_reading_is_refused():
+    with pytest.raises(ConfigError, match="angle_unit: only applies to membership: one-minus or "
+                                          "inverse"):
+        FuzzyClusterer(membership="linear", angle_unit="radians")
