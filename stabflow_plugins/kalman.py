@@ -34,16 +34,32 @@ from stabflow import Property, hookimpl
 from stabflow.errors import NoEffect
 from stabflow.smoothing import CUTOFF, PathSmoother
 
-MODELS = ("zero", "constant-position", "constant-velocity", "constant-acceleration")
+MODELS = ("zero", "constant-position", "constant-velocity", "constant-acceleration",
+          "zero-state")
 AXES = ("x", "y", "theta")
 SHAKE = {"x": 16.0, "y": 16.0, "theta": 3e-4}  # r: measurement noise, px² and rad²
+#: zero-state's process noise where q_* gives none, as a share of r: "a very low value"
+#: (section IV), so low that the desired pose is a millionth of the measured one.
+ZERO_STATE_Q = 1e-6
+
+
+def kalman_step(kf, measured: np.ndarray, noise: np.ndarray) -> None:
+    """One step of the paper's Kalman filter (section II-C), on filterpy's ``kf``: the state
+    update ``x_t = A x_{t-1} + B u_t + w_{t-1}`` (eq. 2, no control input: B u = 0, w ~ N(0, Q))
+    predicts, then the output update ``y_t = C x_t + n_t`` (eq. 3, n ~ N(0, R), R = ``noise``)
+    corrects it with the ``measured`` accumulated pose."""
+    kf.predict()
+    kf.update(measured, R=noise)
 
 
 def _axis_model(model: str, q: float, r: float):
     """(F, Q, H, P₀) of one axis: position, then velocity and acceleration as the model has
-    them, each starting as uncertain as a measurement."""
+    them, each starting as uncertain as a measurement; ``zero-state``: position alone, whose
+    state model A is 0 (the paper's fixed camera, section IV)."""
     from filterpy.common import Q_discrete_white_noise
 
+    if model == "zero-state":
+        return np.zeros((1, 1)), np.full((1, 1), q), np.ones((1, 1)), np.full((1, 1), r)
     order = MODELS.index(model)  # 1: position only, 2: and velocity, 3: and acceleration
     if order == 1:
         return np.ones((1, 1)), np.full((1, 1), q), np.ones((1, 1)), np.full((1, 1), r)
@@ -116,7 +132,11 @@ def end_forecast(smoothed: np.ndarray, zone: int, r: float) -> tuple[np.ndarray,
 
 class KalmanSmoother(PathSmoother):
     """Per-axis Kalman filter on the accumulated pose ``(x, y, θ)``; the filtered state is the
-    desired pose. ``zero`` is the paper's fixed camera, ``constant-velocity`` follows pans.
+    desired pose. ``zero`` holds an axis at 0 with no filter; ``zero-state`` is the paper's
+    fixed camera as printed (section IV: a filter whose state model A is a matrix of zeros,
+    with a very low Q, :data:`ZERO_STATE_Q` of R unless ``q_*`` says), which keeps the desired
+    pose within a millionth of the measured one from 0; ``constant-velocity`` follows pans.
+    ``r_*`` set the measurement noise R of eq. (3).
 
     ``mode: causal`` answers every push at once (lookahead 0); ``mode: rts`` adds filterpy's
     Rauch-Tung-Striebel backward pass, over the whole path (``window: null``, lookahead None:
@@ -152,6 +172,14 @@ class KalmanSmoother(PathSmoother):
                  "shake of 4 px) instead of strength's", minimum=0.0, nullable=True),
         Property("q_theta", float, None, "expert: process noise of θ (rad² per frame, against "
                  "a shake of 1°) instead of strength's", minimum=0.0, nullable=True),
+        Property("r_x", float, None, "expert: measurement noise R of x (eq. 3, px²); null: "
+                 "16, a shake of 4 px (strength's q scales with it)", minimum=0.0,
+                 exclusive_minimum=True, nullable=True),
+        Property("r_y", float, None, "expert: measurement noise R of y (eq. 3, px²); null: 16",
+                 minimum=0.0, exclusive_minimum=True, nullable=True),
+        Property("r_theta", float, None, "expert: measurement noise R of θ (eq. 3, rad²); "
+                 "null: 3e-4, a shake of 1°", minimum=0.0, exclusive_minimum=True,
+                 nullable=True),
         Property("unreliable_scale", float, 1e4,
                  "measurement noise factor for poses from weak or cut frames", minimum=1.0),
         Property("ends", str, "straight", "rts only: how the path goes on past the clip's "
@@ -178,19 +206,22 @@ class KalmanSmoother(PathSmoother):
                                    ("horizon_lock",))
         zero = [axis for axis in AXES if props[f"model_{axis}"] == "zero"]
         for axis in zero:
-            if f"q_{axis}" in given:
-                raise NoEffect(f"{path}.q_{axis}", f"has no effect with model_{axis}: zero",
-                               (f"model_{axis}",))
+            for key in (f"q_{axis}", f"r_{axis}"):
+                if key in given:
+                    raise NoEffect(f"{path}.{key}", f"has no effect with model_{axis}: zero",
+                                   (f"model_{axis}",))
         models = tuple(f"model_{axis}" for axis in AXES)
         if len(zero) == len(AXES):
             for key in ("strength", "window", "unreliable_scale"):
                 if key in given and props[key] is not None:
                     raise NoEffect(f"{path}.{key}", "has no effect when every axis is zero",
                                    models)
-        elif "strength" in given and all(props[f"q_{axis}"] is not None
+        elif "strength" in given and all(props[f"q_{axis}"] is not None or
+                                         props[f"model_{axis}"] == "zero-state"
                                          for axis in AXES if axis not in zero):
-            raise NoEffect(f"{path}.strength", "has no effect: q_x, q_y and q_theta set every "
-                           "filtered axis", tuple(f"q_{axis}" for axis in AXES) + models)
+            raise NoEffect(f"{path}.strength", "has no effect: q_x, q_y and q_theta (or the "
+                           "zero-state model) set every filtered axis",
+                           tuple(f"q_{axis}" for axis in AXES) + models)
 
     def prepare(self) -> int | None:
         """The smoothing of the path's axes (``zero`` ones are not filtered: their desired value
@@ -204,7 +235,7 @@ class KalmanSmoother(PathSmoother):
         self._batch = 1 if causal or window is None else max(1, window // 4)
         self._filter = None
         if self._axes:
-            self._R = np.diag([SHAKE[self.transform.components[i]] for i in self._axes])
+            self._R = np.diag([self._r(self.transform.components[i]) for i in self._axes])
         self._started = False
         self._means: deque[np.ndarray] = deque()
         self._covariances: deque[np.ndarray] = deque()
@@ -226,11 +257,19 @@ class KalmanSmoother(PathSmoother):
         return self._lag
 
     def _q(self, axis: str) -> float:
-        """The axis's process noise: its expert override, or strength's (see the module)."""
+        """The axis's process noise: its expert override, or strength's (see the module);
+        ``zero-state``'s, :data:`ZERO_STATE_Q` of r."""
         if self.props[f"q_{axis}"] is not None:
             return self.props[f"q_{axis}"]
+        if self.props[f"model_{axis}"] == "zero-state":
+            return self._r(axis) * ZERO_STATE_Q
         power = 2 * MODELS.index(self.props[f"model_{axis}"])
-        return SHAKE[axis] * (CUTOFF / self.frames(self.props["strength"])) ** power
+        return self._r(axis) * (CUTOFF / self.frames(self.props["strength"])) ** power
+
+    def _r(self, axis: str) -> float:
+        """The axis's measurement noise R (eq. 3): its override, or the shake's (4 px, 1°)."""
+        given = self.props[f"r_{axis}"]
+        return SHAKE[axis] if given is None else given
 
     def _new_filter(self):
         """filterpy's filter of the filtered axes, each with its model and q. filterpy is
@@ -241,7 +280,7 @@ class KalmanSmoother(PathSmoother):
         from scipy.linalg import block_diag
 
         names = [self.transform.components[i] for i in self._axes]
-        blocks = [_axis_model(self.props[f"model_{axis}"], self._q(axis), SHAKE[axis])
+        blocks = [_axis_model(self.props[f"model_{axis}"], self._q(axis), self._r(axis))
                   for axis in names]
         ends = np.cumsum([0] + [len(F) for F, _, _, _ in blocks])
         self._blocks = [slice(first, last) for first, last in zip(ends[:-1], ends[1:])]
@@ -265,8 +304,7 @@ class KalmanSmoother(PathSmoother):
                 kf.x = kf.H.T @ measured[:, None]  # velocities and accelerations 0
                 self._started = True
             else:
-                kf.predict()
-                kf.update(measured, R=noise)
+                kalman_step(kf, measured, noise)
             state = kf.x.copy()
         if self._lag == 0:
             return [self._desired(state)]
@@ -342,8 +380,7 @@ class KalmanSmoother(PathSmoother):
         state."""
         kf = self._filter
         for measured, noise in measurements:
-            kf.predict()
-            kf.update(measured, R=noise)
+            kalman_step(kf, measured, noise)
             self._means.append(kf.x.copy())
             self._covariances.append(kf.P.copy())
 

@@ -283,3 +283,30 @@ def test_horizon_lock_ahead_adds_to_the_causal_lookahead():
     _, shaken = shaken_pan(n=40)
     desired = run(KalmanSmoother(mode="causal", horizon_lock=True, reference=10), shaken)
     np.testing.assert_allclose(desired[:, 2], shaken[10, 2], atol=1e-12)
+
+
+def test_the_papers_kalman_step_on_hand_computed_values():
+    """Eqs. (2)-(3) on one axis, constant position, q = 1: the first pose (0) is the prior,
+    as uncertain as a measurement (P = r); the next, 2, is predicted (P⁻ = P + q) and
+    corrected with gain K = P⁻ / (P⁻ + r): r = 1 gives K = 2/3 and 4/3; r = 3, K = 4/7 and 8/7."""
+    path = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0]])
+    zero = {"model_y": "zero", "model_theta": "zero"}
+    for r, expected in ((1.0, 4 / 3), (3.0, 8 / 7)):
+        smoother = KalmanSmoother(mode="causal", model_x="constant-position", q_x=1.0, r_x=r,
+                                  **zero)
+        assert run(smoother, path)[1, 0] == pytest.approx(expected)
+
+
+def test_the_zero_state_model_is_a_filter_with_a_zero_state_model_and_a_very_low_q():
+    """Section IV's fixed camera, as printed: A = 0, Q a millionth of R. Each desired pose is
+    K z with K = Q / (Q + R): a millionth of the measured one, so the camera is held still;
+    the zero model (no filter) gives exactly 0."""
+    rng = np.random.default_rng(2)
+    path = np.cumsum(rng.normal(size=(60, 3)) * [4.0, 4.0, 0.01], axis=0)
+    path[0] = 0.0
+    models = {f"model_{axis}": "zero-state" for axis in ("x", "y", "theta")}
+    desired = run(KalmanSmoother(mode="causal", **models), path)
+    np.testing.assert_allclose(desired[1:], path[1:] * (1e-6 / (1 + 1e-6)), rtol=1e-6)
+    assert np.abs(desired).max() < 1e-3 * np.abs(path).max()
+    rts = run(KalmanSmoother(mode="rts", window=12, **models), path)
+    np.testing.assert_allclose(rts, desired, atol=1e-12)  # A = 0: nothing to smooth backwards
