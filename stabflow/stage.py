@@ -609,6 +609,13 @@ class Compensator(Stage):
         two-pass run); most compensators have no use for it. Not called when rendering from a
         motion file, which holds no matches."""
 
+    def correction(self, pose: Transform, desired: Transform) -> Transform:
+        """A frame's compensating warp from its camera ``pose`` and the ``desired`` one (the
+        output at p shows the input at ``warp(p)``): the pose composed with the inverse of the
+        desired one, which eq. (9) is to first order. A compensator may form it otherwise
+        (``warp``'s ``correction: printed``)."""
+        return pose @ desired.inverse
+
     def plan(self, warp: Transform) -> None:
         """One frame's warp, in frame order, in the first pass (only when ``lookahead`` is
         None)."""

@@ -57,6 +57,12 @@ class WarpingCompensator(Compensator):
                  minimum=0.0, maximum=0.5, exclusive_minimum=True),
         Property("zoom_rate", float, 0.05, "adaptive: the largest zoom change per second "
                  "(a share of the zoom)", minimum=0.0, exclusive_minimum=True),
+        Property("correction", str, "composed", "how a frame's warp comes from its pose and "
+                 "desired pose: composed (pose ∘ desired⁻¹, exact for any camera path) or "
+                 "printed (eq. 9 as printed: rotate by θ_k and shift by d_k, the differences of "
+                 "the accumulated and the desired angle and translation; equal to first order, "
+                 "off by (1 - R(θ_k)) d on a path far from frame 0; translation and rigid paths "
+                 "only)", choices=("composed", "printed")),
     )
 
     moved = {"border": "stages.fill: black, replicate, reflect, keep, blur or mosaic"}
@@ -81,10 +87,16 @@ class WarpingCompensator(Compensator):
         self._index = 0
 
     def start(self, caps) -> None:
-        """``window`` zooms by the crop-aware smoother's window. ``auto`` and ``adaptive`` ask
+        """``printed`` correction needs a path of angle and translation. ``window`` zooms by
+        the crop-aware smoother's window. ``auto`` and ``adaptive`` ask
         for the whole clip's warps; with a crop-aware smoother its crop window is the budget
         (its corrections never leave it), else ``max_crop``."""
         super().start(caps)
+        if self.props["correction"] == "printed" and \
+                not set(caps.transform.components) <= {"x", "y", "theta"}:
+            raise StageError(f"{self}: correction: printed is eq. (9), for a path of x, y and "
+                             f"θ; the motion model's is {caps.transform.kind} "
+                             f"({', '.join(caps.transform.components)})")
         if self.props["framing"] == "window":
             if caps.crop is None:
                 raise StageError(f"{self}: framing: window needs a crop-aware smoother "
@@ -105,6 +117,14 @@ class WarpingCompensator(Compensator):
                 self.lookahead = int(np.ceil(self._top / self._step))
                 self._ahead: deque[float] = deque()  # log needed zooms, from the next frame
                 self._last = 0.0  # the previous frame's log zoom
+
+    def correction(self, pose: Transform, desired: Transform) -> Transform:
+        """``composed``: ``pose ∘ desired⁻¹``. ``printed``, eq. (9): with θ_k and d_k the
+        differences of the accumulated and the desired rotation and translation, the output at
+        x̂ shows the input at ``R(θ_k) x̂ + d_k`` (eq. 9 solved for the input point)."""
+        if self.props["correction"] == "composed":
+            return pose @ desired.inverse
+        return type(pose).from_vector(pose.vector - desired.vector)
 
     def plan(self, warp: Transform) -> None:
         """Gather the warps in small batches and keep only each frame's needed zoom (adaptive)

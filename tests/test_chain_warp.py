@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from stabflow import Chain, Picture, RigidTransform
+from stabflow.errors import StabflowError
 from stabflow.engine.chain import Stabilizer
 from stabflow_plugins.fills import BlackFill, ReflectFill, ReplicateFill
 from stabflow.synthetic import make_clip
@@ -264,3 +265,34 @@ def test_show_colours_the_estimates_cluster_green_and_unclustered_matches_red():
     used = np.array([True, True, False, True, False, False, False])
     assert colours(groups, used) == [ESTIMATE_BGR] * 3 + [OTHER_BGR[0]] * 2 + [OTHER_BGR[1],
                                                                              NO_CLUSTER_BGR]
+
+
+def test_eq9_as_printed_rotates_and_shifts_by_the_differences_of_pose_and_desired():
+    """Pose: θ = 0.1 rad, d = (10, 0) px; desired: θ = 0, d = (8, 0). Eq. (9) as printed takes
+    θ_k = 0.1, d_k = (2, 0): the output at x̂ shows the input at R(0.1) x̂ + (2, 0). Composed,
+    pose ∘ desired⁻¹ shifts by (10 - 8 cos 0.1, -8 sin 0.1) = (2.04, -0.80): the same to first
+    order, 0.8 px apart here."""
+    from stabflow.geometry import RigidTransform
+    from stabflow_plugins.warp import WarpCompensator
+
+    pose = RigidTransform(rotation=0.1, translation=(10.0, 0.0))
+    desired = RigidTransform(rotation=0.0, translation=(8.0, 0.0))
+    printed = WarpCompensator(correction="printed").correction(pose, desired)
+    composed = WarpCompensator().correction(pose, desired)
+    np.testing.assert_allclose(printed.vector, [2.0, 0.0, 0.1])
+    np.testing.assert_allclose(composed.vector, [10 - 8 * np.cos(0.1), -8 * np.sin(0.1), 0.1])
+
+
+def test_a_pipeline_compensates_by_eq9_as_printed_when_asked(clip, tmp_path):
+    """correction: printed reaches the chain's warps; a path that is not rigid is refused."""
+    from stabflow import Pipeline
+
+    printed = Pipeline.from_yaml(None, overrides=["compensator.correction=printed",
+                                                  "compensator.framing=none", "fill=black"])
+    assert printed.run(clip, tmp_path / "printed.mp4").frames == 24
+    similarity = Pipeline.from_yaml(None, overrides=["compensator.correction=printed",
+                                                     "motion=similarity", "smoother=gaussian"])
+    with pytest.raises(StabflowError, match=r"correction: printed is eq. \(9\), for a path of "
+                                            r"x, y and θ; the motion model's is similarity"):
+        similarity.run(clip, tmp_path / "similarity.mp4")
+    assert not (tmp_path / "similarity.mp4").exists()

@@ -1,6 +1,7 @@
 """The command line: inspect, validate, run, version; one-line errors without tracebacks."""
 
 import json
+import re
 
 import pytest
 from click.testing import CliRunner
@@ -214,13 +215,15 @@ def test_the_reference_says_how_set_switches_a_stage():
 
 # -- presets by name -------------------------------------------------------------------------
 
-PRESETS = "basejump, default, drone, fast, full, handheld, live, pan, smooth, tripod, walking"
+PRESETS = ("default, drone, fast, full, handheld, live, pan, paper-basejump, paper, smooth, "
+           "tripod, walking")
 
 
 def test_run_help_lists_the_presets_with_when_to_use_them():
     text = invoke("run", "--help").stdout
-    assert "Presets:" in text and "  walking   Walking or running with the camera\n" in text
-    assert "  drone     Drone, gimbal or vehicle footage\n" in text
+    assert "Presets:" in text
+    assert re.search(r"\n  walking +Walking or running with the camera\n", text)
+    assert re.search(r"\n  drone +Drone, gimbal or vehicle footage\n", text)
     assert "an existing file wins over a preset of the same name" in " ".join(text.split())
     assert "[PIPELINE] IN MOTION" in invoke("render", "--help").stdout
 

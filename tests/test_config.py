@@ -435,7 +435,7 @@ def test_unsetting_max_crop_drops_the_auto_crop_it_bounded():
 
 
 def test_a_meaningless_key_the_user_sets_is_still_refused():
-    assert error_of(preset_path("basejump"), ["smoother.window=10"]) == (
+    assert error_of(preset_path("paper-basejump"), ["smoother.window=10"]) == (
         "--set smoother.window=10: stages.smoother.window: only applies to mode: rts")
     assert error_of(preset_path("tripod"), {"smoother.horizon_lock": True}) == (
         "override smoother.horizon_lock=True: stages.smoother.horizon_lock: has no effect with "

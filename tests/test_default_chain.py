@@ -98,7 +98,7 @@ def test_every_preset_says_when_to_use_it_and_runs(preset, clip, tmp_path):
     elif preset.stem == "full":  # full-frame: no zoom, what a frame misses is filled
         assert summary.crop["max"] == 0.0  # (this clip hardly needs it: tests/test_fills.py)
         assert (summary.filled or {"max": 0.0})["max"] <= summary.border["max"]
-    elif preset.stem != "basejump":  # the paper's base jump keeps black borders
+    elif not preset.stem.startswith("paper"):  # the paper keeps black borders
         assert summary.border["max"] == 0.0, "the output shows no border on any frame"
         assert summary.crop is not None
 

@@ -121,9 +121,15 @@ class Chain:
         return camera.desired.array()
 
     def warp(self, pose: np.ndarray, desired: np.ndarray) -> Transform:
-        """The compensating warp of a frame (eq. 9): its pose composed with the inverse of the
-        desired one; the output at p shows the input at ``warp(p)``."""
-        return self.kind.from_vector(pose) @ self.kind.from_vector(desired).inverse
+        """The compensating warp of a frame (eq. 9) from its pose and desired pose, as the
+        compensator forms it (:meth:`~stabflow.Compensator.correction`; without one, the pose
+        composed with the inverse of the desired one); the output at p shows the input at
+        ``warp(p)``."""
+        pose, desired = self.kind.from_vector(pose), self.kind.from_vector(desired)
+        compensator = self.stages.get("compensator")
+        if compensator is None:
+            return pose @ desired.inverse
+        return call_stage(compensator, "correction", compensator.correction, pose, desired)
 
     def compensate(self, frame: Frame, warp: Transform, pose: Transform | None = None,
                    neighbours: tuple[Neighbour, ...] = ()) -> Picture:
