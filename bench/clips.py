@@ -153,10 +153,11 @@ CUT = "scene cut"  # two generated clips spliced: no accumulated truth across th
 def stabflow_pipelines(clip: BenchClip) -> list[str]:
     """The presets the bench runs on ``clip``: the default, fast, smooth and full-frame ones
     everywhere (default, fast and full-frame only at 4K, where every encode is slow), tripod
-    on real fixed-camera clips."""
+    and the paper as printed on real fixed-camera clips."""
     if clip.role == UHD:
         return ["default", "fast", "full"]
-    return ["default", "fast", "smooth", "full"] + (["tripod"] if _fixed_real(clip) else [])
+    return ["default", "fast", "smooth", "full"] + (["tripod", "paper"] if _fixed_real(clip)
+                                                     else [])
 
 
 def vidstab_variants(clip: BenchClip) -> list[str]:

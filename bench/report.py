@@ -233,7 +233,8 @@ def verdicts(rows: list[Row]) -> list[dict]:
     """One verdict per target of the issue, with the numbers it rests on."""
     by = {(row.clip, row.tool): row for row in rows}
     clips = list(dict.fromkeys(row.clip for row in rows))
-    return [_itf_fixed_camera(by, clips), _gt_error_bound(by, clips, rows),
+    return [_itf_fixed_camera(by, clips), _itf_paper(by, clips),
+            _gt_error_bound(by, clips, rows),
             _gt_error_vs_vidstab(by, clips, rows), _speed_1080p(by, rows), _memory_flat(by),
             _border_free(by, clips),
             _framing_against(by, clips, "stabflow default", "vid.stab"),
@@ -349,6 +350,21 @@ def _itf_fixed_camera(by, clips) -> dict:
     return _verdict("ITF gain ≥ vid.stab's on the fixed-camera clips (tripod pipeline)", checks)
 
 
+def _itf_paper(by, clips) -> dict:
+    """The paper as printed (``paper``) on the fixed-camera clips: its ITF gain, against the
+    +5 to +7 dB the paper's text reports (its Table I lost its values in our copy)."""
+    checks = []
+    for clip in FIXED_CAMERA:
+        paper = by.get((clip, "stabflow paper"))
+        if paper and paper.itf_gain is not None:
+            checks.append((paper.itf_gain >= 5.0,
+                           f"{clip}: paper {paper.itf_in:.2f} → {paper.itf_out:.2f} dB "
+                           f"({paper.itf_gain:+.2f} dB; crop "
+                           f"{_f(paper.itf_crop_gain, signed=True)})"))
+    return _verdict("the paper as printed on the fixed-camera clips: ITF gain against the "
+                    "paper's +5 to +7 dB (reported, not a target of ours)", checks)
+
+
 def _ground_truth_clips(clips, rows):
     return [c for c in clips if any(r.clip == c and r.gt_path_px is not None
                                     and r.tool == "stabflow default" for r in rows)]
@@ -456,9 +472,9 @@ def verdict_text(items: list[dict]) -> str:
 
 
 ABOUT = """\
-stabflow's `default`, `fast`, `smooth`, `full` (full-frame) and (fixed-camera clips) `tripod`
-pipelines against ffmpeg's vid.stab (vidstabdetect + vidstabtransform: defaults, `smoothing=30`, and `tripod=1` on
-fixed-camera clips), on real clips and on generated clips with known shake, all encoded with
+stabflow's `default`, `fast`, `smooth`, `full` (full-frame) and, on fixed-camera clips, `tripod`
+and `paper` (the paper as printed) pipelines against ffmpeg's vid.stab (vidstabdetect +
+vidstabtransform: defaults, `smoothing=30`, and `tripod=1` on fixed-camera clips), on real clips and on generated clips with known shake, all encoded with
 the same settings (libx264, preset medium, crf 18). Written by `make bench` (`bench/run.py`) at
 the end of a full run; edits by hand are lost at the next one. The legend under the tables
 defines every column."""

@@ -169,7 +169,7 @@ def trusted_matches(matches: Matches, clusterer: Clusterer, min_matches: int,
         if np.count_nonzero(clustering.members) >= min_matches:
             members = members[clustering.members]
             theta = float(np.angle(np.exp(1j * beta[members]).mean()))
-    offsets = curr[members] - rotate(prev[members], theta)  # eq. (8)
+    offsets = translations(prev[members], curr[members], theta)
     clustering = clusterer.cluster(offsets, trust[members])
     groups = np.full(len(matches), -1)
     if len(members):
@@ -194,7 +194,7 @@ def consensus_matches(matches: Matches, agree: np.ndarray, min_matches: int, rot
     groups[members] = 0
     prev, curr = matches.prev_xy[members], matches.curr_xy[members]
     theta = fit_rigid(prev, curr, matches.trust[members]).theta if rotation else 0.0
-    return Selection(members, theta, curr - rotate(prev, theta), groups)
+    return Selection(members, theta, translations(prev, curr, theta), groups)
 
 
 def scene_cluster(matches: Matches, members: np.ndarray, clustering, votes: np.ndarray,
@@ -231,8 +231,19 @@ def fit_weights(trust: np.ndarray) -> np.ndarray:
 
 
 def rotate(points: np.ndarray, theta: float) -> np.ndarray:
+    """``points`` (N, 2) rotated by ``theta`` about the origin (the frame's centre): the
+    rotation of eq. (7), ``[x_t, y_t]ᵀ = [[cos θ, −sin θ], [sin θ, cos θ]] [x_{t−1}, y_{t−1}]ᵀ +
+    [dx, dy]ᵀ``, without its translation."""
     c, s = np.cos(theta), np.sin(theta)
     return points @ np.array([[c, s], [-s, c]])
+
+
+def translations(prev: np.ndarray, curr: np.ndarray, theta: float) -> np.ndarray:
+    """Eq. (8), each feature's translation once the rotation θ̂ is known:
+    ``[dx̂, dŷ]ᵀ = [x_t, y_t]ᵀ − [[cos θ̂, −sin θ̂], [sin θ̂, cos θ̂]] [x_{t−1}, y_{t−1}]ᵀ``, the
+    resultant v = v1 − v2 of the current position and the previous one rotated. (SIFT-ME's
+    ρ and α, eq. 1, give a feature's translation before θ̂ is known; eq. 8 replaces them.)"""
+    return curr - rotate(prev, theta)
 
 
 def fit_rigid(src: np.ndarray, dst: np.ndarray, weight: np.ndarray) -> RigidTransform:

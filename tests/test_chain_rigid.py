@@ -125,3 +125,16 @@ def test_the_final_rotation_comes_from_the_points_unless_refine_is_off():
 def test_refit_settings_without_refine_are_refused():
     with pytest.raises(ConfigError, match="inlier_sigmas: has no effect with refine: false"):
         RigidMotion(refine=False, inlier_sigmas=2.0)
+
+
+def test_eq7_and_eq8_on_a_hand_computed_feature():
+    """A feature at (10, 0) in frame t−1, the camera turned by 90° and moved by (1, 2): eq. (7)
+    puts it at R(90°)(10, 0) + (1, 2) = (1, 12); eq. (8) with θ̂ = 90° gives back (1, 2), and
+    with θ̂ = 0 the translation that a wrong rotation leaves, (1 − 10, 12) = (−9, 12)."""
+    from stabflow.clustered import rotate, translations
+
+    prev = np.array([[10.0, 0.0]])
+    curr = rotate(prev, np.pi / 2) + [1.0, 2.0]
+    np.testing.assert_allclose(curr, [[1.0, 12.0]], atol=1e-12)
+    np.testing.assert_allclose(translations(prev, curr, np.pi / 2), [[1.0, 2.0]], atol=1e-12)
+    np.testing.assert_allclose(translations(prev, curr, 0.0), [[-9.0, 12.0]], atol=1e-12)
