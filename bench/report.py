@@ -361,8 +361,13 @@ def _itf_paper(by, clips) -> dict:
                            f"{clip}: paper {paper.itf_in:.2f} → {paper.itf_out:.2f} dB "
                            f"({paper.itf_gain:+.2f} dB; crop "
                            f"{_f(paper.itf_crop_gain, signed=True)})"))
-    return _verdict("the paper as printed on the fixed-camera clips: ITF gain against the "
-                    "paper's +5 to +7 dB (reported, not a target of ours)", checks)
+    target = ("the paper as printed on the fixed-camera clips: ITF gain beside the paper's "
+              "+5 to +7 dB (its Table I values did not survive in our copy)")
+    if not checks:
+        return _verdict(target, checks)
+    return {"target": target, "status": "REPORTED",
+            "details": [("at or above " if ok else "below ") + "+5 dB: " + text
+                        for ok, text in checks]}
 
 
 def _ground_truth_clips(clips, rows):
