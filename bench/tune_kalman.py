@@ -31,7 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from stabflow import Chain, RigidTransform  # noqa: E402
 from stabflow.metrics import jitter  # noqa: E402
-from stabflow.stage import Caps, VideoStream  # noqa: E402
+from stabflow.media import VideoStream  # noqa: E402
+from stabflow.stage import Caps  # noqa: E402
 from stabflow_plugins.gaussian import GaussianSmoother  # noqa: E402
 from stabflow_plugins.kalman import KalmanSmoother  # noqa: E402
 from stabflow_plugins.l1 import L1Smoother  # noqa: E402

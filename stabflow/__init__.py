@@ -14,26 +14,28 @@ from .geometry import (  # noqa: E402
     TranslationTransform,
 )
 from .locations import Location  # noqa: E402
+from .media import (  # noqa: E402
+    Colour,
+    Frame,
+    InputStreams,
+    PassthroughStream,
+    Picture,
+    Proxy,
+    VideoStream,
+)
 from .properties import Property  # noqa: E402
 from .stage import (  # noqa: E402
     Around,
     Caps,
-    Colour,
-    InputStreams,
-    PassthroughStream,
-    VideoStream,
     Clusterer,
     Clustering,
     Compensator,
     FeatureBackend,
     Fill,
-    Frame,
     Matches,
     MotionEstimate,
     MotionModel,
     Neighbour,
-    Picture,
-    Proxy,
     Sink,
     Smoother,
     Source,
@@ -46,7 +48,8 @@ __all__ = [
     "Clusterer", "MotionModel", "Smoother", "Compensator", "Fill", "Around", "Neighbour",
     "Picture", "Frame", "Proxy", "Matches",
     "Clustering", "MotionEstimate", "Caps", "VideoStream", "Colour", "InputStreams",
-    "PassthroughStream", "Location", "Analysis", "AnalysisStep", "Exclusion", "PathSmoother", "CropWindow",
+    "PassthroughStream", "Location", "Analysis", "AnalysisStep", "Exclusion", "PathSmoother",
+    "CropWindow",
     "Pipeline", "Chain", "batch",
 ]
 

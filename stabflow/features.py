@@ -23,7 +23,8 @@ import cv2
 import numpy as np
 
 from .properties import Property
-from .stage import FeatureBackend, Matches, Proxy
+from .media import Proxy
+from .stage import FeatureBackend, Matches
 
 
 def grid_rows(width: float, height: float, cells: int) -> int:

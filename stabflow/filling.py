@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 
 from .geometry import Transform
-from .stage import Picture
+from .media import Picture
 
 
 def _outline(to_input: Transform, width: int, height: int, scale: float = 1.0) -> np.ndarray:

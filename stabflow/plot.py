@@ -12,7 +12,7 @@ from .errors import UsageError
 from .geometry import needed_zoom
 from .motion import Motion
 from .engine.chain import Chain
-from .stage import VideoStream
+from .media import VideoStream
 
 
 def smoother_chain(motion: Motion, pipeline) -> Chain:

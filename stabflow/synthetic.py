@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from .geometry import RigidTransform, Transform, wrap_angle
-from .stage import Frame, Picture, Proxy, VideoStream
+from .media import Frame, Picture, Proxy, VideoStream
 
 
 @dataclass

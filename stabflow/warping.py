@@ -19,7 +19,8 @@ from .errors import NoEffect, StageError
 from .filling import uncovered_mask
 from .geometry import Transform, area_inside, needed_zoom
 from .properties import Property
-from .stage import Compensator, Picture
+from .media import Picture
+from .stage import Compensator
 
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
                   "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}

@@ -7,7 +7,8 @@ import pytest
 from stabflow.errors import ConfigError
 from stabflow.metrics import moving_average
 from stabflow.smoothing import CUTOFF
-from stabflow.stage import Caps, VideoStream
+from stabflow.media import VideoStream
+from stabflow.stage import Caps
 from stabflow_plugins.gaussian import GaussianSmoother
 from stabflow_plugins.kalman import KalmanSmoother, end_forecast
 

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {
     "base": {"errors", "suggest", "files", "locations", "bus", "geometry", "properties", "regions",
              "records", "environment", "pixels"},
-    "stage SDK": {"stage", "features", "smoothing", "motion", "synthetic", "clustered",
+    "stage SDK": {"media", "stage", "features", "smoothing", "motion", "synthetic", "clustered",
                   "warping", "filling"},
     "plugin machinery": {"registry", "hookspecs", "plugins"},
     "config": {"config", "pipelines"},

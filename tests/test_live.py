@@ -25,7 +25,7 @@ from media import write_clip
 from stabflow import Location, Pipeline
 from stabflow import bus as messages
 from stabflow.engine.pump import Pump, Queue
-from stabflow.stage import Frame, Picture
+from stabflow.media import Frame, Picture
 
 FRAMES = 60
 
@@ -174,7 +174,8 @@ def test_a_streamed_adaptive_zoom_is_the_planned_one(tmp_path):
     """Planned over a live stream, one frame at a time with the compensator's lookahead of
     warps ahead, the adaptive zoom is the one planned over the whole clip, frame for frame."""
     from stabflow.geometry import RigidTransform
-    from stabflow.stage import Caps, VideoStream
+    from stabflow.media import VideoStream
+    from stabflow.stage import Caps
     from stabflow_plugins.warp import WarpCompensator
 
     video = VideoStream(160, 120, Fraction(30), Fraction(1, 30), "yuv420p", 200)

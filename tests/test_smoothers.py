@@ -11,7 +11,8 @@ from stabflow.config import load_pipeline
 from stabflow.errors import ConfigError
 from stabflow.geometry import RigidTransform, SimilarityTransform, TranslationTransform
 from stabflow.smoothing import CropWindow, PathSmoother
-from stabflow.stage import Caps, VideoStream
+from stabflow.media import VideoStream
+from stabflow.stage import Caps
 from stabflow_plugins.gaussian import GaussianSmoother
 from stabflow_plugins.kalman import KalmanSmoother
 from stabflow_plugins.l1 import L1Smoother

@@ -16,8 +16,8 @@ from .. import bus as messages
 from ..errors import StageError
 from ..geometry import Transform
 from ..regions import Exclusion
-from ..stage import (Clusterer, FeatureBackend, Matches, MotionEstimate, MotionModel, Proxy,
-                    call_stage)
+from ..media import Proxy
+from ..stage import Clusterer, FeatureBackend, Matches, MotionEstimate, MotionModel, call_stage
 
 DETECT_NOW = object()  # step()'s default: it was given no detection, so it detects on the spot
 

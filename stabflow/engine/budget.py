@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..stage import Picture
+from ..media import Picture
 
 MIB = 1 << 20
 

@@ -31,8 +31,8 @@ from ..config import ANALYSIS_PROPERTIES
 from ..errors import StabflowError, StageError
 from ..geometry import RigidTransform, Transform
 from ..regions import Exclusion
-from ..stage import (Around, Caps, Frame, Neighbour, Picture, Proxy, Stage, VideoStream,
-                     call_stage)
+from ..media import Frame, Picture, Proxy, VideoStream
+from ..stage import Around, Caps, Neighbour, Stage, call_stage
 from .analysis import DETECT_NOW, Analysis, AnalysisStep
 
 ANALYSIS_KINDS = ("features", "clusterer", "motion")

@@ -7,7 +7,8 @@ import dataclasses
 import threading
 
 from ..errors import MediaError, StabflowError, Stopped
-from ..stage import Frame, InputStreams, Stage, call_stage
+from ..media import Frame, InputStreams
+from ..stage import Stage, call_stage
 from .pump import END, Queue, put_until
 
 

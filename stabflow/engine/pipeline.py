@@ -14,7 +14,8 @@ from ..motion import Motion
 from ..records import RunSummary
 from ..files import check_name
 from ..locations import FILE, Location, check_readable
-from ..stage import Frame, Sink, Stage, VideoStream, call_stage
+from ..media import Frame, VideoStream
+from ..stage import Sink, Stage, call_stage
 from .pump import END, put_until
 from .run import Run
 

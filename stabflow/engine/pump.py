@@ -16,7 +16,7 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
-from ..stage import Frame, Proxy
+from ..media import Frame, Proxy
 from .budget import picture_bytes
 from .threads import yield_to_the_encoder
 

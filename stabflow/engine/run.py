@@ -31,7 +31,8 @@ from ..locations import FILE, Location
 from ..geometry import Transform
 from ..motion import Motion
 from ..records import PipelineInfo, RunSummary
-from ..stage import Frame, Picture, Stage, call_stage
+from ..media import Frame, Picture
+from ..stage import Stage, call_stage
 from .budget import FrameBudget, picture_bytes
 from .chain import CameraPath, Chain, Renderer, Stabilizer
 from .encoder import Encoder
