@@ -19,8 +19,9 @@ from .properties import Property
 from .stage import Clusterer, Matches, MotionEstimate, MotionModel
 
 SCREEN_PROPERTIES = (
-    Property("min_matches", int, 8, "fewest matches (and carrying features) for an estimate",
-             minimum=2),
+    Property("min_matches", int, 8, "fewest matches (and carrying features) for an estimate; "
+             "1: the paper, which screens nothing (a frame with no match has no estimate)",
+             minimum=1),
     Property("cut_fraction", float, 0.08,
              "below this share of detected features matched, the frame is a scene cut",
              minimum=0.0, maximum=1.0),

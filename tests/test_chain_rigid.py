@@ -2,7 +2,9 @@ import numpy as np
 import pytest
 
 from chain_support import analyse, on_objects
-from stabflow import Matches
+from stabflow import Matches, Pipeline
+from stabflow.clustered import rotate
+from stabflow.config import preset_path
 from stabflow.errors import ConfigError
 from stabflow.synthetic import make_clip, motion_error, trajectory_error
 from stabflow_plugins.fuzzy import FuzzyClusterer
@@ -89,6 +91,25 @@ def test_few_matches_never_raise(n):
     estimate = RigidMotion().estimate(matches, FuzzyClusterer())
     assert estimate.status == "weak" and estimate.used.shape == (n,)
     assert RigidMotion(min_matches=2).estimate(matches, FuzzyClusterer()).status in ("ok", "weak")
+
+
+@pytest.mark.parametrize("n", [1, 2, 3])
+def test_the_papers_motion_screens_nothing_a_single_feature_gives_the_estimate(n):
+    # paper.yaml's motion stage: min_matches 1, cut_fraction 0, the means of eqs. (7)-(8).
+    # One to three features under a known rotation and translation, out of 500 detected (a
+    # cut by the default's screening): each estimate is the truth, and the frame is ok.
+    pipeline = Pipeline.from_yaml(preset_path("paper"))
+    motion, clusterer = pipeline.build("motion"), pipeline.build("clusterer")
+    theta, shift = np.radians(1.5), np.array([4.0, -2.0])
+    prev = np.random.default_rng(n).uniform(-60, 60, (n, 2))
+    curr = rotate(prev, theta) + shift
+    angles = np.linspace(0.1, 1.0, n)
+    matches = Matches(np.arange(n), prev, curr, angles, angles + theta, np.ones(n), 500)
+    estimate = motion.estimate(matches, clusterer)
+    assert estimate.status == "ok" and estimate.used.all()
+    assert estimate.transform.theta == pytest.approx(theta, abs=1e-9)
+    np.testing.assert_allclose(estimate.transform.translation, shift, atol=1e-9)
+    assert motion.estimate(Matches.empty(500), clusterer).status == "weak"  # nothing to fit
 
 
 def test_features_without_orientation_still_give_motion():

@@ -9,7 +9,7 @@ analysis:
 stages:
   features: {name: sift, grid: 0, nominal_trust: 1.0}
   clusterer: {name: fuzzy, k: 4, membership: one-minus, threshold: 0.5, trust_increment: 1.0}
-  motion: {name: rigid, refine: false, scene_grid: 0, min_matches: 2, cut_fraction: 0.0}
+  motion: {name: rigid, refine: false, scene_grid: 0, min_matches: 1, cut_fraction: 0.0}
   smoother: {name: kalman, mode: causal, model_x: constant-velocity,
              model_y: constant-velocity, model_theta: zero, strength: 0.8}
   compensator: {name: warp, framing: none, correction: printed}

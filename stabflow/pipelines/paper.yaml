@@ -4,14 +4,15 @@
 # degrees, translations in pixels), the best cluster by eq. (5) with trust alone and its members
 # by eq. (6); β clustered first, eq. (8) translations second, their means the estimate; the
 # motion accumulated and a causal Kalman filter whose state model is zero with a very low Q; eq.
-# (9) as printed; black borders, no zoom. Where the paper gives no value: k = 4, t = 0.5, SIFT on
-# the frame at up to 640 px (its clips were 160x120 and 640x480), R a shake of 4 px and 1°.
+# (9) as printed; black borders, no zoom; no frame screened (one feature gives an estimate).
+# Where the paper gives no value: k = 4, t = 0.5, SIFT on the frame at up to 640 px (its clips
+# were 160x120 and 640x480), R a shake of 4 px and 1°.
 analysis:
   width: 640
 stages:
   features: {name: sift, grid: 0, nominal_trust: 1.0}
   clusterer: {name: fuzzy, k: 4, membership: one-minus, threshold: 0.5, trust_increment: 1.0}
-  motion: {name: rigid, refine: false, scene_grid: 0, min_matches: 2, cut_fraction: 0.0}
+  motion: {name: rigid, refine: false, scene_grid: 0, min_matches: 1, cut_fraction: 0.0}
   smoother: {name: kalman, mode: causal, model_x: zero-state, model_y: zero-state,
              model_theta: zero-state}
   compensator: {name: warp, framing: none, correction: printed}
