@@ -7,8 +7,14 @@ analysis stages run over them through the public per-frame step (``Analysis.dete
 runner builds it). Prints the median of ``--repeat`` runs per pipeline, and each one's ratio to
 the first pipeline given.
 
-Usage: ``python bench/analysis_speed.py CLIP [--repeat 3] [--frames 300] PIPELINE[:key=value,...] ...``
-where PIPELINE is a preset name (``default``, ``fast``, ...) or a YAML file.
+With ``--threads 1,2``: detection alone (the feature backend's ``detect`` on proxies made
+beforehand) through the runner's detect pump (:class:`stabflow.engine.pump.Pump`, ``workers``
+threads, frames in order), at each number of threads, and its ratio to one thread (issue 24's
+target: two threads at least 1.8 times one).
+
+Usage: ``python bench/analysis_speed.py CLIP [--repeat 3] [--frames 300] [--threads 1,2]
+PIPELINE[:key=value,...] ...`` where PIPELINE is a preset name (``default``, ``fast``, ...) or a
+YAML file.
 """
 
 from __future__ import annotations
@@ -23,6 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from stabflow import Chain, Pipeline  # noqa: E402
 from stabflow.config import preset_path  # noqa: E402
+from stabflow.engine.pump import Pump, Queue  # noqa: E402
+from stabflow.engine.threads import one_thread_per_library_call  # noqa: E402
 
 
 def decoded(pipeline: Pipeline, clip: Path, limit: int):
@@ -58,6 +66,21 @@ def analysis_seconds(pipeline: Pipeline, frames, video) -> float:
     return time.perf_counter() - started
 
 
+def detection_seconds(pipeline: Pipeline, frames, video, threads: int) -> float:
+    """Wall time of the feature backend's ``detect`` over ``frames``' proxies (made first) on
+    ``threads`` threads of the runner's detect pump, the libraries at one thread each as in a
+    run."""
+    chain = started_chain(pipeline, video)
+    proxies = {frame.index: chain.proxy(frame) for frame in frames}
+    detect = chain.analysis.detect
+    with one_thread_per_library_call():
+        started = time.perf_counter()
+        for _ in Pump(frames, Queue(8, 1 << 40), "detect", lambda f: detect(proxies[f.index]),
+                      workers=threads):
+            pass
+        return time.perf_counter() - started
+
+
 def pipeline_from_spec(spec: str) -> Pipeline:
     """``spec``: a preset name or YAML file, then ``:key=value,...`` overrides."""
     name, _, settings = spec.partition(":")
@@ -82,7 +105,23 @@ def main(argv=None) -> None:
     parser.add_argument("pipelines", nargs="+")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--frames", type=int, default=300)
+    parser.add_argument("--threads", default=None,
+                        help="comma-separated thread counts: detection alone at each")
     args = parser.parse_args(argv)
+    if args.threads:
+        for spec in args.pipelines:
+            pipeline = pipeline_from_spec(spec)
+            frames, video = decoded(pipeline, args.clip, args.frames)
+            base = None
+            for threads in (int(t) for t in args.threads.split(",")):
+                seconds = statistics.median(detection_seconds(pipeline, frames, video, threads)
+                                            for _ in range(args.repeat))
+                fps = len(frames) / seconds
+                base = base or fps
+                print(f"{spec:40s} {video.width}x{video.height} {len(frames)} frames: detection "
+                      f"on {threads} thread(s) {fps:7.1f} fps (median of {args.repeat}), "
+                      f"{fps / base:.2f}x one thread")
+        return
     base = None
     for spec in args.pipelines:
         fps, count, video = analysis_fps(spec, args.clip, args.repeat, args.frames)

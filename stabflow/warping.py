@@ -8,7 +8,7 @@ is this class as it is; ``show`` draws on it; a third-party compensator subclass
 from __future__ import annotations
 
 import dataclasses
-from array import array
+import itertools
 from collections import deque
 
 import cv2
@@ -25,7 +25,7 @@ from .stage import Compensator
 INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
                   "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
 FRAMINGS = ("none", "zoom", "window", "auto", "adaptive")
-PLAN_BATCH = 1024  # warps surveyed at once when planning (vectorised, bounded memory)
+PLAN_BATCH = 1024  # warps surveyed at once when planning auto (vectorised, bounded memory)
 
 
 class WarpingCompensator(Compensator):
@@ -38,7 +38,10 @@ class WarpingCompensator(Compensator):
     that shows no border on any frame) and ``adaptive`` (per frame, the smallest zoom that shows
     no border, changed by at most ``zoom_rate`` per second so it is not seen breathing), both
     within a budget: a crop-aware smoother's crop window (its corrections never leave it, so no
-    frame shows a border), else ``max_crop``. Both need every warp first (two passes). Where the
+    frame shows a border), else ``max_crop``. ``auto`` needs every warp first (two passes; on a
+    live stream, which never ends, it is the budget's zoom). ``adaptive`` looks ahead only as
+    far as its zoom takes to rise to the budget's (64 frames at 10 % and 5 %/s, 30 fps): each
+    frame's zoom is then the one a plan over the whole clip gives, in one pass. Where the
     budget is not enough, the picture's ``uncovered`` pixels (the edge stretched, so that
     interpolation at it sees no black) are left to the pipeline's fill. Each frame's crop and
     border share go on the bus.
@@ -49,8 +52,9 @@ class WarpingCompensator(Compensator):
                  choices=tuple(INTERPOLATIONS)),
         Property("framing", str, "none", "none: no zoom; zoom: the fixed `zoom`; window: the "
                  "fixed zoom that hides the crop-aware smoother's crop window (one pass); auto: "
-                 "the smallest static zoom with no border; adaptive: per-frame zoom, "
-                 "rate-limited (both two passes, within the budget)", choices=FRAMINGS),
+                 "the smallest static zoom with no border (two passes); adaptive: per-frame "
+                 "zoom, rate-limited, looking ahead as far as it takes to rise to the budget's "
+                 "(both within the budget)", choices=FRAMINGS),
         Property("zoom", float, 1.0, "framing: zoom only: fixed zoom about the centre",
                  minimum=1.0),
         Property("max_crop", float, 0.15, "auto and adaptive: the largest share of each dimension "
@@ -80,18 +84,16 @@ class WarpingCompensator(Compensator):
 
     def __init__(self, **props):
         super().__init__(**props)
-        self._zooms: np.ndarray | None = None  # once planned: per frame, or one for all
-        self._batch: list[np.ndarray] = []  # warps not yet surveyed
-        self._needed = array("f")  # adaptive: each frame's needed zoom (4 bytes a frame)
+        self._batch: list[np.ndarray] = []  # auto: warps not yet surveyed
         self._most, self._over, self._planned = 1.0, 0, 0
         self._zoom = self.props["zoom"] if self.props["framing"] == "zoom" else 1.0
         self._index = 0
 
     def start(self, caps) -> None:
         """``printed`` correction needs a path of angle and translation. ``window`` zooms by
-        the crop-aware smoother's window. ``auto`` and ``adaptive`` ask
-        for the whole clip's warps; with a crop-aware smoother its crop window is the budget
-        (its corrections never leave it), else ``max_crop``."""
+        the crop-aware smoother's window. ``auto`` asks for the whole clip's warps,
+        ``adaptive`` for the ``lookahead`` next ones; with a crop-aware smoother its crop
+        window is the budget (its corrections never leave it), else ``max_crop``."""
         super().start(caps)
         if self.props["correction"] == "printed" and \
                 not set(caps.transform.components) <= {"x", "y", "theta"}:
@@ -105,11 +107,13 @@ class WarpingCompensator(Compensator):
             self._zoom = 1.0 / (1.0 - caps.crop)
         if self.props["framing"] in ("auto", "adaptive"):
             self._budget = caps.crop if caps.crop is not None else self.props["max_crop"]
-            self.lookahead = None
-            if caps.live and self.props["framing"] == "auto":
-                # One zoom for a whole clip that is never whole: the one its budget hides.
-                self.lookahead, self._zoom = 0, 1.0 / (1.0 - self._budget)
-            elif caps.live:
+            if self.props["framing"] == "auto":
+                # One zoom for a whole clip; for one that is never whole (a live stream), the
+                # one its budget hides.
+                self.lookahead = None
+                if caps.live:
+                    self.lookahead, self._zoom = 0, 1.0 / (1.0 - self._budget)
+            else:
                 # A zoom rising at most zoom_rate per second reaches the budget's in this many
                 # frames: looking that far ahead, the streamed zoom is the planned one exactly.
                 self._step = -np.log1p(-min(self.props["zoom_rate"] *
@@ -128,10 +132,10 @@ class WarpingCompensator(Compensator):
         return type(pose).from_vector(pose.vector - desired.vector)
 
     def plan(self, warp: Transform) -> None:
-        """Gather the warps in small batches and keep only each frame's needed zoom (adaptive)
-        or the largest (auto): memory stays flat however long the clip. A live stream's
-        adaptive zoom keeps each frame's need until the frame is compensated."""
-        if self.props["framing"] == "adaptive" and self.caps.live:
+        """adaptive: keep each frame's needed zoom until the frame is compensated. auto: gather
+        the warps in small batches and keep only the largest need: memory stays flat however
+        long the clip."""
+        if self.props["framing"] == "adaptive":
             video = self.caps.video
             need = float(needed_zoom(warp.params[None], video.width, video.height)[0])
             self._ahead.append(min(float(np.log(max(need, 1.0))), self._top))
@@ -144,20 +148,12 @@ class WarpingCompensator(Compensator):
             self._survey()
 
     def planned(self) -> None:
-        """The zooms, worked out in place in float32 (4 bytes a frame, adaptive; one, auto). A
-        live stream's were worked out frame by frame; only the warning is left."""
-        if self.props["framing"] == "adaptive" and self.caps.live:
-            self._say_over()
-            return
-        self._survey()
-        adaptive = self.props["framing"] == "adaptive"
-        zooms = np.frombuffer(self._needed, dtype=np.float32).copy() if adaptive else \
-            np.array([self._most], dtype=np.float32)
-        self._needed = array("f")
-        np.minimum(zooms, np.float32(1.0 / (1.0 - self._budget)), out=zooms)
-        if adaptive:
-            rate_limited(zooms, self.props["zoom_rate"] * self.caps.video.seconds_per_frame)
-        self._zooms = zooms
+        """auto: the zoom, the largest need within the budget (float32). adaptive zooms are
+        worked out frame by frame; only the warning is left."""
+        if self.props["framing"] == "auto":
+            self._survey()
+            self._zoom = float(np.minimum(np.float32(self._most),
+                                          np.float32(1.0 / (1.0 - self._budget))))
         self._say_over()
 
     def _say_over(self) -> None:
@@ -168,20 +164,23 @@ class WarpingCompensator(Compensator):
                                  "fill"))
 
     def _streamed_zoom(self) -> float:
-        """The next frame's zoom on a live stream: the smallest at or above its need whose
-        change from the previous frame's is within zoom_rate, and which rises in time for
-        the needs ahead (:func:`rate_limited`'s envelope over the ``lookahead`` frames
-        planned after it), rounded up one step."""
+        """The next frame's adaptive zoom: the smallest at or above its need whose change from
+        the previous frame's is within zoom_rate, and which rises in time for the needs ahead
+        (the envelope of ``z[t] = max(need[t], z[t ± 1] (1 - rate))`` over the ``lookahead``
+        frames planned after it: a need further ahead is met by rising later), rounded up one
+        step (float32). In a two-pass run every frame's need is known before the first is
+        compensated; only the ``lookahead`` next ones are read."""
         ahead = self._ahead
+        window = itertools.islice(ahead, self.lookahead + 1)
         log = max([self._last - self._step] +
-                  [need - distance * self._step for distance, need in enumerate(ahead)])
+                  [need - distance * self._step for distance, need in enumerate(window)])
         if ahead:
             ahead.popleft()
         self._last = max(log, 0.0)
         return float(np.nextafter(np.float32(np.exp(self._last)), np.float32(np.inf)))
 
     def _survey(self) -> None:
-        """The needed zoom of the batch gathered so far."""
+        """The largest needed zoom of the batch gathered so far (auto)."""
         if not self._batch:
             return
         video = self.caps.video
@@ -190,15 +189,9 @@ class WarpingCompensator(Compensator):
         self._planned += len(needed)
         self._most = max(self._most, float(needed.max()))
         self._over += int(np.count_nonzero(needed > (1 + 1e-9) / (1.0 - self._budget)))
-        if self.props["framing"] == "adaptive":  # rounded up: never below the need
-            self._needed.extend(np.nextafter(needed.astype(np.float32), np.float32(np.inf)))
 
     def compensate(self, picture: Picture, warp: Transform) -> Picture:
-        if self.props["framing"] == "adaptive" and self.caps.live:
-            zoom = self._streamed_zoom()
-        else:
-            zoom = self._zoom if self._zooms is None else \
-                self._zooms[min(self._index, len(self._zooms) - 1)]
+        zoom = self._streamed_zoom() if self.props["framing"] == "adaptive" else self._zoom
         if zoom != 1.0:
             warp = Transform(warp.params @ np.diag([1.0 / zoom, 1.0 / zoom, 1.0]))
         flags = INTERPOLATIONS[self.props["interpolation"]] | cv2.WARP_INVERSE_MAP
@@ -228,19 +221,3 @@ def border_share(warp: Transform, width: int, height: int) -> float:
     outline = cv2.perspectiveTransform(frame[None], np.linalg.inv(to_input))[0]
     share = 1.0 - area_inside(outline, width, height) / (width * height)
     return float(share) if share > 1e-6 else 0.0  # below: rounding of corners on the edge
-
-
-def rate_limited(zooms: np.ndarray, rate: float) -> np.ndarray:
-    """Raise ``zooms`` (the needed ones, float32, in place) to the smallest sequence at or above
-    them whose relative change between frames is at most ``rate``: a forward and a backward pass
-    of ``z[t] = max(z[t], z[t∓1] (1 - rate))`` on the log of the zoom (an exact envelope; it
-    starts changing ahead of the need), rounded up one step so no zoom falls below its need."""
-    step = -np.log1p(-min(rate, 0.999))
-    log = np.log(zooms, out=zooms)
-    for order in (range(1, len(log)), range(len(log) - 2, -1, -1)):
-        for t in order:
-            neighbour = t - 1 if order.step == 1 else t + 1
-            log[t] = max(log[t], log[neighbour] - step)
-    np.exp(log, out=zooms)
-    np.nextafter(zooms, np.float32(np.inf), out=zooms)
-    return zooms

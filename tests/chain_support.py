@@ -58,3 +58,20 @@ def on_objects(clip: SyntheticClip, index: int, points: np.ndarray) -> np.ndarra
     pixels = np.round(points + [(clip.width - 1) / 2.0, (clip.height - 1) / 2.0]).astype(int)
     pixels = np.clip(pixels, 0, [clip.width - 1, clip.height - 1])
     return mask[pixels[:, 1], pixels[:, 0]]
+
+
+def zoom_envelope(needed, budget: float, rate: float):
+    """The adaptive zoom as defined over a whole clip, the reference the streamed one is held
+    to: the least sequence at or above the needs (capped at the zoom that crops ``budget``)
+    whose relative change between frames is at most ``rate``, from a forward and a backward
+    pass of ``z[t] = max(z[t], z[t∓1] (1 - rate))`` on the log, rounded up one float32 step."""
+    import numpy as np
+
+    zooms = np.minimum(np.asarray(needed, np.float32), np.float32(1.0 / (1.0 - budget)))
+    step = -np.log1p(-min(rate, 0.999))
+    log = np.log(zooms)
+    for t in range(1, len(log)):
+        log[t] = max(log[t], log[t - 1] - step)
+    for t in range(len(log) - 2, -1, -1):
+        log[t] = max(log[t], log[t + 1] - step)
+    return np.nextafter(np.exp(log), np.float32(np.inf))

@@ -119,6 +119,18 @@ def plan(compensator, warps):
     compensator.planned()
 
 
+def planned_zooms(compensator, warps, bus=None):
+    """Plan ``warps``, then compensate a frame by each, as a two-pass run does: the zoom each
+    frame was given (from the bus, as a run's summary reads it)."""
+    frame = np.zeros((120, 160, 3), np.uint8)
+    posted = [] if bus is None else bus
+    compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
+    plan(compensator, warps)
+    for warp in warps:
+        compensator.compensate(bgr_picture(frame), warp)
+    return np.array([m.data["zoom"] for m in posted if hasattr(m, "data")])
+
+
 def test_needed_zoom_is_the_least_zoom_hiding_the_border():
     from stabflow.warping import border_share, needed_zoom
 
@@ -155,11 +167,11 @@ def test_auto_framing_zooms_once_for_the_whole_clip_and_shows_no_border():
 def test_auto_framing_with_a_crop_aware_smoother_takes_its_window_as_the_budget():
     compensator = started(WarpCompensator(framing="auto", max_crop=0.3), crop=0.1)
     assert compensator.lookahead is None
-    plan(compensator, [RigidTransform(translation=(2.0, 0.0))] * 3)
-    assert compensator._zooms[0] == pytest.approx(79.5 / 77.5)  # the need, not the window
+    zooms = planned_zooms(compensator, [RigidTransform(translation=(2.0, 0.0))] * 3)
+    assert zooms == pytest.approx([79.5 / 77.5] * 3)  # the need, not the window
     again = started(WarpCompensator(framing="auto", max_crop=0.3), crop=0.1)
-    plan(again, [RigidTransform(translation=(30.0, 0.0))])
-    assert again._zooms[0] == pytest.approx(1 / 0.9)  # capped by the window
+    zooms = planned_zooms(again, [RigidTransform(translation=(30.0, 0.0))])
+    assert zooms == pytest.approx([1 / 0.9])  # capped by the window
 
 
 def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns():
@@ -168,9 +180,7 @@ def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns(
     warps = [RigidTransform()] * 20 + [RigidTransform(translation=(10.0, 0.0))] + \
         [RigidTransform()] * 20 + [RigidTransform(translation=(60.0, 0.0))]
     posted = []
-    compensator.bus = type("Bus", (), {"post": lambda self, m: posted.append(m)})()
-    plan(compensator, warps)
-    zooms = compensator._zooms
+    zooms = planned_zooms(compensator, warps, posted)
     from stabflow.warping import needed_zoom
     needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
     budget = 1 / 0.8
@@ -182,18 +192,22 @@ def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns(
     assert "1 of 42 frames need more than max_crop 0.2" in warning.text
 
 
-def test_planning_in_batches_gives_what_the_whole_clip_gives():
-    from stabflow.warping import PLAN_BATCH, needed_zoom, rate_limited
+def test_adaptive_zooms_over_a_long_clip_are_the_whole_clips_envelope_auto_its_largest():
+    # Longer than auto's planning batches; adaptive reads only its lookahead of needs ahead.
+    from chain_support import zoom_envelope
+    from stabflow.warping import PLAN_BATCH, needed_zoom
 
     rng = np.random.default_rng(5)
     warps = [RigidTransform(rotation=rng.normal() * 0.01, translation=rng.normal(size=2) * 8)
              for _ in range(2 * PLAN_BATCH + 300)]
     compensator = started(WarpCompensator(framing="adaptive", max_crop=0.2, zoom_rate=0.5))
-    plan(compensator, warps)
+    assert compensator.lookahead == 12  # frames to rise to 1 / 0.8 at 2 % a frame
+    zooms = planned_zooms(compensator, warps)
     needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
-    expected = rate_limited(np.minimum(needed, 1 / 0.8).astype(np.float32), 0.5 / 25)
-    np.testing.assert_allclose(compensator._zooms, expected, rtol=1e-6)  # stored as float32
-    assert np.all(compensator._zooms >= np.minimum(needed, 1 / 0.8) - 1e-12)
+    np.testing.assert_allclose(zooms, zoom_envelope(needed, 0.2, 0.5 / 25), rtol=1e-6)
+    assert np.all(zooms >= np.minimum(needed, 1 / 0.8) - 1e-12)
+    auto = planned_zooms(started(WarpCompensator(framing="auto", max_crop=0.2)), warps)
+    np.testing.assert_allclose(auto, min(needed.max(), 1 / 0.8), rtol=1e-6)
 
 
 def test_window_framing_hides_the_smoothers_crop_window_in_one_pass():

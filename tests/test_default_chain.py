@@ -112,15 +112,19 @@ def test_the_default_is_the_papers_chain_and_border_free():
     assert stages["compensator"].props["framing"] == "adaptive"
 
 
-def test_fast_runs_in_one_pass_and_live_when_causal_with_its_latency_reported(shaky, tmp_path):
+def test_fast_runs_in_one_pass_its_zoom_looking_ahead_with_its_latency_reported(shaky,
+                                                                               tmp_path):
     clip, source = shaky
     fast = Pipeline.from_yaml(PIPELINES / "fast.yaml")
     batched = fast.run(source, tmp_path / "a.mp4")
-    assert batched.latency == 48 + 48 // 4 - 1  # the RTS window and its batch (kalman's doc)
-    assert "latency 59 frames" in batched.line()
+    # The RTS window and its batch (kalman's doc), then the frames the zoom takes to rise to
+    # the crop window's at 5 % a second (30 fps: log(1 / 0.9) / -log(1 - 0.05 / 30) = 63.2).
+    assert batched.latency == 48 + 48 // 4 - 1 + 64
+    assert "latency 123 frames" in batched.line()
+    assert 0.0 < batched.crop["mean"] < 0.1  # zoomed by the least it needs, not the window
     live = fast.run(source, tmp_path / "b.mp4", **{"stages.smoother.mode": "causal",
                                                   "stages.smoother.window": None})
-    assert live.latency == 0 and live.frames == len(clip)
+    assert live.latency == 64 and live.frames == len(clip)  # the zoom's lookahead alone
     assert trajectory_error(live.path, clip.poses)[0] < 0.5
     assert live.border["max"] == 0.0  # still inside the crop window, in one pass
     default = Pipeline.from_yaml(None).run(source, tmp_path / "c.mp4")

@@ -172,10 +172,13 @@ def test_a_pipeline_that_needs_the_whole_clip_refuses_a_live_input(stream_clip, 
 
 def test_a_streamed_adaptive_zoom_is_the_planned_one(tmp_path):
     """Planned over a live stream, one frame at a time with the compensator's lookahead of
-    warps ahead, the adaptive zoom is the one planned over the whole clip, frame for frame."""
+    warps ahead, the adaptive zoom is the one a two-pass run gives, which is the envelope
+    defined over the whole clip, frame for frame."""
+    from chain_support import zoom_envelope
     from stabflow.geometry import RigidTransform
     from stabflow.media import VideoStream
     from stabflow.stage import Caps
+    from stabflow.warping import needed_zoom
     from stabflow_plugins.warp import WarpCompensator
 
     video = VideoStream(160, 120, Fraction(30), Fraction(1, 30), "yuv420p", 200)
@@ -207,6 +210,8 @@ def test_a_streamed_adaptive_zoom_is_the_planned_one(tmp_path):
     live, planned = zooms(True), zooms(False)
     assert len(live) == len(planned) == 200 and max(planned) > 1.02
     np.testing.assert_allclose(live, planned, rtol=1e-6)
+    needed = needed_zoom(np.stack([w.params for w in warps]), 160, 120)
+    np.testing.assert_allclose(live, zoom_envelope(needed, 0.1, 0.05 / 30), rtol=1e-6)
 
 
 def test_standard_output_needs_a_container(stream_clip):
@@ -335,13 +340,15 @@ def test_a_stream_is_sent_to_a_url_and_to_a_fifo(stream_clip, tmp_path):
     assert got == {"udp": FRAMES, "fifo": FRAMES}
 
 
-@pytest.mark.parametrize("preset", ["fast", "live"])
-def test_causal_alone_makes_a_preset_wait_for_no_frame(preset, stream_clip, tmp_path):
+@pytest.mark.parametrize("preset, latency", [("fast", 64), ("live", 0)])
+def test_causal_alone_leaves_a_preset_waiting_only_for_its_zoom(preset, latency, stream_clip,
+                                                                tmp_path):
     """``--set smoother.mode=causal`` on its own (the presets' fixed-lag window is dropped with
-    a note, not refused): latency 0."""
+    a note, not refused): the smoother waits for no frame; ``fast``'s zoom still looks 64
+    frames ahead, ``live``'s is fixed."""
     summary = Pipeline.from_yaml(preset, overrides=["smoother.mode=causal"]).run(
         Location.of(stream_clip, live=True), tmp_path / "out.mp4")
-    assert (summary.frames, summary.latency) == (FRAMES, 0)
+    assert (summary.frames, summary.latency) == (FRAMES, latency)
 
 
 def test_a_fifo_is_read_as_it_comes(stream_clip, tmp_path):

@@ -344,3 +344,37 @@ def test_side_by_side_shows_the_input_beside_the_stabilized_output(tmp_path, wri
         # Lossy encodes of the same pictures: within a few grey levels on average.
         assert np.abs(left - original["frames"][index]).mean() < 3
         assert np.abs(right - alone["frames"][index]).mean() < 3
+
+
+@pytest.mark.parametrize("memory", [64.0, 0.01])  # one pass; two (the lookahead holds no frame)
+def test_detection_on_several_threads_gives_the_motion_one_thread_gives(clip, tmp_path,
+                                                                         monkeypatch, memory):
+    """analysis.threads frames are detected at once, each on a thread of the pool, in order;
+    matching, trust and the fit stay on one thread, so the camera path is bit for bit the
+    one-thread path."""
+    import threading
+
+    from stabflow_plugins.sift import SiftFeatures
+
+    detect, threads_seen = SiftFeatures.detect, set()
+
+    def recorded(self, proxy):
+        threads_seen.add(threading.current_thread().name)
+        return detect(self, proxy)
+
+    monkeypatch.setattr(SiftFeatures, "detect", recorded)
+    paths = {}
+    for threads in (1, 2, 3):
+        threads_seen.clear()
+        pipeline = Pipeline.from_yaml(None, overrides=[f"analysis.threads={threads}",
+                                                       f"analysis.memory={memory}"])
+        summary = pipeline.run(clip, tmp_path / f"out{threads}_{memory}.mp4")
+        assert summary.frames == 24 and (summary.latency is None) == (memory < 1)
+        assert len(threads_seen) == threads, threads_seen
+        paths[threads] = summary.path
+    assert np.abs(paths[1]).max() > 0.5  # the clip shakes
+    for threads in (2, 3):
+        np.testing.assert_array_equal(paths[threads], paths[1])
+    digests = {Pipeline.from_yaml(None, overrides=[f"analysis.threads={threads}"]).config
+               .settings_digest() for threads in (0, 1, 2)}
+    assert len(digests) == 1  # a batch resumed with other threads redoes nothing

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Iterable, Sequence
 
 from .. import bus as messages
+from ..engine.threads import cores
 from ..errors import MediaError, UsageError, check_stop
 from ..files import partials_of
 from ..suggest import exception_line
@@ -74,7 +75,7 @@ def batch(inputs: Iterable[str | os.PathLike], output_dir: str | os.PathLike,
                            time.perf_counter() - started, settings)
     remote = executor == "dask" and scheduler
     if not (remote and jobs is None):  # a cluster of its own has as many as its threads
-        jobs = max(1, jobs or os.cpu_count() or 1)
+        jobs = max(1, jobs or cores())
     if not remote:  # threads for this machine's cores
         spec = threaded(spec, config, jobs)
     runner = None

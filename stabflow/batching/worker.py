@@ -6,7 +6,6 @@ travels to it as a picklable :class:`PipelineSpec` and is built once per process
 
 from __future__ import annotations
 
-import os
 import signal
 import time
 from dataclasses import dataclass
@@ -15,6 +14,7 @@ from typing import Sequence
 import stabflow
 
 from .. import bus as messages
+from ..engine.threads import cores
 from ..errors import StabflowError, Stopped
 from ..suggest import exception_line, one_line
 from .naming import BatchJob
@@ -39,18 +39,21 @@ class PipelineSpec:
 
 
 def threaded(spec: PipelineSpec, config, jobs: int) -> PipelineSpec:
-    """``spec`` with the decoder and encoder threads of each job set to the cores each of
-    ``jobs`` jobs has (one, when there are as many jobs as cores: the files themselves then
-    keep every core busy, without threads waiting on each other), unless the settings give
-    them and the stages have a ``threads`` property. The settings digest is taken before:
-    threads are how a file is done, not what was asked (x264's bytes do depend on them)."""
-    threads = max(1, (os.cpu_count() or 1) // jobs)
+    """``spec`` with the decoder, detection (``analysis.threads``) and encoder threads of each
+    job set to the cores each of ``jobs`` jobs has (one, when there are as many jobs as cores:
+    the files themselves then keep every core busy, without threads waiting on each other),
+    unless the settings give them (and, for the source and sink, the stages have a
+    ``threads`` property). The settings digest is taken before: threads are how a file is
+    done, not what was asked (x264's bytes do depend on them; the motion does not)."""
+    threads = max(1, cores() // jobs)
     if jobs == 1:
         return spec
     given = {text.split("=", 1)[0].removeprefix("stages.") for text in spec.overrides}
     extra = tuple(f"{kind}.threads={threads}" for kind in ("source", "sink")
                   if f"{kind}.threads" not in given and "threads" in {
                       prop.name for prop in config.stages[kind].info.cls.properties})
+    if "analysis.threads" not in given:
+        extra += (f"analysis.threads={threads}",)
     return PipelineSpec(spec.path, spec.overrides + extra, spec.plugins, spec.file_plugins)
 
 

@@ -56,10 +56,12 @@ class PipelineConfig:
     def settings_digest(self) -> str:
         """A digest of what decides an output besides its input: every stage with all its
         properties, the analysis settings and stabflow's version. Equal settings, equal digest
-        (a batch's resume state and a motion file record it)."""
+        (a batch's resume state and a motion file record it). ``analysis.threads`` is left
+        out: it is how the analysis is done, and the motion is the same for any number."""
         from .. import __version__
 
-        described = {"version": __version__, "analysis": self.analysis,
+        analysis = {key: value for key, value in self.analysis.items() if key != "threads"}
+        described = {"version": __version__, "analysis": analysis,
                      "stages": {kind: [stage.info.name, stage.props]
                                 for kind, stage in sorted(self.stages.items())}}
         text = json.dumps(described, sort_keys=True, default=str)

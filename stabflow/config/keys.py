@@ -19,6 +19,9 @@ DEFAULT_STAGES = {
 ANALYSIS_PROPERTIES = (
     Property("width", int, 240, "width in pixels of the grey proxy frames motion is measured on "
              "(never upscaled; motion is scaled back to full resolution)", minimum=32),
+    Property("threads", int, 0, "threads detecting features at once, one frame each, in "
+             "order (matching, trust and the fit stay on one thread, so the motion is the same "
+             "for any number); 0: one per core", minimum=0, maximum=64),
     Property("queue", int, 8, "most frames buffered between the decode, detect, process and "
              "encode threads (fewer where `memory` says)", minimum=1, maximum=256),
     Property("memory", float, 64.0, "MiB of decoded pictures the runner may hold: each queue "

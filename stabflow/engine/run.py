@@ -3,9 +3,10 @@
 Decode and encode run in their own threads behind bounded queues (:mod:`~stabflow.engine.pump`,
 :mod:`~stabflow.engine.encoder`), so both cores work and memory is bounded by the queues and
 the smoother's lookahead, never by the video's length. A third thread makes each frame's proxy
-and runs the feature backend's frame-local ``detect``, so that work overlaps decoding and the
-sequential analysis of the frames before it; it runs at a lower priority, so that it takes the
-encoder's idle moments rather than its cores.
+and runs the feature backend's frame-local ``detect`` (on ``analysis.threads`` threads at once,
+one per core by default, for a backend whose ``detect`` may run concurrently), so that work
+overlaps decoding and the sequential analysis of the frames before it; it runs at a lower
+priority, so that it takes the encoder's idle moments rather than its cores.
 
 A run takes one of two shapes, decided once the stages have started and the first frame is
 decoded: a single pass (:class:`~stabflow.engine.chain.Stabilizer`: each frame encoded the
@@ -19,9 +20,10 @@ proxies, the second decodes it again and renders.
 from __future__ import annotations
 
 import importlib
-import os
 import threading
 import time
+
+import numpy as np
 
 from .. import bus as messages
 from ..config import PipelineConfig
@@ -38,17 +40,12 @@ from .chain import CameraPath, Chain, Renderer, Stabilizer
 from .encoder import Encoder
 from .progress import Framing, Progress
 from .pump import Detected, Peeked, Pump, Queue
-from .threads import one_thread_per_library_call
+from .threads import cores, one_thread_per_library_call
 
 #: Seconds of frames a live input that does not wait (a camera, UDP) may queue ahead of the
 #: analysis, within the budget's bytes, before frames are dropped: a burst passes (what the
 #: demuxer read while probing the stream, a moment's stall), a lasting lag does not.
 BURST = 2.0
-
-#: Frames detected at once in the first pass of a two-pass run (no encoder runs then), for a
-#: backend whose ``detect`` may run concurrently; at most the number of cores.
-DETECT_WORKERS = 2
-
 
 class Run:
     """A run of ``config`` on ``input_file`` into ``output_file`` (None: the sink hands the
@@ -172,10 +169,13 @@ class Run:
         into the second pass."""
         if self.motion is not None:
             return self._from_motion()
-        if self.live:  # what the stages import at first use, before the input starts coming
-            for stage in self.stages.values():
-                for module in stage.lazy_imports:
-                    importlib.import_module(module)
+        # What the stages import at first use (filterpy, some 0.8 CPU-s) is imported on a
+        # thread while the input opens and the first frames are decoded and detected; a live
+        # input waits for it, so that the frames coming do not.
+        self._imports = Imports([module for stage in self.stages.values()
+                                 for module in stage.lazy_imports])
+        if self.live:
+            self._imports.wait()
         with self._open_source() as reader:
             items = Peeked(reader)
             self._two_pass = self._needs_two_passes(items.picture)
@@ -268,6 +268,8 @@ class Run:
             yield item, step
 
     def _single_pass(self, reader: Peeked, temporary: Location | None):
+        """Analyse and render as the frames come; the first pose waits for the imports (a
+        frame waiting for its desired pose is held, so poses are not put off)."""
         stabilizer = Stabilizer(self.chain, self._window)
         self._step_seconds = 0.0
         with self._encoder(reader, temporary) as encoder:
@@ -287,21 +289,32 @@ class Run:
                 if step is None:
                     encoder.put(item)
                     continue
+                self._imports.wait()
                 encode(stabilizer.push(item.frame, step))
             encode(stabilizer.finish())
         return (stabilizer.camera, len(stabilizer.camera.desired),
                 self._step_seconds + self._detect_seconds)
 
     def _analyse_only(self, reader: Peeked) -> tuple[CameraPath, float]:
-        """The first pass of a two-pass run: the camera path and the desired one, no output."""
+        """The first pass of a two-pass run: the camera path and the desired one, no output.
+        The poses wait for the smoother until the imports are done (nothing is rendered before
+        the second pass), so the analysis goes on meanwhile."""
         started = time.perf_counter()
         self._step_seconds = 0.0
         camera = self.chain.camera()
         progress = Progress(self.bus, reader.streams.video.frames, "analyse", self.stop)
+        waiting: list[tuple[np.ndarray, bool]] = []
         for item, step in self._analysed(reader):
             if step is not None:  # other streams' packets are copied in the second pass
-                camera.push(step.pose.vector, step.reliable)
+                waiting.append((step.pose.vector, step.reliable))
+                if self._imports.done:
+                    for pose, reliable in waiting:
+                        camera.push(pose, reliable)
+                    waiting.clear()
                 progress.step()
+        self._imports.wait()
+        for pose, reliable in waiting:
+            camera.push(pose, reliable)
         camera.finish()
         return camera, time.perf_counter() - started
 
@@ -422,8 +435,8 @@ class Run:
         """The reader's items, each frame as :class:`Detected`: decoding and detection run on
         threads of their own, each a queue ahead of the next."""
         workers = 1
-        if self._two_pass and self.stages["features"].concurrent_detect:
-            workers = max(1, min(DETECT_WORKERS, os.cpu_count() or 1))  # no encoder to share with
+        if self.stages["features"].concurrent_detect:
+            workers = self.config.analysis["threads"] or cores()
         if self.live:
             channel = self._queue()
             if self.input_file.realtime:  # a burst (the demuxer's probe, a stall) is not a lag
@@ -479,6 +492,31 @@ class Run:
         with self._detect_lock:
             self._detect_seconds += time.perf_counter() - started
         return Detected(None if self._two_pass else frame, proxy, found, frame.pts)
+
+
+class Imports:
+    """``modules`` imported on a thread of their own, started at once. A module that fails to
+    import is left to fail again where a stage imports it, naming the stage."""
+
+    def __init__(self, modules: list[str]):
+        self._thread = threading.Thread(target=self._import, args=(dict.fromkeys(modules),),
+                                        daemon=True, name="stabflow-imports")
+        self._thread.start()
+
+    @staticmethod
+    def _import(modules) -> None:
+        for module in modules:
+            try:
+                importlib.import_module(module)
+            except Exception:  # noqa: BLE001 - reported by the stage that needs it
+                return
+
+    @property
+    def done(self) -> bool:
+        return not self._thread.is_alive()
+
+    def wait(self) -> None:
+        self._thread.join()
 
 
 def _until(items, stop: threading.Event | None):

@@ -65,3 +65,10 @@ def one_thread_per_library_call():
     over a 164-frame 1080p clip; OpenCV: SIFT on the 240 px proxy takes 20% more CPU on two
     threads than on one, k-means 2.7 times as much, and the 1080p warp gains no CPU time)."""
     return _LIBRARY_THREADS.single()
+
+
+def cores() -> int:
+    """The cores this process may run on (its affinity, where the system tells it)."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0)) or 1
+    return os.cpu_count() or 1
