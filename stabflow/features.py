@@ -160,14 +160,15 @@ class DescribedFeatures(FeatureBackend):
         return Described(np.empty(n, np.int64), xy, angle, descriptors,
                          np.full(n, self.props["nominal_trust"]))
 
-    def spread_keypoints(self, proxy: Proxy, keypoints) -> np.ndarray:
-        """The indices of the keypoints :func:`spread` keeps (by response) over the proxy."""
+    def spread_keypoints(self, proxy: Proxy, keypoints) -> list:
+        """The keypoints :func:`spread` keeps (by response) over the proxy."""
         if not keypoints:
-            return np.empty(0, np.int64)
+            return []
         height, width = proxy.image.shape
         xy = cv2.KeyPoint_convert(keypoints) - [(width - 1) / 2.0, (height - 1) / 2.0]
-        return np.asarray(spread(xy, [kp.response for kp in keypoints], width, height,
-                                 self.props["max_features"], self.props["grid"]), np.int64)
+        keep = spread(xy, [kp.response for kp in keypoints], width, height,
+                      self.props["max_features"], self.props["grid"])
+        return [keypoints[i] for i in keep]
 
     def reset(self) -> None:
         """A scene cut: the current frame's features restart as new tracks at nominal trust,

@@ -52,7 +52,7 @@ class OrbFeatures(DescribedFeatures):
     def detect(self, proxy: Proxy) -> Described:
         keypoints = self._orb.detect(proxy.image, None)
         if self.props["grid"]:
-            keypoints = [keypoints[i] for i in self.spread_keypoints(proxy, keypoints)]
+            keypoints = self.spread_keypoints(proxy, keypoints)
         keypoints, descriptors = self._orb.compute(proxy.image, keypoints)
         if not keypoints:
             return self.described(proxy, keypoints, np.empty((0, 32), np.uint8))

@@ -39,21 +39,20 @@ class SiftFeatures(DescribedFeatures):
 
     def __init__(self, **props):
         super().__init__(**props)
-        # Without a grid SIFT keeps its strongest max_features itself; with one, every keypoint
-        # is kept and the grid chooses among them. Either way keypoints and descriptors come
-        # from one call, on one image pyramid: describing only the chosen keypoints afterwards
-        # (compute) builds the pyramid again, which costs more than describing them all (at
-        # 240 px, 800-odd keypoints: 27 ms a frame against 16 + 14; the same descriptors).
+        # Without a grid SIFT keeps its strongest max_features itself, in one call with the
+        # descriptors; with one, every keypoint is detected and spread before describing.
         grid = self.props["grid"]
         self._sift = cv2.SIFT_create(nfeatures=0 if grid else self.props["max_features"],
                                      contrastThreshold=self.props["contrast_threshold"])
 
     def detect(self, proxy: Proxy) -> Described:
         """Keypoints and descriptors of one frame (the costly part, and frame-local)."""
-        keypoints, descriptors = self._sift.detectAndCompute(proxy.image, None)
-        if self.props["grid"] and keypoints:
-            keep = self.spread_keypoints(proxy, keypoints)
-            keypoints, descriptors = [keypoints[i] for i in keep], descriptors[keep]
+        if not self.props["grid"]:
+            keypoints, descriptors = self._sift.detectAndCompute(proxy.image, None)
+        else:
+            keypoints = self.spread_keypoints(proxy, self._sift.detect(proxy.image, None))
+            if keypoints:  # OpenCV's compute fails on no keypoints in a 2-pixel-high image
+                keypoints, descriptors = self._sift.compute(proxy.image, keypoints)
         if not keypoints:
             descriptors = np.empty((0, 128), np.float32)
         return self.described(proxy, keypoints, descriptors)
