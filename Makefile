@@ -24,6 +24,7 @@ bench: $(STAMP)
 	  || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq ffmpeg >/dev/null)
 	$(PY) bench/run.py --repeat 3
 	$(PY) bench/live.py
+	$(PY) bench/speed.py --out docs/speed.md
 
 docs: $(STAMP)
 	$(VENV)/bin/stabflow inspect --markdown > docs/reference.md
