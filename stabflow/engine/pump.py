@@ -101,6 +101,10 @@ class Pump:
     to ``behind(frame)`` and dropped, and the frames after it are numbered on without a gap.
     Neither thread keeps an item once it has passed it on."""
 
+    #: Frames each worker has in flight: two, so that none waits for the pump between frames
+    #: (a frame handed on while the next is already queued for it).
+    in_flight = 2
+
     def __init__(self, items, channel: Queue, name: str, prepare=None, yielding: bool = False,
                  workers: int = 1, behind: Callable[[Frame], None] | None = None):
         self.queue = channel
@@ -130,7 +134,7 @@ class Pump:
                     else:
                         ahead.append(pool.submit(self.prepare, item))
                         item = None
-                        if len(ahead) < self.workers:
+                        if len(ahead) < self.in_flight * self.workers:
                             continue
                         item = ahead.popleft().result()  # the oldest frame, prepared
                 elif ahead:  # another stream's item: the frames read before it go first
