@@ -9,8 +9,8 @@ the first pipeline given.
 
 With ``--threads 1,2``: detection alone (the feature backend's ``detect`` on proxies made
 beforehand) through the runner's detect pump (:class:`stabflow.engine.pump.Pump`, ``workers``
-threads, frames in order), at each number of threads, and its ratio to one thread (issue 24's
-target: two threads at least 1.8 times one).
+threads, frames in order), at each number of threads, taking turns, and its ratio to the first
+number in each round (issue 24's target: two threads at least 1.8 times one).
 
 Usage: ``python bench/analysis_speed.py CLIP [--repeat 3] [--frames 300] [--threads 1,2]
 PIPELINE[:key=value,...] ...`` where PIPELINE is a preset name (``default``, ``fast``, ...) or a
@@ -81,6 +81,22 @@ def detection_seconds(pipeline: Pipeline, frames, video, threads: int) -> float:
         return time.perf_counter() - started
 
 
+def detection_rates(pipeline: Pipeline, frames, video, counts: list[int], repeat: int
+                    ) -> tuple[dict[int, float], dict[int, float]]:
+    """Detection alone at each of ``counts`` threads, the counts taking turns ``repeat`` times
+    (so a slow spell of the machine weighs on all of them): the median rate of each (frames
+    per second) and the median over rounds of its rate over the first count's."""
+    seconds = {threads: [] for threads in counts}
+    for _ in range(repeat):
+        for threads in counts:
+            seconds[threads].append(detection_seconds(pipeline, frames, video, threads))
+    rates = {threads: len(frames) / statistics.median(seconds[threads]) for threads in counts}
+    ratios = {threads: statistics.median(base / each for base, each in
+                                         zip(seconds[counts[0]], seconds[threads]))
+              for threads in counts}
+    return rates, ratios
+
+
 def pipeline_from_spec(spec: str) -> Pipeline:
     """``spec``: a preset name or YAML file, then ``:key=value,...`` overrides."""
     name, _, settings = spec.partition(":")
@@ -109,18 +125,15 @@ def main(argv=None) -> None:
                         help="comma-separated thread counts: detection alone at each")
     args = parser.parse_args(argv)
     if args.threads:
+        counts = [int(t) for t in args.threads.split(",")]
         for spec in args.pipelines:
             pipeline = pipeline_from_spec(spec)
             frames, video = decoded(pipeline, args.clip, args.frames)
-            base = None
-            for threads in (int(t) for t in args.threads.split(",")):
-                seconds = statistics.median(detection_seconds(pipeline, frames, video, threads)
-                                            for _ in range(args.repeat))
-                fps = len(frames) / seconds
-                base = base or fps
+            rates, ratios = detection_rates(pipeline, frames, video, counts, args.repeat)
+            for threads in counts:
                 print(f"{spec:40s} {video.width}x{video.height} {len(frames)} frames: detection "
-                      f"on {threads} thread(s) {fps:7.1f} fps (median of {args.repeat}), "
-                      f"{fps / base:.2f}x one thread")
+                      f"on {threads} thread(s) {rates[threads]:7.1f} fps (median of "
+                      f"{args.repeat}), {ratios[threads]:.2f}x {counts[0]} thread(s), paired")
         return
     base = None
     for spec in args.pipelines:

@@ -26,7 +26,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench import tools  # noqa: E402
-from bench.analysis_speed import decoded, detection_seconds, pipeline_from_spec  # noqa: E402
+from bench.analysis_speed import decoded, detection_rates, pipeline_from_spec  # noqa: E402
 from bench.breakdown import table  # noqa: E402
 
 CLIPS = Path(__file__).resolve().parents[2] / "shared" / "clips"
@@ -68,15 +68,15 @@ def paired_table(clips: list[Path], pipelines: list[str], count: int) -> list[st
 
 
 def detection_lines(clip: Path, spec: str, repeat: int) -> list[str]:
-    """Detection alone on one thread and on two (:func:`bench.analysis_speed.detection_seconds`)."""
+    """Detection alone on one thread and on two, taking turns
+    (:func:`bench.analysis_speed.detection_rates`)."""
     pipeline = pipeline_from_spec(spec)
     frames, video = decoded(pipeline, clip, 300)
-    rates = {threads: len(frames) / statistics.median(
-        detection_seconds(pipeline, frames, video, threads) for _ in range(repeat))
-        for threads in (1, 2)}
-    return [f"Detection alone ({spec}, {clip.name}, {len(frames)} frames, median of {repeat}): "
-            f"{rates[1]:.1f} fps on one thread, {rates[2]:.1f} on two: "
-            f"**{rates[2] / rates[1]:.2f}×** (target ≥ 1.8×)."]
+    rates, ratios = detection_rates(pipeline, frames, video, [1, 2], max(repeat, 5))
+    return [f"Detection alone ({spec}, {clip.name}, {len(frames)} frames, one and two threads "
+            f"taking turns {max(repeat, 5)} times): {rates[1]:.1f} fps on one thread, "
+            f"{rates[2]:.1f} on two: **{ratios[2]:.2f}×** (median of the paired ratios; "
+            "target ≥ 1.8×)."]
 
 
 def main(argv=None) -> None:
