@@ -109,8 +109,11 @@ def test_detect_runs_on_its_own_thread_in_frame_order_and_feeds_match(
     assert [index for index, _ in state["detected"]] == list(range(24))
     assert {thread for _, thread in state["detected"]} == {"stabflow-detect"}
     assert state["matched"] == [(index, ("found", index)) for index in range(24)]
-    if sys.platform.startswith("linux"):  # detection yields to the encoder; the caller doesn't
-        assert state["nice"] == {min(niceness + 10, 19)}
+    if sys.platform.startswith("linux"):
+        # Detection yields to the encoder running beside it (one pass); in the first of two
+        # passes nothing else needs the cores. The caller never changes.
+        lowered = min(niceness + 10, 19) if smoother == "identity" else niceness
+        assert state["nice"] == {lowered}
         assert os.getpriority(os.PRIO_PROCESS, 0) == niceness
 
 

@@ -5,8 +5,9 @@ Decode and encode run in their own threads behind bounded queues (:mod:`~stabflo
 the smoother's lookahead, never by the video's length. A third thread makes each frame's proxy
 and runs the feature backend's frame-local ``detect`` (on ``analysis.threads`` threads at once,
 one per core by default, for a backend whose ``detect`` may run concurrently), so that work
-overlaps decoding and the sequential analysis of the frames before it; it runs at a lower
-priority, so that it takes the encoder's idle moments rather than its cores.
+overlaps decoding and the sequential analysis of the frames before it; beside an encoder (a
+single pass) it runs at a lower priority, so that it takes the encoder's idle moments rather
+than its cores.
 
 A run takes one of two shapes, decided once the stages have started and the first frame is
 decoded: a single pass (:class:`~stabflow.engine.chain.Stabilizer`: each frame encoded the
@@ -446,7 +447,11 @@ class Run:
                            behind=self._behind if self.input_file.realtime else None)
         else:
             decoded = Pump(reader, self._queue(), "decode")
-        return Pump(decoded, self._queue(), "detect", self._detect, yielding=True,
+        # Detection yields to the encoder where one runs beside it (a single pass); in a first
+        # pass nothing else needs the cores, and a lowered priority would leave the detect
+        # threads one core between them beside the analysis thread (measured: the analysis
+        # of park_walk 30 % slower).
+        return Pump(decoded, self._queue(), "detect", self._detect, yielding=not self._two_pass,
                     workers=workers)
 
     def _arrived(self, items):
