@@ -48,6 +48,7 @@ from .threads import cores, one_thread_per_library_call
 #: demuxer read while probing the stream, a moment's stall), a lasting lag does not.
 BURST = 2.0
 
+
 class Run:
     """A run of ``config`` on ``input_file`` into ``output_file`` (None: the sink hands the
     frames on, as :meth:`stabflow.Pipeline.frames`' does). ``motion``: render from a measured
