@@ -132,9 +132,10 @@ class WarpingCompensator(Compensator):
         return type(pose).from_vector(pose.vector - desired.vector)
 
     def plan(self, warp: Transform) -> None:
-        """adaptive: keep each frame's needed zoom until the frame is compensated. auto: gather
-        the warps in small batches and keep only the largest need: memory stays flat however
-        long the clip."""
+        """adaptive: keep each frame's needed zoom until the frame is compensated (a float a
+        frame; a two-pass run holds the whole clip's, a one-pass run the lookahead's). auto:
+        gather the warps in small batches and keep only the largest need: memory stays flat
+        however long the clip."""
         if self.props["framing"] == "adaptive":
             video = self.caps.video
             need = float(needed_zoom(warp.params[None], video.width, video.height)[0])
