@@ -56,7 +56,8 @@ def paired_table(clips: list[Path], pipelines: list[str], count: int) -> list[st
         for spec in pipelines:
             summary = runs[spec][-1].extra["summary"]
             crop = summary.get("crop") or {}
-            fov = (f"{1 - 2 * crop['mean']:.3f} / {1 - 2 * crop['max']:.3f}"
+            # The zoom cuts `crop` of each dimension: the picture kept is (1 - crop)².
+            fov = (f"{(1 - crop['mean']) ** 2:.3f} / {(1 - crop['max']) ** 2:.3f}"
                    if crop.get("mean") is not None else "—")
             lines.append(
                 f"| {clip.stem} | {spec} | {tools.paired_ratio(runs[spec], base):.2f} | "

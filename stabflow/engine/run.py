@@ -306,17 +306,20 @@ class Run:
         camera = self.chain.camera()
         progress = Progress(self.bus, reader.streams.video.frames, "analyse", self.stop)
         waiting: list[tuple[np.ndarray, bool]] = []
+
+        def smooth() -> None:
+            for pose, reliable in waiting:
+                camera.push(pose, reliable)
+            waiting.clear()
+
         for item, step in self._analysed(reader):
             if step is not None:  # other streams' packets are copied in the second pass
                 waiting.append((step.pose.vector, step.reliable))
                 if self._imports.done:
-                    for pose, reliable in waiting:
-                        camera.push(pose, reliable)
-                    waiting.clear()
+                    smooth()
                 progress.step()
         self._imports.wait()
-        for pose, reliable in waiting:
-            camera.push(pose, reliable)
+        smooth()
         camera.finish()
         return camera, time.perf_counter() - started
 
