@@ -171,9 +171,9 @@ class Run:
         into the second pass."""
         if self.motion is not None:
             return self._from_motion()
-        # What the stages import at first use (filterpy, some 0.8 CPU-s) is imported on a
-        # thread while the input opens and the first frames are decoded and detected; a live
-        # input waits for it, so that the frames coming do not.
+        # What the stages import at first use (filterpy's Kalman filter, some 0.7 CPU-s) is
+        # imported on a thread while the input opens and the first frames are decoded and
+        # detected; a live input waits for it, so that the frames coming do not.
         self._imports = Imports([module for stage in self.stages.values()
                                  for module in stage.lazy_imports])
         if self.live:
