@@ -486,6 +486,6 @@ def test_the_workers_preload_the_pipelines_module_and_the_stages_lazy_imports():
 
     names = preload(PipelineSpec().load())
     assert importlib.import_module(names[0]).Pipeline is stabflow.Pipeline
-    assert "stabflow_plugins.filterpy_kalman" in names  # the default smoother's
+    assert "stabflow_plugins.kalman.filterpy_kalman" in names  # the default smoother's
     for name in names:
         importlib.import_module(name)

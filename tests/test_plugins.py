@@ -40,7 +40,7 @@ def test_every_stages_lazy_imports_name_modules_that_import():
 
     stages = [info.cls for infos in PluginSet().registry.by_kind().values() for info in infos]
     lazy = {module for cls in stages for module in cls.lazy_imports}
-    assert {"stabflow_plugins.filterpy_kalman", "scipy.optimize"} <= lazy
+    assert {"stabflow_plugins.kalman.filterpy_kalman", "scipy.optimize"} <= lazy
     for module in sorted(lazy):
         importlib.import_module(module)
 

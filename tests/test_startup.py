@@ -52,7 +52,7 @@ def test_the_default_pipeline_imports_filterpy_and_scipy_beside_the_run(clip, tm
 WHOLE_AFTER = '''
 import numpy as np
 
-from stabflow_plugins.filterpy_kalman import KalmanFilter
+from stabflow_plugins.kalman.filterpy_kalman import KalmanFilter
 
 kf = KalmanFilter(dim_x=2, dim_z=1)
 kf.F, kf.H = np.array([[1.0, 1.0], [0.0, 1.0]]), np.array([[1.0, 0.0]])

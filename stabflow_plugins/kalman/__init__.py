@@ -56,7 +56,7 @@ def _axis_model(model: str, q: float, r: float):
     """(F, Q, H, P₀) of one axis: position, then velocity and acceleration as the model has
     them, each starting as uncertain as a measurement; ``zero-state``: position alone, whose
     state model A is 0 (the paper's fixed camera, section IV)."""
-    from stabflow_plugins.filterpy_kalman import Q_discrete_white_noise
+    from .filterpy_kalman import Q_discrete_white_noise
 
     if model == "zero-state":
         return np.zeros((1, 1)), np.full((1, 1), q), np.ones((1, 1)), np.full((1, 1), r)
@@ -149,7 +149,7 @@ class KalmanSmoother(PathSmoother):
     through weak frames.
     """
 
-    lazy_imports = ("stabflow_plugins.filterpy_kalman", "scipy.linalg")
+    lazy_imports = ("stabflow_plugins.kalman.filterpy_kalman", "scipy.linalg")
     name = "kalman"
     description = "Kalman filter (causal) or RTS smoother on the accumulated camera path."
     components = AXES
@@ -273,12 +273,12 @@ class KalmanSmoother(PathSmoother):
 
     def _new_filter(self):
         """filterpy's filter of the filtered axes, each with its model and q. filterpy is
-        imported here, at the first pose (:mod:`stabflow_plugins.filterpy_kalman`, slow to
-        import), so a run opens its input and starts its stages first, and a process that
-        never smooths with this stage never imports it."""
+        imported here, at the first pose (:mod:`.filterpy_kalman`, slow to import), so a run
+        opens its input and starts its stages first, and a process that never smooths with
+        this stage never imports it."""
         from scipy.linalg import block_diag
 
-        from stabflow_plugins.filterpy_kalman import KalmanFilter
+        from .filterpy_kalman import KalmanFilter
 
         names = [self.transform.components[i] for i in self._axes]
         blocks = [_axis_model(self.props[f"model_{axis}"], self._q(axis), self._r(axis))
