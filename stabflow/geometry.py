@@ -241,18 +241,30 @@ def wrap_angle(angle):
     return wrapped if wrapped.ndim else float(wrapped)
 
 
+#: The largest zoom :func:`needed_zoom` gives: a warp needing more needs an infinite one.
+MOST_ZOOM = 64.0
+#: How far outside the frame (px) a corner's image may fall and count as inside.
+INSIDE = 1e-6
+
+
 def needed_zoom(warps: np.ndarray, width: int, height: int, iterations: int = 40):
     """(N,) the smallest zoom at which each warp (an (N, 3, 3) array of matrices) shows no
-    border: the output at p samples the
-    input at ``warp(p / zoom)``, so every output corner must land inside the input. The points
-    whose image lies inside the frame form a convex set around 0 (where the warp maps a point
-    inside), so bisection on the zoom finds the least one; a warp that sends the centre outside
-    the frame needs an infinite zoom."""
+    border: the output at p samples the input at ``warp(p / zoom)``, so every output corner
+    must land inside the input; infinite where more than :data:`MOST_ZOOM` would be needed
+    (a warp that sends the centre outside the frame needs an infinite zoom).
+
+    An affine warp (the rigid, similarity and affine models') maps corner c to
+    ``A c / zoom + t``: each corner and axis bounds the zoom from below, so the need is the
+    largest bound, worked out at once. The points a projective warp maps inside the frame form
+    a convex set around 0 (where the warp maps a point inside), so for those bisection on the
+    zoom finds the least one (``iterations`` halvings of [1, :data:`MOST_ZOOM`])."""
     matrices = np.asarray(warps, dtype=np.float64).reshape(-1, 3, 3)
     if not len(matrices):
         return np.ones(0)
     half = np.array([(width - 1) / 2.0, (height - 1) / 2.0])
     corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * half
+    if np.all(matrices[:, 2] == [0.0, 0.0, 1.0]):
+        return _affine_zoom(matrices, corners, half)
 
     def inside(zoom: np.ndarray) -> np.ndarray:
         points = np.concatenate([corners[None] / zoom[:, None, None],
@@ -260,10 +272,10 @@ def needed_zoom(warps: np.ndarray, width: int, height: int, iterations: int = 40
         mapped = np.einsum("nij,nkj->nki", matrices, points)
         with np.errstate(divide="ignore", invalid="ignore"):
             xy = mapped[..., :2] / mapped[..., 2:]
-        ok = (mapped[..., 2] > 0) & np.all(np.abs(xy) <= half + 1e-6, axis=2)
+        ok = (mapped[..., 2] > 0) & np.all(np.abs(xy) <= half + INSIDE, axis=2)
         return ok.all(axis=1)
 
-    low, high = np.ones(len(warps)), np.full(len(warps), 64.0)
+    low, high = np.ones(len(warps)), np.full(len(warps), MOST_ZOOM)
     done = inside(low)
     reachable = inside(high)
     for _ in range(iterations):
@@ -272,3 +284,19 @@ def needed_zoom(warps: np.ndarray, width: int, height: int, iterations: int = 40
         high = np.where(fits, middle, high)
         low = np.where(fits, low, middle)
     return np.where(done, 1.0, np.where(reachable, high, np.inf))
+
+
+def _affine_zoom(matrices: np.ndarray, corners: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """:func:`needed_zoom` of affine warps: ``|a / zoom + t| <= h`` for each corner's
+    ``a = A c`` and axis, with h the half-size and :data:`INSIDE`, holds from
+    ``zoom = a / (h - t)`` up where a > 0, and from ``-a / (h + t)`` where a < 0. Each bound
+    is raised by a part in 10¹², so that rounding cannot take a corner past it (bisection's
+    answer is an upper bound too, within 10⁻¹⁰)."""
+    a = np.einsum("nij,kj->nki", matrices[:, :2, :2], corners)  # (N, 4 corners, 2 axes)
+    t = matrices[:, None, :2, 2]
+    room = np.where(a > 0, half + INSIDE - t, half + INSIDE + t)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = np.where(a == 0, 1.0, np.abs(a) / room * (1 + 1e-12))
+    bound = np.where(room > 0, bound, np.inf)  # the centre itself maps outside on this axis
+    zoom = bound.reshape(len(matrices), -1).max(axis=1)
+    return np.where(zoom <= 1.0, 1.0, np.where(zoom <= MOST_ZOOM, zoom, np.inf))

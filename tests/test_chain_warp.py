@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from stabflow import Chain, Picture, RigidTransform
+from stabflow import Chain, Picture, RigidTransform, SimilarityTransform
 from stabflow.errors import StabflowError
 from stabflow.engine.chain import Stabilizer
 from stabflow_plugins.fills import BlackFill, ReflectFill, ReplicateFill
@@ -146,6 +146,30 @@ def test_needed_zoom_is_the_least_zoom_hiding_the_border():
         assert border_share(warp, 160, 120) >= 0.0
     assert border_share(warps[0], 160, 120) == 0.0
     assert border_share(warps[1], 160, 120) == pytest.approx(20 / 160, abs=0.01)
+
+
+def test_needed_zoom_of_affine_warps_is_bisections_worked_out_at_once():
+    """Affine warps take the closed form; the same warps with a perspective term too small to
+    move a corner (1e-15) take the bisection: the two agree to its precision, to the frames
+    needing no zoom and to those needing more than the most."""
+    from stabflow.warping import needed_zoom
+
+    rng = np.random.default_rng(3)
+    warps = np.stack([SimilarityTransform(scale=np.exp(rng.normal(0, 0.05)),
+                                          rotation=rng.normal(0, 0.05),
+                                          translation=rng.normal(0, 15, 2)).params
+                      for _ in range(2000)])
+    warps[0] = np.eye(3)
+    warps[1, :2, 2] = (200.0, 0.0)  # the centre maps outside: no zoom hides the border
+    projective = warps.copy()
+    projective[:, 2, 0] = 1e-15
+    closed, bisected = needed_zoom(warps, 160, 120), needed_zoom(projective, 160, 120)
+    assert closed[0] == 1.0 and np.isinf(closed[1])
+    assert np.array_equal(closed == 1.0, bisected == 1.0)
+    assert np.array_equal(np.isinf(closed), np.isinf(bisected))
+    finite = np.isfinite(closed)
+    assert np.count_nonzero(finite & (closed > 1.0)) > 1000
+    np.testing.assert_allclose(closed[finite], bisected[finite], rtol=1e-9)
 
 
 def test_auto_framing_zooms_once_for_the_whole_clip_and_shows_no_border():
