@@ -26,6 +26,8 @@ INTERPOLATIONS = {"nearest": cv2.INTER_NEAREST, "linear": cv2.INTER_LINEAR,
                   "cubic": cv2.INTER_CUBIC, "lanczos": cv2.INTER_LANCZOS4}
 FRAMINGS = ("none", "zoom", "window", "auto", "adaptive")
 PLAN_BATCH = 1024  # warps surveyed at once when planning auto (vectorised, bounded memory)
+#: The zoom budget of auto and adaptive framing without a crop-aware smoother or max_crop.
+MAX_CROP = 0.15
 
 
 class WarpingCompensator(Compensator):
@@ -37,8 +39,10 @@ class WarpingCompensator(Compensator):
     static zoom
     that shows no border on any frame) and ``adaptive`` (per frame, the smallest zoom that shows
     no border, changed by at most ``zoom_rate`` per second so it is not seen breathing), both
-    within a budget: a crop-aware smoother's crop window (its corrections never leave it, so no
-    frame shows a border), else ``max_crop``. ``auto`` needs every warp first (two passes; on a
+    within a budget: ``max_crop``, and a crop-aware smoother's crop window (its corrections
+    never leave it, so with ``max_crop`` unset no frame shows a border; a smaller ``max_crop``
+    leaves what the window's corrections uncover beyond it to the fill), else
+    :data:`MAX_CROP`. ``auto`` needs every warp first (two passes; on a
     live stream, which never ends, it is the budget's zoom). ``adaptive`` looks ahead only as
     far as its zoom takes to rise to the budget's (64 frames at 10 % and 5 %/s, 30 fps): each
     frame's zoom is then the one a plan over the whole clip gives, in one pass. Where the
@@ -57,9 +61,11 @@ class WarpingCompensator(Compensator):
                  "(both within the budget)", choices=FRAMINGS),
         Property("zoom", float, 1.0, "framing: zoom only: fixed zoom about the centre",
                  minimum=1.0),
-        Property("max_crop", float, 0.15, "auto and adaptive: the largest share of each dimension "
-                 "the zoom may cut (a crop-aware smoother's crop window takes its place)",
-                 minimum=0.0, maximum=0.5, exclusive_minimum=True),
+        Property("max_crop", float, None, "auto and adaptive: the largest share of each "
+                 "dimension the zoom may cut, within a crop-aware smoother's crop window (what "
+                 "its corrections uncover beyond max_crop goes to the fill); null: the crop "
+                 f"window, or {MAX_CROP:g} without one", minimum=0.0, maximum=0.5,
+                 exclusive_minimum=True, nullable=True),
         Property("zoom_rate", float, 0.05, "adaptive: the largest zoom change per second "
                  "(a share of the zoom)", minimum=0.0, exclusive_minimum=True),
         Property("correction", str, "composed", "how a frame's warp comes from its pose and "
@@ -93,7 +99,7 @@ class WarpingCompensator(Compensator):
         """``printed`` correction needs a path of angle and translation. ``window`` zooms by
         the crop-aware smoother's window. ``auto`` asks for the whole clip's warps,
         ``adaptive`` for the ``lookahead`` next ones; with a crop-aware smoother its crop
-        window is the budget (its corrections never leave it), else ``max_crop``."""
+        window bounds the budget (its corrections never leave it), and ``max_crop``."""
         super().start(caps)
         if self.props["correction"] == "printed" and \
                 not set(caps.transform.components) <= {"x", "y", "theta"}:
@@ -106,7 +112,8 @@ class WarpingCompensator(Compensator):
                                  "(set the smoother's max_crop)")
             self._zoom = 1.0 / (1.0 - caps.crop)
         if self.props["framing"] in ("auto", "adaptive"):
-            self._budget = caps.crop if caps.crop is not None else self.props["max_crop"]
+            budgets = [b for b in (caps.crop, self.props["max_crop"]) if b is not None]
+            self._budget = min(budgets) if budgets else MAX_CROP
             if self.props["framing"] == "auto":
                 # One zoom for a whole clip; for one that is never whole (a live stream), the
                 # one its budget hides.

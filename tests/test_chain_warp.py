@@ -198,6 +198,21 @@ def test_auto_framing_with_a_crop_aware_smoother_takes_its_window_as_the_budget(
     assert zooms == pytest.approx([1 / 0.9])  # capped by the window
 
 
+def test_max_crop_under_a_crop_window_caps_the_zoom_and_leaves_the_rest_to_the_fill():
+    """Unset, the crop window is the budget; set below it, the zoom stops at max_crop and what
+    the window's corrections uncover beyond it is the fill's (a run's --set on a preset with a
+    crop window, which used to be ignored); set above it, the window still bounds it."""
+    warps = [RigidTransform(translation=(12.0, 0.0))] * 3  # needs 1 - 67.5 / 79.5: 15 %
+    for max_crop, expected_zoom, bordered in ((None, 79.5 / 67.5, False),
+                                               (0.05, 1 / 0.95, True), (0.3, 79.5 / 67.5, False)):
+        posted = []
+        compensator = started(WarpCompensator(framing="auto", max_crop=max_crop), crop=0.2)
+        zooms = planned_zooms(compensator, warps, bus=posted)
+        assert zooms == pytest.approx([expected_zoom] * 3, rel=1e-6), max_crop
+        borders = [m.data["border"] for m in posted if hasattr(m, "data")]
+        assert (min(borders) > 0.01) == bordered, (max_crop, borders)
+
+
 def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns():
     compensator = started(WarpCompensator(framing="adaptive", zoom_rate=0.25, max_crop=0.2),
                           fps=25)

@@ -423,7 +423,7 @@ def test_a_key_the_user_sets_drops_the_presets_keys_it_makes_meaningless():
                      "dropped stages.compensator.zoom_rate from the pipeline: only applies to "
                      "framing: adaptive (framing is window)"]
     # What the overrides left is the pipeline: more overrides start from it.
-    assert locked.with_overrides({"sink.crf": 20}).stages["compensator"].props["max_crop"] == 0.15
+    assert locked.with_overrides({"sink.crf": 20}).stages["compensator"].props["max_crop"] is None
 
 
 def test_unsetting_max_crop_drops_the_auto_crop_it_bounded():
