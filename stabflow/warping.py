@@ -98,8 +98,9 @@ class WarpingCompensator(Compensator):
     def start(self, caps) -> None:
         """``printed`` correction needs a path of angle and translation. ``window`` zooms by
         the crop-aware smoother's window. ``auto`` asks for the whole clip's warps,
-        ``adaptive`` for the ``lookahead`` next ones; with a crop-aware smoother its crop
-        window bounds the budget (its corrections never leave it), and ``max_crop``."""
+        ``adaptive`` for the ``lookahead`` next ones, within a budget bounded by
+        ``max_crop`` and by a crop-aware smoother's crop window (its corrections never leave
+        it)."""
         super().start(caps)
         if self.props["correction"] == "printed" and \
                 not set(caps.transform.components) <= {"x", "y", "theta"}:
