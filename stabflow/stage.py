@@ -78,7 +78,8 @@ Kinds and their contracts:
                 map its output was resampled by and the input frames within ``window`` frames
                 on each side (set in ``start``; the runner holds them, within
                 ``analysis.memory``), nearest first, never across a scene cut or an unreliable
-                frame, each with its camera pose. It may post ``StageData`` with ``filled``
+                frame, each with its camera pose, and whether the frame before it ``follows``
+                on the same stretch. It may post ``StageData`` with ``filled``
                 (share of the output taken from other frames), which the summary aggregates.
 ``sink``        ``open(path, streams) -> writer`` with ``write(frame)``, ``passthrough(item)`` and
                 ``close(complete)``: encodes :class:`Frame` s and remuxes the passthrough items
@@ -471,13 +472,17 @@ class Neighbour:
 class Around:
     """What a :class:`Fill` knows of the frame it fills: its index, its input picture, the map
     from its output to that input (``shown``: the compensator's, zoom included), its camera
-    pose and the :class:`Neighbour` s within the fill's window, nearest first."""
+    pose, the :class:`Neighbour` s within the fill's window, nearest first, and whether the
+    frame before it is on the same stretch of the path (``follows``: no scene cut, no
+    unreliable motion between them; False for the first frame), so that what the output before
+    it showed is of this scene."""
 
     index: int
     picture: Picture
     shown: Transform
     pose: Transform
     neighbours: tuple[Neighbour, ...] = ()
+    follows: bool = True
 
     def to_neighbour(self, neighbour: Neighbour) -> Transform:
         """The map from this frame's output to ``neighbour``'s input: the scene point the output

@@ -50,7 +50,8 @@ class ReflectFill(Fill):
 class KeepFill(Fill):
     name = "keep"
     description = ("The previous output frame where this one does not reach (vid.stab's "
-                   "crop=keep); the first frame's edge stretched.")
+                   "crop=keep); the edge stretched on the first frame and on the first after a "
+                   "scene cut or an unreliable motion.")
 
     def __init__(self, **props):
         super().__init__(**props)
@@ -58,7 +59,7 @@ class KeepFill(Fill):
 
     def fill(self, picture: Picture, around: Around) -> Picture:
         previous = self._previous
-        if picture.uncovered is not None and previous is not None and around.index > 0:
+        if picture.uncovered is not None and previous is not None and around.follows:
             self.post(StageData("fill", around.index, {"filled": float(picture.uncovered.mean())}))
             picture = _filled(picture, lambda index, plane: previous.planes[index])
         self._previous = dataclasses.replace(picture, uncovered=None)

@@ -166,6 +166,29 @@ def test_a_third_party_fill_gets_the_uncovered_pixels_and_the_frames_around_on_o
     assert len(painted) >= 15  # a shaken clip held still leaves borders in most frames
 
 
+def test_keep_never_shows_the_scene_before_a_cut():
+    """Across a scene cut (the motion into frame 12 unreliable) the previous output is another
+    scene: the first frame after it keeps its stretched edge, as the clip's first frame would,
+    and the frame after that keeps from it again."""
+    clip, _ = still_scene(n_frames=16)
+    other, _ = still_scene(n_frames=16, seed=9)
+    before = clip.frame
+    clip.frame = lambda index: before(index) if index < 12 else other.frame(index)
+    reliable = [index != 12 for index in range(16)]
+    kept, _ = rendered(clip, KeepFill(), reliable)
+    stretched, _ = rendered(clip, ReplicateFill(), reliable)
+    uncovered = [WarpCompensator().compensate(clip.video_frame(index).picture,
+                                              RigidTransform.from_vector(clip.poses[index])
+                                              ).uncovered for index in range(16)]
+    assert uncovered[12] is not None and uncovered[12].mean() > 0.01
+    np.testing.assert_array_equal(kept[12].picture.planes[0], stretched[12].picture.planes[0])
+    for index in (11, 13):  # kept from the frame before, which is of the same scene
+        mask = uncovered[index]
+        assert mask is not None and mask.mean() > 0.01
+        assert (kept[index].picture.planes[0] != stretched[index].picture.planes[0])[mask].mean() \
+            > 0.5
+
+
 def border_errors(clip, clean, fill) -> tuple[list[float], list[float], Renderer]:
     """Per frame with a border away from the frame's edges (what no frame of the clip ever
     saw is left out): the mean luma error of ``fill``'s output there against the clean

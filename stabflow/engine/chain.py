@@ -132,9 +132,10 @@ class Chain:
         return call_stage(compensator, "correction", compensator.correction, pose, desired)
 
     def compensate(self, frame: Frame, warp: Transform, pose: Transform | None = None,
-                   neighbours: tuple[Neighbour, ...] = ()) -> Picture:
+                   neighbours: tuple[Neighbour, ...] = (), follows: bool = True) -> Picture:
         """The frame's picture through the compensator and, where it leaves pixels uncovered,
-        the fill (shown the frame's camera ``pose`` and its ``neighbours``), each output checked
+        the fill (shown the frame's camera ``pose``, its ``neighbours`` and whether it
+        ``follows`` the frame before on one stretch of the path), each output checked
         to be one the sink can encode: the input's size, planes, shapes and sample types (with
         ``side_by_side``, then put beside the input)."""
         compensator = self.stages["compensator"]
@@ -143,7 +144,8 @@ class Chain:
         fill = self.stages.get("fill")
         if fill is not None:
             around = Around(frame.index, frame.picture, picture.shown or warp,
-                            pose if pose is not None else self.kind(), tuple(neighbours))
+                            pose if pose is not None else self.kind(), tuple(neighbours),
+                            follows)
             picture = self.call("fill", "fill", frame.index, picture, around)
             _check_picture(fill, frame, picture)
         if self.side_by_side:
@@ -289,7 +291,8 @@ class Renderer:
                 if first <= other <= self._kept[-1].index and self.camera.joined(index, other):
                     neighbours.append(self._kept[other - first])
         picture = self.chain.compensate(frame, self.camera.warp(index),
-                                        self._kept[index - first].pose, tuple(neighbours))
+                                        self._kept[index - first].pose, tuple(neighbours),
+                                        index > 0 and self.camera.joined(index - 1, index))
         return Frame(frame.index, frame.pts, frame.time_base, picture)
 
 
