@@ -21,6 +21,7 @@ MAX_RATIO = {("stabflow fast", "480x360"): 1.2, ("stabflow fast", "1080p"): 1.2,
              ("stabflow default", "480x360"): 2.0, ("stabflow default", "1080p"): 1.25}
 MIN_FAST_ANALYSIS_FPS = 300  # the fast preset's analysis alone at 640x360
 MAX_FAST_LOSS = 0.15  # fast's jitter and path error at most this much above the default's
+MIN_FAST_FOV = 0.9  # issue 24: the share of the picture fast keeps (mean field of view)
 MAX_EXTRA_MIB = {"1080p": 150, "4K": 400}  # peak memory above the transcode's
 
 
@@ -276,7 +277,7 @@ def _fast_analysis(rows) -> dict:
 
 def _fast_quality(by, clips) -> dict:
     """fast's jitter, and its path error where the truth is known, within MAX_FAST_LOSS of the
-    default's on every clip."""
+    default's, and at least MIN_FAST_FOV of the picture kept, on every clip."""
     checks = []
     for clip in clips:
         fast, default = by.get((clip, "stabflow fast")), by.get((clip, "stabflow default"))
@@ -289,9 +290,13 @@ def _fast_quality(by, clips) -> dict:
         if fast.gt_path_px is not None and default.gt_path_px is not None:
             ok &= fast.gt_path_px <= bound * default.gt_path_px
             text += f", path error {fast.gt_path_px:.3f} vs {default.gt_path_px:.3f} px"
+        if fast.fov_mean is not None:
+            ok &= fast.fov_mean >= MIN_FAST_FOV
+            text += f", field of view {fast.fov_mean:.3f}"
         checks.append((ok, text))
     return _verdict(f"fast preset: jitter and path error within {MAX_FAST_LOSS:.0%} of the "
-                    "default's on every clip", checks)
+                    f"default's, at least {MIN_FAST_FOV:g} of the picture kept, on every clip",
+                    checks)
 
 
 def _memory_targets(by, rows) -> dict:

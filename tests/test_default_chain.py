@@ -95,8 +95,9 @@ def test_every_preset_says_when_to_use_it_and_runs(preset, clip, tmp_path):
     assert summary.frames == 24
     if preset.stem == "tripod":  # the test clip pans 23 px: more than its crop budget
         assert any("need more than max_crop 0.2" in text for text in summary.warnings)
-    elif preset.stem == "full":  # full-frame: no zoom, what a frame misses is filled
-        assert summary.crop["max"] == 0.0  # (this clip hardly needs it: tests/test_fills.py)
+    elif preset.stem in ("full", "fast"):  # what the zoom leaves uncovered is filled
+        assert summary.crop["max"] == 0.0 if preset.stem == "full" else \
+            summary.crop["max"] <= 0.03 + 1e-6  # (this clip hardly needs it: tests/test_fills.py)
         assert (summary.filled or {"max": 0.0})["max"] <= summary.border["max"]
     elif not preset.stem.startswith("paper"):  # the paper keeps black borders
         assert summary.border["max"] == 0.0, "the output shows no border on any frame"
@@ -112,20 +113,22 @@ def test_the_default_is_the_papers_chain_and_border_free():
     assert stages["compensator"].props["framing"] == "adaptive"
 
 
-def test_fast_runs_in_one_pass_its_zoom_looking_ahead_with_its_latency_reported(shaky,
-                                                                               tmp_path):
+def test_fast_runs_in_one_pass_keeping_the_picture_its_zoom_looking_ahead(shaky, tmp_path):
     clip, source = shaky
     fast = Pipeline.from_yaml(PIPELINES / "fast.yaml")
     batched = fast.run(source, tmp_path / "a.mp4")
     # The RTS window and its batch (kalman's doc), then the frames the zoom takes to rise to
-    # the crop window's at 5 % a second (30 fps: log(1 / 0.9) / -log(1 - 0.05 / 30) = 63.2).
-    assert batched.latency == 48 + 48 // 4 - 1 + 64
-    assert "latency 123 frames" in batched.line()
-    assert 0.0 < batched.crop["mean"] < 0.1  # zoomed by the least it needs, not the window
+    # its 3 % at 5 % a second (30 fps: log(1 / 0.97) / -log(1 - 0.05 / 30) = 18.3).
+    assert batched.latency == 48 + 48 // 4 - 1 + 19
+    assert "latency 78 frames" in batched.line()
+    assert 0.0 < batched.crop["mean"] <= batched.crop["max"] <= 0.03 + 1e-6  # the least needed
+    # What the corrections uncover beyond the zoom shows the previous output, every such pixel.
+    assert 0.0 < batched.filled["max"] and batched.border["max"] < 0.1
     live = fast.run(source, tmp_path / "b.mp4", **{"stages.smoother.mode": "causal",
                                                   "stages.smoother.window": None})
-    assert live.latency == 64 and live.frames == len(clip)  # the zoom's lookahead alone
+    assert live.latency == 19 and live.frames == len(clip)  # the zoom's lookahead alone
     assert trajectory_error(live.path, clip.poses)[0] < 0.5
-    assert live.border["max"] == 0.0  # still inside the crop window, in one pass
     default = Pipeline.from_yaml(None).run(source, tmp_path / "c.mp4")
     assert default.latency is None and "two passes" in default.line()
+    # The default's zoom hides all the corrections uncover (no border), fast's only 3 %.
+    assert default.border["max"] == 0.0 and default.crop["mean"] > 2 * batched.crop["mean"]

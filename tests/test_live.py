@@ -340,11 +340,11 @@ def test_a_stream_is_sent_to_a_url_and_to_a_fifo(stream_clip, tmp_path):
     assert got == {"udp": FRAMES, "fifo": FRAMES}
 
 
-@pytest.mark.parametrize("preset, latency", [("fast", 64), ("live", 0)])
+@pytest.mark.parametrize("preset, latency", [("fast", 19), ("live", 0)])
 def test_causal_alone_leaves_a_preset_waiting_only_for_its_zoom(preset, latency, stream_clip,
                                                                 tmp_path):
     """``--set smoother.mode=causal`` on its own (the presets' fixed-lag window is dropped with
-    a note, not refused): the smoother waits for no frame; ``fast``'s zoom still looks 64
+    a note, not refused): the smoother waits for no frame; ``fast``'s zoom still looks 19
     frames ahead, ``live``'s is fixed."""
     summary = Pipeline.from_yaml(preset, overrides=["smoother.mode=causal"]).run(
         Location.of(stream_clip, live=True), tmp_path / "out.mp4")
