@@ -14,7 +14,7 @@ from collections import deque
 import cv2
 import numpy as np
 
-from .bus import StageData, Warning as BusWarning
+from .bus import Note, StageData, Warning as BusWarning
 from .errors import NoEffect, StageError
 from .filling import uncovered_mask
 from .geometry import Transform, area_inside, needed_zoom
@@ -115,6 +115,9 @@ class WarpingCompensator(Compensator):
         if self.props["framing"] in ("auto", "adaptive"):
             budgets = [b for b in (caps.crop, self.props["max_crop"]) if b is not None]
             self._budget = min(budgets) if budgets else MAX_CROP
+            # max_crop under the window: what the corrections uncover beyond it is the fill's
+            # by choice (fast's design), said as a note, not a warning.
+            self._chosen = caps.crop is not None and self._budget < caps.crop
             if self.props["framing"] == "auto":
                 # One zoom for a whole clip; for one that is never whole (a live stream), the
                 # one its budget hides.
@@ -166,11 +169,13 @@ class WarpingCompensator(Compensator):
         self._say_over()
 
     def _say_over(self) -> None:
-        if self._over:
-            self.post(BusWarning("compensator", f"{self._over} of {self._planned} frames need more "
-                                 f"than max_crop {self._budget:g} (up to "
-                                 f"{1 - 1 / self._most:.3f}); their borders are left to the "
-                                 "fill"))
+        if not self._over:
+            return
+        text = (f"{self._over} of {self._planned} frames need more than max_crop "
+                f"{self._budget:g} (up to {1 - 1 / self._most:.3f}"
+                f"{f', within the crop window {self.caps.crop:g}' if self._chosen else ''}); "
+                "their borders are left to the fill")
+        self.post(Note("compensator", text) if self._chosen else BusWarning("compensator", text))
 
     def _streamed_zoom(self) -> float:
         """The next frame's adaptive zoom: the smallest at or above its need whose change from

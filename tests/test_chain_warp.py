@@ -211,6 +211,11 @@ def test_max_crop_under_a_crop_window_caps_the_zoom_and_leaves_the_rest_to_the_f
         assert zooms == pytest.approx([expected_zoom] * 3, rel=1e-6), max_crop
         borders = [m.data["border"] for m in posted if hasattr(m, "data")]
         assert (min(borders) > 0.01) == bordered, (max_crop, borders)
+        # Beyond a max_crop chosen under the window the fill takes over by design: a note.
+        said = [(type(m).__name__, m.text) for m in posted if hasattr(m, "text")]
+        assert said == ([("Note", "3 of 3 frames need more than max_crop 0.05 (up to 0.151, "
+                          "within the crop window 0.2); their borders are left to the fill")]
+                        if bordered else []), said
 
 
 def test_adaptive_framing_follows_the_need_at_a_limited_rate_and_a_budget_warns():
