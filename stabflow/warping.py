@@ -115,9 +115,6 @@ class WarpingCompensator(Compensator):
         if self.props["framing"] in ("auto", "adaptive"):
             budgets = [b for b in (caps.crop, self.props["max_crop"]) if b is not None]
             self._budget = min(budgets) if budgets else MAX_CROP
-            # max_crop under the window: what the corrections uncover beyond it is the fill's
-            # by choice (fast's design), said as a note, not a warning.
-            self._chosen = caps.crop is not None and self._budget < caps.crop
             if self.props["framing"] == "auto":
                 # One zoom for a whole clip; for one that is never whole (a live stream), the
                 # one its budget hides.
@@ -171,11 +168,15 @@ class WarpingCompensator(Compensator):
     def _say_over(self) -> None:
         if not self._over:
             return
+        # max_crop under a crop window: what the corrections uncover beyond it is the fill's
+        # by choice (fast's design), said as a note, not a warning.
+        window = self.caps.crop
+        chosen = window is not None and self._budget < window
         text = (f"{self._over} of {self._planned} frames need more than max_crop "
                 f"{self._budget:g} (up to {1 - 1 / self._most:.3f}"
-                f"{f', within the crop window {self.caps.crop:g}' if self._chosen else ''}); "
+                f"{f', within the crop window {window:g}' if chosen else ''}); "
                 "their borders are left to the fill")
-        self.post(Note("compensator", text) if self._chosen else BusWarning("compensator", text))
+        self.post(Note("compensator", text) if chosen else BusWarning("compensator", text))
 
     def _streamed_zoom(self) -> float:
         """The next frame's adaptive zoom: the smallest at or above its need whose change from
